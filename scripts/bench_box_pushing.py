@@ -19,12 +19,13 @@ the settings of ``promp_gym.tasks.TASKS`` from the demonstration sets recorded w
     One model-free primitive fitted on all 60 demonstrations, same conditions and numbers.
 
 ``heavy_box`` (acceptance 3)
-    One primitive of the 20 heavy-box demonstrations (box at 2 m, 1000 kg, compliant demonstrator
-    with ``gain=2``).  Unconditioned, 100 episodes: fraction of (episode, step) pairs whose
-    measured force ``F_x`` lies inside the demonstrated mean +- 2 sigma.  Conditioned on
-    ``F_x = -5 N`` at t = 0.6 s and ``-15 N`` at t = 0.8 s (Eq. 3.15-3.17 on the sensor channel,
-    accuracy ``Sigma* = (0.1 N)^2``), 20 episodes: mean (and median) measured ``F_x`` at those
-    times.
+    One primitive of the 20 heavy-box demonstrations (box at 2 m, 1000 kg, the demonstrator's
+    pressing mode of ``TASKS``: compliant approach with ``gain=2``, then a push of about 15 N
+    whose level and time course vary per demonstration).  Unconditioned, 100 episodes:
+    fraction of (episode, step) pairs whose measured force ``F_x`` lies inside the
+    demonstrated mean +- 2 sigma.  Conditioned on ``F_x = -5 N`` at t = 0.6 s and ``-15 N`` at
+    t = 0.8 s (Eq. 3.15-3.17 on the sensor channel, accuracy ``Sigma* = (0.1 N)^2``), 20
+    episodes: mean (and median) measured ``F_x`` at those times.
 
 ``quad_link`` (acceptance 4)
     The model-free controller of ``QuadLinkViaPoint-v0``, 100 episodes: both via-points within
@@ -47,19 +48,24 @@ Definitions the issue leaves open, stated:
   (``demonstrator_in_band``).
 * **The force profile band** is the same on ``F_x`` of the heavy-box demonstrations, over the
   whole episode (also reported from t = 0.6 s on, when the fingertip pushes).
-* **The heavy-box targets.**  The heavy-box demonstrator of ``TASKS`` (``gain=2``) touches the
-  box at 2 m at about 0.55 s and pushes with -14.5 +- 1.8 N at 0.6 s (range -11 to -18 N) and a
-  median -18 N at 0.8 s (pilot set), so -15 N at 0.8 s lies inside the demonstrated
-  distribution and -5 N at 0.6 s about 5 standard deviations outside it.  The targets are
-  kept as the thesis states them and the set as the env's author made it (decided before any
-  rollout): pushing less than demonstrated is physically possible (the box does not move
-  either way), and a box elsewhere would not be reached at 0.6 s by the compliant pusher.
-  The row ``heavy_box_gain_spread`` repeats the measurement on demonstrations whose push gain
-  varies per demonstration (``gain_spread`` = 0.5, forces -8 to -35 N at 0.6 s) as a
-  diagnostic: conditioning can only move the force along directions in which the
-  demonstrated forces and torques vary together, and the JSON gives, per target, the
-  demonstrated force-torque correlations, the torque change conditioning makes and the
-  change statics would need.
+* **The heavy-box demonstrations.**  Force conditioning moves the controls only along
+  directions in which the demonstrated forces and torques vary together.  The first heavy-box
+  set (``heavy_box_tracking``, kept as a diagnostic row: the compliant pusher ``gain=2`` that
+  just tracks the push reference) pushed with -14.5 +- 1.8 N at 0.6 s, correlated with the
+  torques by only 0.09-0.27, and, as its reference runs on while the box stands still, folded
+  the arm into the table from about 0.73 s (one-step force spikes down to -190 N): its
+  conditioned forces missed by 5 and 3.5 N.  The demonstrator's pressing mode
+  (``push_force``) is what a teacher does with an immovable box: approach, then press with a
+  force that varies per demonstration and over time (forces and torques then correlate by
+  -0.95 to -0.98).  It was designed on demonstration sets 1-5 (pilot, not seed 0):
+  conditioned errors at 0.6 s of +2.35, +1.53, +0.71, +0.82, -0.19 N and at 0.8 s of -0.50,
+  -0.33, -0.37, +0.45, -0.24 N (``sensor_basis`` 45 or 60 instead of 30 moved the 0.6 s error
+  to -5.6 and -2.6 N on average, so the shipped 30 was kept).  The 0.6 s target lies 50 ms
+  after the impact (contact at 0.53-0.56 s, a one-step spike of about -50 +- 55 N at 0.55 s):
+  the smooth sensor basis spreads the spike into the fitted mean at 0.6 s (about -23 N against
+  a demonstrated -16 N), and conditioning asks for the change from that biased value.  The
+  targets are the thesis's: -5 N at 0.6 s lies about 1.5 standard deviations from the
+  demonstrated mean, -15 N at 0.8 s at the mean.
 
 Settings (``TASKS``), chosen on pilots with demonstration seed 1 (sets recorded with seeds
 1 + 1000 k + i; this benchmark's default seed 0 was not used to choose them): first 10 episodes
@@ -127,8 +133,8 @@ CONDITIONS = {
 }
 HEAVY_TARGETS = ((0.6, -5.0), (0.8, -15.0))
 HEAVY_ACCURACY = 0.1 ** 2           # Sigma* of the force conditioning, N^2
-#: diagnostic heavy-box set: per-demonstration push gain 2 exp(N(0, GAIN_SPREAD^2))
-GAIN_SPREAD = 0.5
+#: diagnostic heavy-box set: the compliant pusher without the pressing mode (it only tracks its reference)
+TRACKING_PUSHER = {"gain": 2.0}
 TARGETS = {"success_demonstrated": 0.95, "success_uniform": 0.90, "in_band": 0.90, "force_in_band": 0.85,
            "force_error": 1.0, "via_success": 0.95, "correction_fraction": 0.05}
 #: episode seeds per part (apart from the demonstrations' seeds and the fit's evaluation seeds 10,000,000+)
@@ -335,13 +341,12 @@ def run(quick: bool, demo_seed: int) -> dict:
                         for k, name in enumerate(CONDITIONS)}
     print("single done", round(time.perf_counter() - t0), "s", flush=True)
 
-    # acceptance 3: heavy box (and, as a diagnostic, demonstrations that push with different strengths)
+    # acceptance 3: heavy box (and, as a diagnostic, demonstrations of a pusher that only tracks its reference)
     result["heavy_box"] = heavy_box_rows(sets["heavy_box"], fit_cfg, n, n_cond, demo_seed)
-    spread_cfg = TASKS[BOX]["demonstration_sets"]["heavy_box"]
-    spread_set = collect_demonstrations(BOX, n=spread_cfg["n_demos"], seed=sets["heavy_box"].metadata["seed"],
-                                        env_kwargs=spread_cfg["env_kwargs"],
-                                        demonstrator_kwargs={**spread_cfg["demonstrator_kwargs"], "gain_spread": GAIN_SPREAD})
-    result["heavy_box_gain_spread"] = heavy_box_rows(spread_set, fit_cfg, n, n_cond, demo_seed)
+    heavy_cfg = TASKS[BOX]["demonstration_sets"]["heavy_box"]
+    tracking_set = collect_demonstrations(BOX, n=heavy_cfg["n_demos"], seed=sets["heavy_box"].metadata["seed"],
+                                          env_kwargs=heavy_cfg["env_kwargs"], demonstrator_kwargs=TRACKING_PUSHER)
+    result["heavy_box_tracking"] = heavy_box_rows(tracking_set, fit_cfg, n, n_cond, demo_seed)
     print("heavy box done", round(time.perf_counter() - t0), "s", flush=True)
 
     # acceptance 4: quad-link via-points
@@ -386,7 +391,7 @@ def _print(r):
             print(f"{c:<10} {policy:<8} {100 * row['success_rate']:>7.1f}% {100 * row['in_band']:>7.1f}% "
                   f"{100 * row['in_band_both']:>6.1f}% {100 * row['demonstrator_in_band']['in_band']:>5.1f}% "
                   f"{100 * row['correction_fraction']:>5.1f}%")
-    for key in ("heavy_box", "heavy_box_gain_spread"):
+    for key in ("heavy_box", "heavy_box_tracking"):
         h = r[key]
         print(f"{key}: force in band {100 * h['force_in_band']:.1f}% (from 0.6 s: {100 * h['force_in_band_from_0.6s']:.1f}%), "
               f"correction {100 * h['correction_fraction']:.1f}%")

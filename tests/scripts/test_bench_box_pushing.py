@@ -32,13 +32,14 @@ def test_quick_run_writes_every_part(tmp_path):
             assert 0 <= row["in_band_both"] <= row["in_band"] <= 1
             assert 0 <= row["correction_fraction"] <= 1 and 0 <= row["demonstrator_in_band"]["in_band"] <= 1
     assert sum(data["mixture"]["uniform"]["selected_at_end"].values()) == 5
-    for key in ("heavy_box", "heavy_box_gain_spread"):
+    for key in ("heavy_box", "heavy_box_tracking"):
         heavy = data[key]
         assert 0 <= heavy["force_in_band"] <= 1 and heavy["box_displacement_max"] < 1e-3   # the heavy box never moves
         for target in heavy["conditioned"]["targets"].values():
             assert np.isfinite(target["mean_measured"])
             assert target["model_force_after"] == pytest.approx(target["target"], abs=0.5)   # the conditioned ProMP
-    assert data["heavy_box_gain_spread"]["demonstrator_kwargs"]["gain_spread"] > 0
+    assert "push_force" not in data["heavy_box_tracking"]["demonstrator_kwargs"]
+    assert data["heavy_box"]["demonstrator_kwargs"]["push_force"] > 0
     for key in ("quad_link", "quad_link_wide"):
         q = data[key]
         assert q["episodes"] == 5 and 0 <= q["promp_samples_meeting_via_points"] <= 1 and q["tolerance"] == 0.05
@@ -52,10 +53,10 @@ def test_full_run_acceptance_2_to_5(tmp_path):
     """The full benchmark (100 episodes per condition, about 80 s).
 
     Measured (demonstration seed 0): mixture success 100% / 97% / 100% at 2 m / 3 m / uniform,
-    end-effector in band >= 90.4%; heavy-box force in band 94.8%; via-points 100%.  Two targets
+    end-effector in band >= 90.4%; heavy-box force in band 97.3%; via-points 100%.  Two targets
     are missed and asserted as measured misses nowhere (README, "Box pushing"): the conditioned
-    force (-10.3 N for -5 N, -18.5 N for -15 N) and the via-point task's correction fraction
-    (11.6% against <= 5%).
+    force at 0.6 s (-1.9 N for -5 N; at 0.8 s -15.6 N for -15 N is met) and the via-point
+    task's correction fraction (11.6% against <= 5%).
     """
     data, _ = _run(tmp_path, timeout=3600)
     acc = data["acceptance"]

@@ -182,6 +182,40 @@ def test_gain_spread_varies_the_push_and_zero_leaves_episodes_unchanged():
     assert np.ptp(pushes) > 2.0      # demonstrations push with different strengths
 
 
+def test_pressing_mode_pushes_with_its_profile_without_spikes_and_forces_follow_the_torques():
+    """The heavy-box demonstrator of TASKS (Sec. 3.4.3): approach, then press with ``f(t)``.
+
+    Seeds 0-5, box at 2 m, 1000 kg.  From 0.1 s after contact the measured push ``-F_x`` follows
+    the episode's profile with a median error below 2.5 N (measured 0.93-1.40 N; the torque
+    noise of 1 N m is part of it) and never exceeds it by more than 1.5x + 5 N (no arm-table
+    collision spikes; measured 1.23x at most); across the six episodes the force at 0.8 s
+    correlates with the first three torques by <= -0.7 (measured -0.93 to -0.98); before
+    contact the episode is the tracking pusher's, step for step.
+    """
+    heavy = BoxPushingEnv(box_mass=HEAVY_BOX_MASS)
+    forces, torques = [], []
+    for seed in range(6):
+        demo = BoxPushingDemonstrator(heavy, gain=2.0, push_force=15.0)
+        obs, actions, infos = rollout(heavy, demo, seed=seed, box=2.0)
+        t_contact = demo._contact[0]
+        steps = np.arange(int(round((t_contact + 0.1) / heavy.dt)), heavy.horizon + 1)
+        profile = np.array([demo.push_profile(k * heavy.dt) for k in steps])
+        push = -obs[steps, 9]
+        assert np.median(np.abs(push - profile)) < 2.5
+        assert push.max() < 1.5 * profile.max() + 5.0
+        assert abs(infos[-1]["box_displacement"]) < 1e-3
+        tracking = rollout(heavy, BoxPushingDemonstrator(heavy, gain=2.0), seed=seed, box=2.0)[1]
+        n_before = int(round(t_contact / heavy.dt))      # the profile is drawn at contact
+        np.testing.assert_array_equal(actions[:n_before], tracking[:n_before])
+        forces.append(obs[80, 9])
+        torques.append(actions[80])
+    torques = np.array(torques)
+    for j in range(3):
+        assert np.corrcoef(forces, torques[:, j])[0, 1] <= -0.7
+    with pytest.raises(ValueError, match="push_force"):
+        BoxPushingDemonstrator(heavy).push_profile(0.7)
+
+
 # ------------------------------------------------------------------ robustness and errors
 def test_non_finite_action_ends_the_episode_without_raising():
     env = BoxPushingEnv()
@@ -222,6 +256,8 @@ def test_bad_reset_options_name_the_option():
     ({"gain": 0.0}, "gain"), ({"torque_noise_std": -1.0}, "torque_noise_std"),
     ({"torque_noise_std": [1.0, 2.0]}, "torque_noise_std"), ({"timing_noise_std": np.nan}, "timing_noise_std"),
     ({"seed": -1}, "seed"), ({"seed": 1.5}, "seed"), ({"gain_spread": -0.1}, "gain_spread"),
+    ({"push_force": -1.0}, "push_force"), ({"force_variation_time": 0.0}, "force_variation_time"),
+    ({"contact_threshold": 0.0}, "contact_threshold"), ({"force_level_spread": np.inf}, "force_level_spread"),
 ])
 def test_bad_demonstrator_arguments_name_the_argument(kwargs, name):
     env = BoxPushingEnv()

@@ -153,12 +153,36 @@ class BoxPushingDemonstrator:
         a spread makes demonstrations that push with different strengths -- the variation force
         conditioning (Sec. 3.4.3) needs: conditioning can only move the force along directions in
         which the demonstrations' forces and torques vary together.
+    :param push_force: ``None`` (default) tracks the reference all the way.  A number switches on
+        the *pressing* mode for an immovable box (Sec. 3.4.3): the demonstrator follows the
+        reference until it feels the box (``-F_x > contact_threshold``), then holds the posture
+        it had at that moment with the joint PD (``qdd = gain^2 (q_c - q) - 2 gain qd``, through
+        the inverse dynamics) and adds ``J_x(q)^T f(t)``, a push of ``f(t)`` newtons along the
+        table, ramped in over 20 ms.  The profile ``f(t) = push_force exp(N(0, force_level_spread^2))
+        + force_variation_std g(t)`` (clipped at 0) has a per-demonstration level and a smooth
+        variation ``g``: unit-variance Gaussian bumps of width ``force_variation_time`` every
+        ``force_variation_time`` seconds with ``N(0, 1)`` amplitudes, so the forces at 0.6 s and
+        0.8 s vary partly independently (correlation about 0.7).  The profile is drawn at
+        contact, so until then an episode is the tracking pusher's, step for step.  Why: the thesis conditions the
+        heavy-box primitive on two different forces at two times, which the model can only do
+        along directions in which the demonstrated forces and torques vary together; a tracking
+        pusher's force is set by its lag and its impact, hardly by its torques (correlations
+        0.1-0.3), and a compliant one that keeps advancing its reference folds the arm into the
+        table (force spikes of -160 N).  Measured on 20 demonstrations (``gain=2``, defaults):
+        ``F_x`` = -15.0 +- 5.6 N at 0.6 s and -14.6 +- 6.5 N at 0.8 s, correlation with the
+        first three torques -0.89 to -0.97.
+    :param force_level_spread: std of ``log`` of the per-demonstration force level.
+    :param force_variation_std: std of the smooth force variation in N.
+    :param force_variation_time: spacing and width of its bumps in s (> 0).
+    :param contact_threshold: push force in N at which the box counts as felt (> 0).
     :param seed: own random seed; default None draws each episode's noise from ``env.np_random``.
     """
 
     def __init__(self, env, gain: float = 15.0, torque_noise_std=1.0, height_noise_std: float = 0.005,
                  length_noise_std: float = 0.005, timing_noise_std: float = 0.02, gain_spread: float = 0.0,
-                 seed: int | None = None):
+                 push_force: float | None = None, force_level_spread: float = 0.3,
+                 force_variation_std: float = 5.0, force_variation_time: float = 0.15,
+                 contact_threshold: float = 1.0, seed: int | None = None):
         env = getattr(env, "unwrapped", env)
         if not isinstance(env, box_env.BoxPushingEnv):
             raise ValueError(f"env must be a BoxPushingEnv, got {type(env).__name__}")
@@ -169,6 +193,13 @@ class BoxPushingDemonstrator:
         self.length_noise_std = float(_check_vector("length_noise_std", length_noise_std, 1)[0])
         self.timing_noise_std = float(_check_vector("timing_noise_std", timing_noise_std, 1)[0])
         self.gain_spread = float(_check_vector("gain_spread", gain_spread, 1)[0])
+        self.push_force = None if push_force is None else float(_check_vector("push_force", push_force, 1)[0])
+        self.force_level_spread = float(_check_vector("force_level_spread", force_level_spread, 1)[0])
+        self.force_variation_std = float(_check_vector("force_variation_std", force_variation_std, 1)[0])
+        self.force_variation_time = float(_check_vector("force_variation_time", force_variation_time, 1,
+                                                        allow_zero=False)[0])
+        self.contact_threshold = float(_check_vector("contact_threshold", contact_threshold, 1, allow_zero=False)[0])
+        self._level, self._bump_centres, self._bump_amplitudes, self._contact = 0.0, np.zeros(0), np.zeros(0), None
         self._noise = _EpisodeNoise(env, seed)
         self._arm = _ArmModel()
         self._grid = _nominal_joint_path()
@@ -185,6 +216,23 @@ class BoxPushingDemonstrator:
         self._kappa = float(np.clip(1.0 + rng.normal(0.0, self.timing_noise_std), 0.9, 1.1))
         # drawn last and only with a spread, so that gain_spread=0 leaves every episode as before
         self._gain = self.gain * (float(np.exp(rng.normal(0.0, self.gain_spread))) if self.gain_spread > 0 else 1.0)
+        self._contact = None
+
+    def _draw_push_profile(self):
+        """At contact: the episode's force level and variation (drawn then, so the approach is the tracking pusher's)."""
+        rng = self._rng
+        self._level = self.push_force * float(np.exp(rng.normal(0.0, self.force_level_spread)))
+        self._bump_centres = np.arange(0.0, self.env.duration + self.force_variation_time, self.force_variation_time)
+        self._bump_amplitudes = rng.normal(0.0, 1.0, self._bump_centres.size)
+
+    def push_profile(self, t_sec: float) -> float:
+        """This episode's pressing force ``f(t)`` in N (pressing mode only; see ``push_force``)."""
+        if self.push_force is None or self._contact is None:
+            raise ValueError("push_profile needs push_force (the pressing mode) and an episode that has "
+                             f"touched the box; push_force is {self.push_force!r}")
+        phi = np.exp(-0.5 * ((t_sec - self._bump_centres) / self.force_variation_time) ** 2)
+        variation = phi @ self._bump_amplitudes / np.sqrt(phi @ phi)     # unit variance at every t
+        return max(self._level + self.force_variation_std * float(variation), 0.0)
 
     def reference(self, t_sec: float):
         """This episode's joint reference ``(q, qd, qdd)`` at time ``t_sec``."""
@@ -209,9 +257,20 @@ class BoxPushingDemonstrator:
         n = self.env.n_dof
         obs = np.asarray(obs, dtype=float)
         q, qd = obs[:n], obs[n:2 * n]
-        q_ref, qd_ref, qdd_ref = self.reference(int(t) * self.env.dt)
+        t_sec = int(t) * self.env.dt
         w = self._gain
-        u = self._arm.inverse_dynamics(q, qd, qdd_ref + w * w * (q_ref - q) + 2.0 * w * (qd_ref - qd))
+        if self.push_force is not None and self._contact is None \
+                and -float(self.env.sensor_from_observation(obs)[0]) > self.contact_threshold:
+            self._contact = (t_sec, q.copy())
+            self._draw_push_profile()
+        if self._contact is None:
+            q_ref, qd_ref, qdd_ref = self.reference(t_sec)
+            u = self._arm.inverse_dynamics(q, qd, qdd_ref + w * w * (q_ref - q) + 2.0 * w * (qd_ref - qd))
+        else:   # pressing: hold the contact posture, push along the table with f(t)
+            t_c, q_c = self._contact
+            u = self._arm.inverse_dynamics(q, qd, w * w * (q_c - q) - 2.0 * w * qd)
+            ramp = min(1.0, (t_sec - t_c) / 0.02)
+            u = u + planar_arm.jacobian(q)[0] * (ramp * self.push_profile(t_sec))
         u = u + self._rng.normal(0.0, 1.0, n) * self.torque_noise_std
         return np.clip(u, self.env.action_space.low, self.env.action_space.high)
 
