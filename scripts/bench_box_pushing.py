@@ -93,7 +93,13 @@ everywhere (mixture in band 87-96% against 81-90%; via-point correction 10.7% ag
   55-65% of its own samples within 5 cm of both via-points (the demonstrations themselves are
   within 1 cm), so no controller that reproduces it can reach 95%; fitted to the 0.15-rad set,
   99.6% (joint spread still 0.08-0.16 rad against 1-2 mm in task space).  The
-  ``quad_link_wide`` row measures the 0.3-rad set (``TASKS`` set ``wide``) with the same settings.
+  ``quad_link_wide`` row measures the 0.3-rad set (``TASKS`` set ``wide``) with the same settings;
+* for the via-point task, demonstrations with a torque noise of 5 N m (the demonstrator's
+  default is 1; the pilot above used 1): the controller's gains are the demonstrations'
+  state-action regression, which learns feedback only when the demonstrations deviate and are
+  corrected.  Pilot on demonstration sets 1 and 2 (50 episodes each): correction dominant
+  12% of the steps with 1 N m, 5-6% with 3, 2-3% with 5 (success 98-100%), 1-2% with 8
+  (success 90-96%).
 
 ``--quick`` (a few episodes per condition) is the smoke test of
 ``tests/scripts/test_bench_box_pushing.py``; ``--demo-seed 1`` reruns the pilot's demonstrations.

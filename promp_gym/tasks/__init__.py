@@ -85,12 +85,17 @@ TASKS = {
     # with half the demonstrator's default posture spread: a Gaussian over joint trajectories
     # fitted to the default 0.3-rad set puts only 55-65% of its own samples within 5 cm of both
     # via-points, to the 0.15-rad set 99.6% (pilot, scripts/bench_box_pushing.py); "wide" is the
-    # default set, measured there as well.
+    # default spread, measured there as well.  Both with torque noise 5 N m instead of the
+    # demonstrator's default 1: the controller's gains are the demonstrations' state-action
+    # regression, which learns feedback only when the demonstrations deviate and get corrected
+    # (pilot, sets 1-2, 50 episodes each: correction dominant 12% of the time with 1 N m, 5-6%
+    # with 3, 2-3% with 5 at 98-100% success, 1-2% with 8 at 90-96% success).
     "promp_gym/QuadLinkViaPoint-v0": {
         "entry_point": "promp_gym.tasks.box_pushing.via_point_env:QuadLinkViaPointEnv",
         "demonstrator": "promp_gym.tasks.box_pushing.demonstrator:make_via_point_demonstrator",
-        "demonstration_sets": {"default": {"n_demos": 30, "env_kwargs": {}, "demonstrator_kwargs": {"posture_noise_std": 0.15}},
-                               "wide": {"n_demos": 30, "env_kwargs": {}}},
+        "demonstration_sets": {"default": {"n_demos": 30, "env_kwargs": {},
+                                           "demonstrator_kwargs": {"posture_noise_std": 0.15, "torque_noise_std": 5.0}},
+                               "wide": {"n_demos": 30, "env_kwargs": {}, "demonstrator_kwargs": {"torque_noise_std": 5.0}}},
         "fit": {"kind": "model_free", "primitives": ["default"], "seed": 0, "n_basis": 20, "velocity": "analytic"},
         "controller": {"kp": QUAD_LINK_KP, "kd": QUAD_LINK_KD},
     },
