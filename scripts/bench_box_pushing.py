@@ -20,7 +20,7 @@ the settings of ``promp_gym.tasks.TASKS`` from the demonstration sets recorded w
 
 ``heavy_box`` (acceptance 3)
     One primitive of the 20 heavy-box demonstrations (box at 2 m, 1000 kg, the demonstrator's
-    pressing mode of ``TASKS``: compliant approach with ``gain=2``, then a push of about 15 N
+    pressing mode of ``TASKS``: a slow approach with ``gain=10``, then a push of about 15 N
     whose level and time course vary per demonstration).  Unconditioned, 100 episodes:
     fraction of (episode, step) pairs whose measured force ``F_x`` lies inside the
     demonstrated mean +- 2 sigma.  Conditioned on ``F_x = -5 N`` at t = 0.6 s and ``-15 N`` at
@@ -55,17 +55,21 @@ Definitions the issue leaves open, stated:
   torques by only 0.09-0.27, and, as its reference runs on while the box stands still, folded
   the arm into the table from about 0.73 s (one-step force spikes down to -190 N): its
   conditioned forces missed by 5 and 3.5 N.  The demonstrator's pressing mode
-  (``push_force``) is what a teacher does with an immovable box: approach, then press with a
-  force that varies per demonstration and over time (forces and torques then correlate by
-  -0.95 to -0.98).  It was designed on demonstration sets 1-5 (pilot, not seed 0):
-  conditioned errors at 0.6 s of +2.35, +1.53, +0.71, +0.82, -0.19 N and at 0.8 s of -0.50,
-  -0.33, -0.37, +0.45, -0.24 N (``sensor_basis`` 45 or 60 instead of 30 moved the 0.6 s error
-  to -5.6 and -2.6 N on average, so the shipped 30 was kept).  The 0.6 s target lies 50 ms
-  after the impact (contact at 0.53-0.56 s, a one-step spike of about -50 +- 55 N at 0.55 s):
-  the smooth sensor basis spreads the spike into the fitted mean at 0.6 s (about -23 N against
-  a demonstrated -16 N), and conditioning asks for the change from that biased value.  The
-  targets are the thesis's: -5 N at 0.6 s lies about 1.5 standard deviations from the
-  demonstrated mean, -15 N at 0.8 s at the mean.
+  (``push_force``) is what a teacher does with an immovable box: approach it slowly, then
+  press with a force that varies per demonstration and over time (forces and torques then
+  correlate by -0.94 to -0.98).  It was designed on demonstration sets 1-5 (pilot, not
+  seed 0).  A first version approached at the push reference's speed: its impact (a one-step
+  spike of about -50 +- 55 N at 0.55 s) was spread by the smooth sensor basis into the fitted
+  mean at 0.6 s (about -23 N against a demonstrated -16 N), and the conditioned force at 0.6 s
+  missed by -0.2 to +2.4 N (and by 3.1 N on seed 0); ``sensor_basis`` 45 or 60 instead of 30
+  moved that error to -5.6 and -2.6 N on average.  With the slow approach (contact at about
+  0.41 s) the fitted mean at 0.6 s is within 0.3 N of the demonstrations and the conditioned
+  errors on the pilot sets were +0.30, +0.94, +0.87, +1.42, +0.54 N at 0.6 s and -0.41, -0.33,
+  -0.33, -0.34, -0.30 N at 0.8 s.  The remaining bias at 0.6 s is the controller's: the
+  measured force leads the conditioned mean by about 20 ms where it changes fast (pilot set 4,
+  60 episodes: -3.3 N at 0.58 s against -5.05 N, -6.2 N at 0.63 s against -5.3 N).  The targets
+  are the thesis's: -5 N at 0.6 s lies about 1.5 standard deviations from the demonstrated
+  mean, -15 N at 0.8 s at the mean.
 
 Settings (``TASKS``), chosen on pilots with demonstration seed 1 (sets recorded with seeds
 1 + 1000 k + i; this benchmark's default seed 0 was not used to choose them): first 10 episodes

@@ -59,8 +59,8 @@ TASKS = {
     # Thesis Sec. 3.4.2-3.4.3.  The box position is an env argument (or reset option), so the
     # three demonstrated sets of Sec. 3.4.2 are three calls of collect_demonstrations with the
     # env_kwargs of "demonstration_sets"; the heavy-box set of Sec. 3.4.3 uses the demonstrator's
-    # pressing mode: a compliant approach (gain 2 rad/s), then a push of about 15 N whose level and
-    # time course vary per demonstration, so that forces and torques vary together (force
+    # pressing mode: a slow approach to the box, then a push of about 15 N whose level and time
+    # course vary per demonstration, so that forces and torques vary together (force
     # conditioning needs that; a pusher that just tracks its reference pushes with the
     # torque limits, about -180 N, or, compliant, folds the arm into the table).
     "promp_gym/BoxPushing-v0": {
@@ -71,7 +71,7 @@ TASKS = {
             "box_3m": {"n_demos": 20, "env_kwargs": {"box_position": 3.0}},
             "no_box": {"n_demos": 20, "env_kwargs": {"no_box": True}},
             "heavy_box": {"n_demos": 20, "env_kwargs": {"box_position": 2.0, "box_mass": 1000.0},
-                          "demonstrator_kwargs": {"gain": 2.0, "push_force": 15.0}},
+                          "demonstrator_kwargs": {"gain": 10.0, "push_force": 15.0}},
         },
         # `promp-gym fit`: one model-free primitive per set of Sec. 3.4.2 (sets k = 0, 1, 2 recorded
         # with seeds 1000 k + i), run as a mixture of primitives; evaluated on the env's default

@@ -53,15 +53,14 @@ def test_full_run_acceptance_2_to_5(tmp_path):
     """The full benchmark (100 episodes per condition, about 80 s).
 
     Measured (demonstration seed 0): mixture success 100% / 97% / 100% at 2 m / 3 m / uniform,
-    end-effector in band >= 90.4%; heavy-box force in band 97.3%; via-points 98% with the
-    correction dominant 3.1% of the time.  One target is missed and asserted as a measured miss
-    nowhere (README, "Box pushing"): the conditioned force at 0.6 s (-1.9 N for -5 N; at 0.8 s
-    -15.6 N for -15 N is within 1 N).
+    end-effector in band >= 90.4%; heavy-box force in band 96.3%, conditioned forces -4.09 N for
+    -5 N and -15.44 N for -15 N (within 1 N, the first narrowly); via-points 98% with the
+    correction dominant 3.1% of the time.
     """
     data, _ = _run(tmp_path, timeout=3600)
     acc = data["acceptance"]
     for key in ("2_success_demonstrated_positions", "2_success_uniform", "2_in_band", "3_force_in_band",
-                "4_via_point_success", "4_correction_fraction"):
+                "3_force_error_N", "4_via_point_success", "4_correction_fraction"):
         assert acc[key]["met"], (key, acc[key])
     # acceptance 5: the mixture is at least as good as one primitive on all demonstrations
     for c in ("box_2m", "box_3m", "uniform"):

@@ -182,31 +182,34 @@ def test_gain_spread_varies_the_push_and_zero_leaves_episodes_unchanged():
     assert np.ptp(pushes) > 2.0      # demonstrations push with different strengths
 
 
-def test_pressing_mode_pushes_with_its_profile_without_spikes_and_forces_follow_the_torques():
-    """The heavy-box demonstrator of TASKS (Sec. 3.4.3): approach, then press with ``f(t)``.
+def test_pressing_mode_pushes_with_its_profile_and_forces_follow_the_torques():
+    """The heavy-box demonstrator of TASKS (Sec. 3.4.3): slow approach, then press with ``f(t)``.
 
-    Seeds 0-5, box at 2 m, 1000 kg.  From 0.1 s after contact the measured push ``-F_x`` follows
-    the episode's profile with a median error below 2.5 N (measured 0.93-1.40 N; the torque
-    noise of 1 N m is part of it) and never exceeds it by more than 1.5x + 5 N (no arm-table
-    collision spikes; measured 1.23x at most); across the six episodes the force at 0.8 s
-    correlates with the first three torques by <= -0.7 (measured -0.93 to -0.98); before
-    contact the episode is the tracking pusher's, step for step.
+    Seeds 0-5, box at 2 m, 1000 kg, ``gain=10``.  The fingertip touches the box before 0.45 s
+    (measured 0.40-0.42 s); from 0.05 s after contact the measured push ``-F_x`` follows the
+    episode's profile with a median error below 2.5 N (measured 1.09-1.49 N; the torque noise of
+    1 N m is part of it); the impact peak is less than half of the one when the approach runs
+    at the push reference's speed (``approach_time=None``); across the six episodes the force at
+    0.8 s correlates with the first three torques by <= -0.7 (measured -0.96 to -0.98); with
+    ``approach_time=None`` the episode is the tracking pusher's, step for step, until contact.
     """
     heavy = BoxPushingEnv(box_mass=HEAVY_BOX_MASS)
     forces, torques = [], []
     for seed in range(6):
-        demo = BoxPushingDemonstrator(heavy, gain=2.0, push_force=15.0)
+        demo = BoxPushingDemonstrator(heavy, gain=10.0, push_force=15.0)
         obs, actions, infos = rollout(heavy, demo, seed=seed, box=2.0)
         t_contact = demo._contact[0]
-        steps = np.arange(int(round((t_contact + 0.1) / heavy.dt)), heavy.horizon + 1)
+        assert t_contact < 0.45
+        steps = np.arange(int(round((t_contact + 0.05) / heavy.dt)), heavy.horizon + 1)
         profile = np.array([demo.push_profile(k * heavy.dt) for k in steps])
-        push = -obs[steps, 9]
-        assert np.median(np.abs(push - profile)) < 2.5
-        assert push.max() < 1.5 * profile.max() + 5.0
+        assert np.median(np.abs(-obs[steps, 9] - profile)) < 2.5
         assert abs(infos[-1]["box_displacement"]) < 1e-3
-        tracking = rollout(heavy, BoxPushingDemonstrator(heavy, gain=2.0), seed=seed, box=2.0)[1]
-        n_before = int(round(t_contact / heavy.dt))      # the profile is drawn at contact
-        np.testing.assert_array_equal(actions[:n_before], tracking[:n_before])
+        fast_demo = BoxPushingDemonstrator(heavy, gain=10.0, push_force=15.0, approach_time=None)
+        fast = rollout(heavy, fast_demo, seed=seed, box=2.0)
+        tracking = rollout(heavy, BoxPushingDemonstrator(heavy, gain=10.0), seed=seed, box=2.0)[1]
+        n_before = int(round(fast_demo._contact[0] / heavy.dt))      # the profile is drawn at contact
+        np.testing.assert_array_equal(fast[1][:n_before], tracking[:n_before])
+        assert (-obs[:, 9]).max() < 0.5 * (-fast[0][:, 9]).max()
         forces.append(obs[80, 9])
         torques.append(actions[80])
     torques = np.array(torques)
@@ -214,6 +217,9 @@ def test_pressing_mode_pushes_with_its_profile_without_spikes_and_forces_follow_
         assert np.corrcoef(forces, torques[:, j])[0, 1] <= -0.7
     with pytest.raises(ValueError, match="push_force"):
         BoxPushingDemonstrator(heavy).push_profile(0.7)
+    no_box = BoxPushingEnv(no_box=True)
+    with pytest.raises(ValueError, match="approach_time"):
+        rollout(no_box, BoxPushingDemonstrator(no_box, push_force=15.0), seed=0)
 
 
 # ------------------------------------------------------------------ robustness and errors
@@ -258,6 +264,7 @@ def test_bad_reset_options_name_the_option():
     ({"seed": -1}, "seed"), ({"seed": 1.5}, "seed"), ({"gain_spread": -0.1}, "gain_spread"),
     ({"push_force": -1.0}, "push_force"), ({"force_variation_time": 0.0}, "force_variation_time"),
     ({"contact_threshold": 0.0}, "contact_threshold"), ({"force_level_spread": np.inf}, "force_level_spread"),
+    ({"approach_time": 0.0}, "approach_time"), ({"approach_overshoot": -0.01}, "approach_overshoot"),
 ])
 def test_bad_demonstrator_arguments_name_the_argument(kwargs, name):
     env = BoxPushingEnv()

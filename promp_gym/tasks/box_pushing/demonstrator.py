@@ -115,6 +115,17 @@ def _nominal_joint_path():
     return t, qs, qd, qdd
 
 
+@lru_cache(maxsize=None)
+def _joint_path_by_x():
+    """The reference push's joint path as a function of the fingertip's x: x, q(x), dq/dx, d2q/dx2."""
+    t, qs, _, _ = _nominal_joint_path()
+    xs = box_env.ee_reference(t)[0][:, 0]
+    keep = np.r_[True, np.diff(xs) > 1e-9]          # strictly increasing x (the path rests at both ends)
+    xs, qs = xs[keep], qs[keep]
+    dq = np.gradient(qs, xs, axis=0)
+    return xs, qs, dq, np.gradient(dq, xs, axis=0)
+
+
 class BoxPushingDemonstrator:
     """Computed-torque pusher for :class:`~.env.BoxPushingEnv`.
 
@@ -140,8 +151,9 @@ class BoxPushingDemonstrator:
     0.001 +- 0.009 m (3 m) from its target, the fingertip at most 0.023 m from the push
     path; peak torques about (100, 75, 45, 8) N m.  Against a heavy box the default gain
     pushes with the torque limits (about -120 N at 0.6 s, -180 N from 1.2 s); ``gain=2``
-    is a compliant pusher (about -12 to -17 N between 0.6 and 1.0 s), the setting of the
-    heavy-box demonstrations of Sec. 3.4.3 in ``TASKS``.
+    is a compliant pusher (about -12 to -17 N between 0.6 and 1.0 s) that folds the arm into
+    the table once its reference runs ahead; the heavy-box demonstrations of Sec. 3.4.3 in
+    ``TASKS`` use the pressing mode (``push_force``) instead.
 
     :param env: the (unwrapped) box-pushing environment.
     :param gain: joint-space bandwidth in rad/s (> 0).
@@ -154,23 +166,31 @@ class BoxPushingDemonstrator:
         conditioning (Sec. 3.4.3) needs: conditioning can only move the force along directions in
         which the demonstrations' forces and torques vary together.
     :param push_force: ``None`` (default) tracks the reference all the way.  A number switches on
-        the *pressing* mode for an immovable box (Sec. 3.4.3): the demonstrator follows the
-        reference until it feels the box (``-F_x > contact_threshold``), then holds the posture
-        it had at that moment with the joint PD (``qdd = gain^2 (q_c - q) - 2 gain qd``, through
-        the inverse dynamics) and adds ``J_x(q)^T f(t)``, a push of ``f(t)`` newtons along the
-        table, ramped in over 20 ms.  The profile ``f(t) = push_force exp(N(0, force_level_spread^2))
-        + force_variation_std g(t)`` (clipped at 0) has a per-demonstration level and a smooth
-        variation ``g``: unit-variance Gaussian bumps of width ``force_variation_time`` every
-        ``force_variation_time`` seconds with ``N(0, 1)`` amplitudes, so the forces at 0.6 s and
-        0.8 s vary partly independently (correlation about 0.7).  The profile is drawn at
-        contact, so until then an episode is the tracking pusher's, step for step.  Why: the thesis conditions the
-        heavy-box primitive on two different forces at two times, which the model can only do
-        along directions in which the demonstrated forces and torques vary together; a tracking
-        pusher's force is set by its lag and its impact, hardly by its torques (correlations
-        0.1-0.3), and a compliant one that keeps advancing its reference folds the arm into the
-        table (force spikes of -160 N).  Measured on 20 demonstrations (``gain=2``, defaults):
-        ``F_x`` = -15.0 +- 5.6 N at 0.6 s and -14.6 +- 6.5 N at 0.8 s, correlation with the
-        first three torques -0.89 to -0.97.
+        the *pressing* mode for an immovable box (Sec. 3.4.3), the hand-tuned controller of the
+        thesis's heavy-box demonstrations.  The teacher sees the box: it approaches along the
+        push line on a minimum-jerk path that comes to rest ``approach_overshoot`` beyond the
+        point where the fingertip touches the box, ``approach_time`` (times the episode's timing
+        noise) after the start, tracked as above.  Once it feels the box
+        (``-F_x > contact_threshold``) it holds the posture it had at that moment with the joint
+        PD (``qdd = gain^2 (q_c - q) - 2 gain qd``, through the inverse dynamics) and adds
+        ``J_x(q)^T f(t)``, a push of ``f(t)`` newtons along the table, ramped in over 20 ms.  The
+        profile ``f(t) = push_force exp(N(0, force_level_spread^2)) + force_variation_std g(t)``
+        (clipped at 0) has a per-demonstration level and a smooth variation ``g``: unit-variance
+        Gaussian bumps of width ``force_variation_time`` every ``force_variation_time`` seconds
+        with ``N(0, 1)`` amplitudes, drawn at contact, so the forces at 0.6 s and 0.8 s vary
+        partly independently.  Why: the thesis conditions the heavy-box primitive on two forces
+        at two times, which the model can only do along directions in which the demonstrated
+        forces and torques vary together; a tracking pusher's force is set by its lag and its
+        impact, hardly by its torques (correlations 0.1-0.3), and a compliant one that keeps
+        advancing its reference folds the arm into the table (force spikes of -160 N).  The slow
+        approach keeps the impact small: arriving at the push reference's speed (``approach_time
+        = None``) gives a one-step spike of about -50 +- 55 N that a smooth sensor basis spreads
+        over the next 50 ms, biasing the fitted force at 0.6 s by 7 N.  Measured on 20
+        demonstrations (``gain=10``, the other arguments at their defaults, demonstration seeds
+        3001-3020): ``F_x`` = -13.1 +- 5.3 N at 0.6 s and -12.7 +- 4.6 N at 0.8 s.
+    :param approach_time: duration of the pressing mode's approach in s (> 0), or None to follow
+        the push reference until contact.
+    :param approach_overshoot: how far beyond the touching point the approach aims, in m (>= 0).
     :param force_level_spread: std of ``log`` of the per-demonstration force level.
     :param force_variation_std: std of the smooth force variation in N.
     :param force_variation_time: spacing and width of its bumps in s (> 0).
@@ -182,7 +202,8 @@ class BoxPushingDemonstrator:
                  length_noise_std: float = 0.005, timing_noise_std: float = 0.02, gain_spread: float = 0.0,
                  push_force: float | None = None, force_level_spread: float = 0.3,
                  force_variation_std: float = 5.0, force_variation_time: float = 0.15,
-                 contact_threshold: float = 1.0, seed: int | None = None):
+                 contact_threshold: float = 1.0, approach_time: float | None = 0.5,
+                 approach_overshoot: float = 0.02, seed: int | None = None):
         env = getattr(env, "unwrapped", env)
         if not isinstance(env, box_env.BoxPushingEnv):
             raise ValueError(f"env must be a BoxPushingEnv, got {type(env).__name__}")
@@ -199,7 +220,11 @@ class BoxPushingDemonstrator:
         self.force_variation_time = float(_check_vector("force_variation_time", force_variation_time, 1,
                                                         allow_zero=False)[0])
         self.contact_threshold = float(_check_vector("contact_threshold", contact_threshold, 1, allow_zero=False)[0])
+        self.approach_time = None if approach_time is None else float(
+            _check_vector("approach_time", approach_time, 1, allow_zero=False)[0])
+        self.approach_overshoot = float(_check_vector("approach_overshoot", approach_overshoot, 1)[0])
         self._level, self._bump_centres, self._bump_amplitudes, self._contact = 0.0, np.zeros(0), np.zeros(0), None
+        self._approach_end = np.nan
         self._noise = _EpisodeNoise(env, seed)
         self._arm = _ArmModel()
         self._grid = _nominal_joint_path()
@@ -217,9 +242,15 @@ class BoxPushingDemonstrator:
         # drawn last and only with a spread, so that gain_spread=0 leaves every episode as before
         self._gain = self.gain * (float(np.exp(rng.normal(0.0, self.gain_spread))) if self.gain_spread > 0 else 1.0)
         self._contact = None
+        if self.push_force is not None and self.approach_time is not None:
+            box = self.env.box_x
+            if not np.isfinite(box):
+                raise ValueError("the pressing mode's approach (approach_time) needs a box; the env has none "
+                                 "(pass approach_time=None to follow the push reference)")
+            self._approach_end = box - box_env.BOX_HALF - planar_arm.TIP_RADIUS + self.approach_overshoot
 
     def _draw_push_profile(self):
-        """At contact: the episode's force level and variation (drawn then, so the approach is the tracking pusher's)."""
+        """At contact: the episode's force level and variation."""
         rng = self._rng
         self._level = self.push_force * float(np.exp(rng.normal(0.0, self.force_level_spread)))
         self._bump_centres = np.arange(0.0, self.env.duration + self.force_variation_time, self.force_variation_time)
@@ -236,6 +267,8 @@ class BoxPushingDemonstrator:
 
     def reference(self, t_sec: float):
         """This episode's joint reference ``(q, qd, qdd)`` at time ``t_sec``."""
+        if self.push_force is not None and self.approach_time is not None:
+            return self._approach_reference(t_sec)
         k = self._kappa
         tau = t_sec / k
         tg, qs, qd, qdd = self._grid
@@ -249,6 +282,22 @@ class BoxPushingDemonstrator:
         j = planar_arm.jacobian(q)
         j_pinv = np.linalg.pinv(j)
         return q + j_pinv @ dp, qd_r + j_pinv @ dv, qdd_r
+
+    def _approach_reference(self, t_sec: float):
+        """The pressing mode's approach: minimum jerk along the push line to ``_approach_end``, at rest there."""
+        duration = self.approach_time * self._kappa
+        x0, dist = box_env.EE_START[0], self._approach_end - box_env.EE_START[0]
+        s = min(max(t_sec / duration, 0.0), 1.0)
+        moving = 0.0 < t_sec < duration
+        x = x0 + dist * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+        xd = dist * (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / duration if moving else 0.0
+        xdd = dist * (60 * s - 180 * s ** 2 + 120 * s ** 3) / duration ** 2 if moving else 0.0
+        xs, qs, dq, ddq = _joint_path_by_x()
+        q = np.array([np.interp(x, xs, qs[:, j]) for j in range(4)])
+        q_x = np.array([np.interp(x, xs, dq[:, j]) for j in range(4)])
+        q_xx = np.array([np.interp(x, xs, ddq[:, j]) for j in range(4)])
+        j_pinv = np.linalg.pinv(planar_arm.jacobian(q))
+        return q + j_pinv @ np.array([0.0, self._dz, 0.0]), q_x * xd, q_xx * xd ** 2 + q_x * xdd
 
     def act(self, obs, t: int) -> np.ndarray:
         """Commanded joint torques for observation ``obs`` at step ``t`` (``t == 0`` starts an episode)."""
