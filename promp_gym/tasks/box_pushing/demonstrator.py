@@ -187,7 +187,7 @@ class BoxPushingDemonstrator:
         = None``) gives a one-step spike of about -50 +- 55 N that a smooth sensor basis spreads
         over the next 50 ms, biasing the fitted force at 0.6 s by 7 N.  Measured on 20
         demonstrations (``gain=10``, the other arguments at their defaults, demonstration seeds
-        3001-3020): ``F_x`` = -13.1 +- 5.3 N at 0.6 s and -12.7 +- 4.6 N at 0.8 s.
+        3001-3020): ``F_x`` = -14.4 +- 6.6 N at 0.6 s and -14.8 +- 6.6 N at 0.8 s.
     :param approach_time: duration of the pressing mode's approach in s (> 0), or None to follow
         the push reference until contact.
     :param approach_overshoot: how far beyond the touching point the approach aims, in m (>= 0).
