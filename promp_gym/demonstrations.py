@@ -1,6 +1,8 @@
 """Demonstrations: episodes of a task's environment recorded from its demonstrator.
 
-A :class:`DemonstrationSet` holds whole episodes -- observations ``(T+1, obs_dim)``,
+A :class:`DemonstrationSet` holds whole episodes -- observations ``(T+1, obs_dim)`` (a
+goal-conditioned task's dict observations flattened to ``[observation, achieved_goal,
+desired_goal]``, so the joint state stays first),
 actions ``(T, act_dim)``, rewards ``(T,)`` and the final step's scalar infos -- and
 saves them as ``.npz`` (no pickle) with a JSON metadata entry saying how they were
 made (task, environment arguments, demonstrator arguments, seed).
@@ -130,6 +132,14 @@ def _scalar_infos(info: dict) -> dict:
     return out
 
 
+def _observation_vector(obs) -> np.ndarray:
+    """An observation as one float vector; GoalEnv dicts as ``[observation, achieved_goal, desired_goal]``."""
+    if isinstance(obs, dict):
+        return np.concatenate([np.asarray(obs[k], dtype=float).ravel()
+                               for k in ("observation", "achieved_goal", "desired_goal")])
+    return np.asarray(obs, dtype=float)
+
+
 def collect_demonstrations(env_id: str, n: int = 50, seed: int = 0, env_kwargs: dict | None = None,
                            demonstrator_kwargs: dict | None = None) -> DemonstrationSet:
     """Run the task's demonstrator for ``n`` episodes.
@@ -153,12 +163,12 @@ def collect_demonstrations(env_id: str, n: int = 50, seed: int = 0, env_kwargs: 
         episodes = []
         for i in range(int(n)):
             obs, _ = env.reset(seed=int(seed) + i)
-            observations, actions, rewards = [obs], [], []
+            observations, actions, rewards = [_observation_vector(obs)], [], []
             t, done, info = 0, False, {}
             while not done:
                 act = demo.act(obs, t)
                 obs, rew, term, trunc, info = env.step(act)
-                observations.append(obs)
+                observations.append(_observation_vector(obs))
                 actions.append(np.asarray(act, dtype=float))
                 rewards.append(float(rew))
                 t += 1

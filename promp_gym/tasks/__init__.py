@@ -91,6 +91,18 @@ TASKS = {
         "fit": {"kind": "model_free", "primitives": ["default"], "seed": 0, "n_basis": 20, "velocity": "analytic"},
         "controller": {"kp": QUAD_LINK_KP, "kd": QUAD_LINK_KD},
     },
+    # Thesis Sec. 2.5.5: two sets of ten scripted strikes (the stand-in for kinesthetic teaching),
+    # "distance": straight shots at distances uniform in [1.0, 2.0] m; "angle": shots at angles
+    # uniform in [-20, 20] degrees at 1.5 m.  The env's goal ranges make each set; the demonstrator
+    # aims at the episode's desired goal with its noise (1 degree, 2 % speed).
+    "promp_gym/Hockey-v0": {
+        "entry_point": "promp_gym.tasks.hockey.env:HockeyEnv",
+        "demonstrator": "promp_gym.tasks.hockey.demonstrator:make_demonstrator",
+        "demonstration_sets": {
+            "distance": {"n_demos": 10, "env_kwargs": {"goal_angle_range": (0.0, 0.0), "goal_distance_range": (1.0, 2.0)}},
+            "angle": {"n_demos": 10, "env_kwargs": {"goal_angle_range": (-20.0, 20.0), "goal_distance_range": (1.5, 1.5)}},
+        },
+    },
 }
 
 

@@ -1,0 +1,450 @@
+"""Robot hockey on the 7-DoF arm (thesis Sec. 2.5.5, Fig. 2.12, Table 2.4)."""
+from __future__ import annotations
+
+import contextlib
+import io
+from functools import lru_cache
+
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from gymnasium.envs.mujoco import MujocoEnv
+
+from ...robots import panda
+from . import scene
+
+with contextlib.redirect_stderr(io.StringIO()):     # gymnasium-robotics prints a notice on import
+    from gymnasium_robotics.core import GoalEnv
+
+__all__ = ["HockeyEnv", "start_posture", "OBS_DIM", "GOAL_DIM"]
+
+N = panda.N_DOF
+#: length of the ``observation`` entry: q (7), qdot (7), puck (x, y), puck (vx, vy), phase.
+OBS_DIM = 2 * N + 5
+#: goals are (angle in degrees, distance in m) of the puck's displacement from its start.
+GOAL_DIM = 2
+_UNSTABLE_WARNINGS = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
+                                            mujoco.mjtWarning.mjWARN_BADQPOS))
+
+
+@lru_cache(maxsize=None)
+def _start_posture(puck_position: tuple) -> tuple:
+    model = scene.hockey_spec(puck_position=puck_position).compile()
+    pos, rot = scene.address_pose(puck_position)
+    return tuple(float(v) for v in scene.blade_ik(model, pos, rot, scene.PREFERRED_POSTURE))
+
+
+def start_posture(puck_position=scene.PUCK_START) -> np.ndarray:
+    """The arm's nominal start: the blade 12 cm behind the puck, 2 cm above the strike height, face along +x."""
+    return np.array(_start_posture(tuple(float(v) for v in puck_position)))
+
+
+def _number(name, value, allow_zero=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        kind = "non-negative" if allow_zero else "positive"
+        raise ValueError(f"{name} must be a {kind} number, got {value!r}")
+    return float(value)
+
+
+def _pair(name, value, unit):
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a pair (low, high) in {unit}, got {value!r}") from None
+    if not (np.isfinite(lo) and np.isfinite(hi)) or lo > hi:
+        raise ValueError(f"{name} must be finite with low <= high, got {value!r}")
+    return lo, hi
+
+
+def wrap_degrees(a):
+    """Angles in degrees wrapped to [-180, 180)."""
+    return (np.asarray(a, dtype=float) + 180.0) % 360.0 - 180.0
+
+
+class HockeyEnv(MujocoEnv, GoalEnv):
+    """
+    ## Description
+
+    Sec. 2.5.5 and Fig. 2.12 of Paraschos' thesis: a 7-DoF arm holding a hockey stick shoots a
+    puck lying in front of it at a desired angle and over a desired distance.  The thesis used a
+    KUKA lightweight arm commanded with joint accelerations through inverse dynamics at
+    1 ms; here the arm is the torque-driven Franka Panda of :mod:`promp_gym.robots.panda`
+    (gymnasium-robotics' model files) with the same acceleration interface: the action is the
+    desired joint acceleration q̈, a reference (q, q̇) is integrated from it (Euler), and
+    computed torques (``mujoco.mj_inverse`` at the measured state, feedback ``kp``/``kd`` on the
+    reference) drive the motors, clipped to +-87 N m (joints 1-4) and +-12 N m (joints 5-7).  The
+    stick (0.36 m shaft, 12 cm blade) is mounted on the flange; the puck (ice-hockey puck,
+    0.17 kg, radius 3.8 cm) starts at (0.70, 0) m, the robot's base at the origin, x forward.
+    Its sliding physics (friction 0.13, elliptic cone, 0.095 N s/m damping) stop a puck sliding
+    at 2 m/s after 1.0 m and at 4 m/s after 3.0 m (:mod:`promp_gym.tasks.hockey.scene`).
+
+    This is a goal-conditioned env (gymnasium-robotics ``GoalEnv``): the goal is the puck's
+    displacement from its start in polar form, ``(angle, distance)`` with the angle in degrees
+    (0 = straight ahead along +x, positive to the left, towards +y) and the distance in m.
+
+    Timing.  Physics and control step ``dt`` = 1 ms (the thesis' control step; frame skip 1).
+    The movement lasts ``movement_duration`` (default 1.0 s = 1000 steps; the phase in the
+    observation runs from 0 to 1 over it).  On the last movement step the env holds the arm
+    still (reference frozen, q̈ = 0) and simulates on, inside that step, until the puck has
+    stopped (planar speed below ``stop_speed``) or ``max_settle_time`` has passed: the outcome
+    is the puck's resting position, as in the thesis' pictures "after the execution of the
+    primitive and the puck has stopped".  Episodes therefore have a fixed number of steps,
+    which a ProMP (a function of the phase) needs.
+
+    ## Action Space
+
+    ``Box(-acceleration_limit, acceleration_limit, (7,), float64)``: desired joint accelerations
+    in rad/s^2 (default limit 200), joint 1 (base) first; clipped.
+
+    ## Observation Space
+
+    ``Dict(observation: Box(-inf, inf, (19,)), achieved_goal: Box(-inf, inf, (2,)),
+    desired_goal: Box(-inf, inf, (2,)))``, float64.
+
+    | Num   | ``observation``                          | Unit  |
+    |-------|------------------------------------------|-------|
+    | 0-6   | joint angles q                           | rad   |
+    | 7-13  | joint velocities q̇                       | rad/s |
+    | 14-15 | puck position (x, y)                     | m     |
+    | 16-17 | puck velocity (vx, vy)                   | m/s   |
+    | 18    | phase t / movement_duration in [0, 1]    | -     |
+
+    ``achieved_goal``: the puck's current displacement from its start, (angle in degrees,
+    distance in m); on the final step its resting displacement.  ``desired_goal``: the target
+    (angle, distance).  The puck's height and spin are simulated but not observed (the puck
+    slides flat; its spin does not affect where it stops).  :meth:`state_from_observation`
+    returns ``[q, qdot]`` from an observation dict or from the flat vector
+    ``[observation, achieved_goal, desired_goal]`` that :func:`flatten_observation` builds.
+
+    ## Rewards
+
+    ``compute_reward(achieved_goal, desired_goal, info)`` (vectorised over leading dimensions):
+    ``-((Δangle / angle_tolerance)^2 + (Δdistance / distance_tolerance)^2)`` on the final step
+    (``info["final"]``), 0 on the others; Δangle is wrapped to [-180, 180) degrees.  ``info`` may
+    be one dict (broadcast), a sequence or array of dicts (one per goal), or None (every entry
+    is scored as final).  The step reward equals ``compute_reward`` of the returned goals and info.
+
+    ## Success
+
+    ``info["is_success"]`` on the final step: the resting angle within ``angle_tolerance``
+    (default 3 degrees) and the distance within ``distance_tolerance`` (default 0.1 m) of the
+    desired goal, and the simulation stable.  (The thesis gives no tolerance; these make the
+    demonstrations' spread visible: the straight-shot set varies its distance by about a metre,
+    the angle set its angle by about 40 degrees.)
+
+    ## Starting State
+
+    Arm: the address posture (:func:`start_posture`: blade 12 cm behind the puck, 2 cm above
+    the strike height, face along +x), plus uniform noise in ``[-reset_noise_scale,
+    reset_noise_scale]`` rad (default 0.005) per joint; velocities zero.  Puck at
+    ``puck_position`` (default (0.70, 0) m), at rest.  Desired goal: ``options["goal"]`` if
+    given, else ``goal`` if given, else angle uniform in ``goal_angle_range`` (default
+    [-20, 20] degrees) and distance uniform in ``goal_distance_range`` (default [1.0, 2.0] m),
+    drawn after the joint noise and always drawn.
+
+    ## Episode End
+
+    Terminates after the last movement step (``movement_duration / dt`` steps), once the puck
+    rests or ``max_settle_time`` (default 6 s) has passed (``info["puck_at_rest"]`` says
+    which).  A simulation blow-up (non-finite state or a MuJoCo BADQACC/BADQVEL/BADQPOS warning)
+    ends the episode at once with ``info["sim_unstable"] = True`` (and ``is_success`` False);
+    ``step`` never raises for it.  No truncation: wrap with ``TimeLimit`` for shorter episodes.
+
+    ## Info
+
+    Every step: ``phase``, ``final``, ``puck_position`` (x, y), ``puck_speed``,
+    ``torque_clipped`` (the inverse dynamics asked for more than the motor limits),
+    ``constraint_torque`` (it needed large joint-limit constraint torques), ``hit`` (the puck
+    has moved more than 1 cm).  Final step: ``is_success``, ``angle_error`` (degrees, wrapped),
+    ``distance_error`` (m), ``rest_angle``, ``rest_distance``, ``settle_time`` (s simulated
+    after the movement), ``puck_at_rest``, ``n_torque_clipped`` (steps of the movement with
+    clipped torques).
+
+    ## Arguments
+
+    ``gym.make("promp_gym/Hockey-v0", goal=None, goal_angle_range=(-20, 20),
+    goal_distance_range=(1.0, 2.0), angle_tolerance=3.0, distance_tolerance=0.1,
+    movement_duration=1.0, max_settle_time=6.0, stop_speed=0.005, acceleration_limit=200.0,
+    kp=400.0, kd=40.0, reset_noise_scale=0.005, puck_position=(0.70, 0.0), puck_mass=0.17,
+    puck_friction=0.13, puck_damping=0.095, timestep=0.001, render_mode=None, width=480,
+    height=480)``
+
+    ``timestep`` is the physics and control step (s); 2 ms halves the cost of an episode and
+    tracks twice as coarsely (the arm's tracking RMS 6.6e-4 instead of 3.3e-4 rad on a test
+    sine), 1 ms is the thesis' value and the default.  ``kp``/``kd`` are the computed-torque
+    feedback gains (s^-2, s^-1).
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 1000}
+
+    def __init__(self, goal=None, goal_angle_range=(-20.0, 20.0), goal_distance_range=(1.0, 2.0),
+                 angle_tolerance: float = 3.0, distance_tolerance: float = 0.1, movement_duration: float = 1.0,
+                 max_settle_time: float = 6.0, stop_speed: float = 0.005, acceleration_limit: float = 200.0,
+                 kp: float = 400.0, kd: float = 40.0, reset_noise_scale: float = 0.005,
+                 puck_position=scene.PUCK_START, puck_mass: float = scene.PUCK_MASS, puck_friction: float = 0.13,
+                 puck_damping: float = 0.095, timestep: float = panda.TIMESTEP, render_mode: str | None = None,
+                 width: int = 480, height: int = 480):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        for name, val in (("width", width), ("height", height)):
+            if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < 1:
+                raise ValueError(f"{name} must be a positive integer, got {val!r}")
+        self.goal_angle_range = _pair("goal_angle_range", goal_angle_range, "degrees")
+        if not -90.0 <= self.goal_angle_range[0] <= self.goal_angle_range[1] <= 90.0:
+            raise ValueError(f"goal_angle_range must lie in [-90, 90] degrees (in front of the arm), "
+                             f"got {goal_angle_range!r}")
+        self.goal_distance_range = _pair("goal_distance_range", goal_distance_range, "m")
+        if self.goal_distance_range[0] <= 0:
+            raise ValueError(f"goal_distance_range must be positive distances (m), got {goal_distance_range!r}")
+        self.goal = None if goal is None else self._check_goal("goal", goal)
+        self.angle_tolerance = _number("angle_tolerance", angle_tolerance)
+        self.distance_tolerance = _number("distance_tolerance", distance_tolerance)
+        self.movement_duration = _number("movement_duration", movement_duration)
+        self.max_settle_time = _number("max_settle_time", max_settle_time, allow_zero=True)
+        self.stop_speed = _number("stop_speed", stop_speed)
+        self.acceleration_limit = _number("acceleration_limit", acceleration_limit)
+        self.kp = _number("kp", kp, allow_zero=True)
+        self.kd = _number("kd", kd, allow_zero=True)
+        self.reset_noise_scale = _number("reset_noise_scale", reset_noise_scale, allow_zero=True)
+        try:
+            pp = tuple(float(v) for v in puck_position)
+        except (TypeError, ValueError):
+            pp = ()
+        if len(pp) != 2 or not all(np.isfinite(pp)) or not 0.55 <= pp[0] <= 0.8 or abs(pp[1]) > 0.15:
+            raise ValueError(f"puck_position must be (x, y) with x in [0.55, 0.8] m and |y| <= 0.15 m (within the "
+                             f"arm's strike zone), got {puck_position!r}")
+        self.puck_position = np.array(pp)
+        self.puck_mass = _number("puck_mass", puck_mass)
+        self.puck_friction = _number("puck_friction", puck_friction, allow_zero=True)
+        self.puck_damping = _number("puck_damping", puck_damping, allow_zero=True)
+        self.timestep = _number("timestep", timestep)
+        if self.timestep > 0.005:
+            raise ValueError(f"timestep must be at most 0.005 s (the strike needs a fine step), got {timestep!r}")
+        horizon = self.movement_duration / self.timestep
+        if abs(horizon - round(horizon)) > 1e-6:
+            raise ValueError(f"movement_duration ({movement_duration}) must be a multiple of timestep ({timestep})")
+        self.horizon = int(round(horizon))
+        self.metadata = dict(self.metadata, render_fps=int(round(1.0 / self.timestep)))
+
+        observation_space = spaces.Dict({
+            "observation": spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float64),
+            "achieved_goal": spaces.Box(-np.inf, np.inf, (GOAL_DIM,), np.float64),
+            "desired_goal": spaces.Box(-np.inf, np.inf, (GOAL_DIM,), np.float64),
+        })
+        camera = {"lookat": np.array([1.0, 0.0, 0.0]), "distance": 3.6, "azimuth": 180.0, "elevation": -55.0}
+        # the model is built with MjSpec, not read from a file: MujocoEnv only checks that
+        # model_path exists, so it names the scene's builder
+        MujocoEnv.__init__(self, scene.__file__, 1, observation_space, render_mode=render_mode, width=int(width),
+                           height=int(height), default_camera_config=camera)
+        self.init_qpos[:N] = start_posture(self.puck_position)
+        self._puck_qpos = int(self.model.joint("puck_x").qposadr[0])
+        self._puck_qvel = int(self.model.joint("puck_x").dofadr[0])
+        self.inverse_dynamics = panda.InverseDynamics(self.model, kp=self.kp, kd=self.kd)
+        self._desired = np.zeros(GOAL_DIM)
+        self._t = 0
+        self._ended = False
+        self._n_clipped = 0
+
+    # ------------------------------------------------------------------ MuJoCo plumbing
+    def _initialize_simulation(self):
+        spec = scene.hockey_spec(puck_position=tuple(self.puck_position), puck_mass=self.puck_mass,
+                                 puck_friction=self.puck_friction, puck_damping=self.puck_damping,
+                                 timestep=self.timestep)
+        spec.visual.global_.offwidth = max(640, self.width)
+        spec.visual.global_.offheight = max(480, self.height)
+        model = spec.compile()
+        return model, mujoco.MjData(model)
+
+    def _set_action_space(self):
+        lim = np.full(N, getattr(self, "acceleration_limit", 200.0))
+        self.action_space = spaces.Box(low=-lim, high=lim, dtype=np.float64)
+        return self.action_space
+
+    def _warning_counts(self) -> np.ndarray:
+        return np.array([self.data.warning[w].number for w in _UNSTABLE_WARNINGS], dtype=int)
+
+    # ------------------------------------------------------------------ validation
+    def _check_goal(self, name, value):
+        try:
+            g = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            g = None
+        if g is None or g.shape != (GOAL_DIM,) or not np.all(np.isfinite(g)) or g[1] <= 0 or abs(g[0]) > 90:
+            raise ValueError(f"{name} must be (angle in degrees within [-90, 90], distance > 0 in m), got {value!r}")
+        return g.copy()
+
+    # ------------------------------------------------------------------ API
+    n_dof = N
+
+    @staticmethod
+    def flatten_observation(obs) -> np.ndarray:
+        """``[observation, achieved_goal, desired_goal]`` as one vector (or a batch), q and q̇ first."""
+        return np.concatenate([np.asarray(obs["observation"], dtype=float), np.asarray(obs["achieved_goal"], dtype=float),
+                               np.asarray(obs["desired_goal"], dtype=float)], axis=-1)
+
+    @staticmethod
+    def _vector(obs) -> np.ndarray:
+        return np.asarray(obs["observation"], dtype=float) if isinstance(obs, dict) else np.asarray(obs, dtype=float)
+
+    def state_from_observation(self, obs) -> np.ndarray:
+        """``y = [q, qdot]`` from an observation dict or a flattened observation (or batches)."""
+        return self._vector(obs)[..., : 2 * N]
+
+    def phase_from_observation(self, obs) -> np.ndarray:
+        """Phase ``t / movement_duration`` from an observation dict or a flattened observation."""
+        return self._vector(obs)[..., 2 * N + 4]
+
+    @property
+    def puck_xy(self) -> np.ndarray:
+        """Puck centre (x, y) in the world (the slide joints measure from the start position)."""
+        return self.puck_position + self.data.qpos[self._puck_qpos:self._puck_qpos + 2]
+
+    @property
+    def puck_velocity(self) -> np.ndarray:
+        return self.data.qvel[self._puck_qvel:self._puck_qvel + 2].copy()
+
+    def displacement_goal(self, xy=None) -> np.ndarray:
+        """(angle in degrees, distance in m) of the puck's displacement from its start."""
+        d = (self.puck_xy if xy is None else np.asarray(xy, dtype=float)) - self.puck_position
+        dist = float(np.hypot(d[0], d[1]))
+        return np.array([float(np.degrees(np.arctan2(d[1], d[0]))) if dist > 1e-9 else 0.0, dist])
+
+    def _get_obs(self):
+        obs = np.concatenate([self.data.qpos[:N], self.data.qvel[:N], self.puck_xy, self.puck_velocity,
+                              [self._t / self.horizon]])
+        return {"observation": obs.astype(np.float64), "achieved_goal": self.displacement_goal(),
+                "desired_goal": self._desired.copy()}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"options must be a dict or None, got {options!r}")
+        self._options = dict(options or {})
+        unknown = set(self._options) - {"goal"}
+        if unknown:
+            raise ValueError(f"options: unknown keys {sorted(unknown)}; the only option is 'goal'")
+        if self._options.get("goal") is not None:
+            self._options["goal"] = self._check_goal("options['goal']", self._options["goal"])
+        self._ended = False
+        return MujocoEnv.reset(self, seed=seed, options=options)
+
+    def reset_model(self):
+        qpos = self.init_qpos.copy()
+        qvel = np.zeros_like(self.init_qvel)
+        c = self.reset_noise_scale
+        qpos[:N] += self.np_random.uniform(-c, c, N)
+        sampled = np.array([self.np_random.uniform(*self.goal_angle_range),
+                            self.np_random.uniform(*self.goal_distance_range)])   # always drawn
+        goal = self._options.get("goal")
+        if goal is None:
+            goal = self.goal if self.goal is not None else sampled
+        self._desired = np.array(goal, dtype=float)
+        self.set_state(qpos, qvel)
+        self.inverse_dynamics.reset(self.data)
+        self._t = 0
+        self._n_clipped = 0
+        self._hit = False
+        return self._get_obs()
+
+    def _get_reset_info(self):
+        return {"phase": 0.0, "final": False}
+
+    # ------------------------------------------------------------------ reward
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        """Vectorised reward (see the class docstring): ``-(normalised squared error)`` where final, else 0."""
+        a = np.asarray(achieved_goal, dtype=float)
+        d = np.asarray(desired_goal, dtype=float)
+        if a.shape[-1:] != (GOAL_DIM,) or d.shape[-1:] != (GOAL_DIM,):
+            raise ValueError(f"achieved_goal and desired_goal must end in a dimension of {GOAL_DIM} "
+                             f"(angle, distance), got shapes {a.shape} and {d.shape}")
+        cost = (wrap_degrees(a[..., 0] - d[..., 0]) / self.angle_tolerance) ** 2 \
+            + ((a[..., 1] - d[..., 1]) / self.distance_tolerance) ** 2
+        return -cost * self._final_mask(info, cost.shape)
+
+    @staticmethod
+    def _final_mask(info, shape):
+        if info is None:
+            return np.ones(shape)
+        if isinstance(info, dict):
+            return np.full(shape, float(bool(info.get("final", False))))
+        flags = np.array([bool(i.get("final", False)) for i in np.ravel(np.asarray(info, dtype=object))], dtype=float)
+        if flags.size != int(np.prod(shape)):
+            raise ValueError(f"info must be a dict or one dict per goal ({int(np.prod(shape))}), got {flags.size}")
+        return flags.reshape(shape)
+
+    def compute_terminated(self, achieved_goal, desired_goal, info):
+        return self._final_mask(info, np.shape(np.asarray(achieved_goal))[:-1]).astype(bool)
+
+    def compute_truncated(self, achieved_goal, desired_goal, info):
+        return np.zeros(np.shape(np.asarray(achieved_goal))[:-1], dtype=bool)
+
+    # ------------------------------------------------------------------ step
+    def _simulate(self, qdd) -> bool:
+        """One physics step with computed torques; True if the simulation became unstable."""
+        before = self._warning_counts()
+        tau = self.inverse_dynamics.torques(self.data, qdd)
+        self.data.ctrl[:N] = tau
+        mujoco.mj_step(self.model, self.data)
+        if np.any(self._warning_counts() > before):
+            return True
+        return not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel)))
+
+    def _settle(self) -> tuple:
+        """Hold the arm and simulate until the puck stops; returns (unstable, at_rest, seconds)."""
+        ctrl = self.inverse_dynamics
+        ctrl.qd_ref = np.zeros(N)
+        zero = np.zeros(N)
+        n_max = int(round(self.max_settle_time / self.timestep))
+        for k in range(n_max):
+            if float(np.hypot(*self.puck_velocity)) < self.stop_speed:
+                return False, True, k * self.timestep
+            if self._simulate(zero):
+                return True, False, (k + 1) * self.timestep
+        return False, float(np.hypot(*self.puck_velocity)) < self.stop_speed, n_max * self.timestep
+
+    def step(self, action):
+        if self._ended or self._t >= self.horizon:
+            raise RuntimeError("step() called after the episode ended; call reset()")
+        try:
+            a = np.asarray(action, dtype=float).reshape(N)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must have shape ({N},) (joint accelerations in rad/s^2), "
+                             f"got shape {np.shape(action)}") from None
+        unstable = not np.all(np.isfinite(a))
+        a = np.clip(np.where(np.isfinite(a), a, 0.0), -self.acceleration_limit, self.acceleration_limit)
+        unstable = self._simulate(a) or unstable
+        ctrl = self.inverse_dynamics
+        self._n_clipped += int(ctrl.last_clipped)
+        clipped, constraint = ctrl.last_clipped, ctrl.last_constraint
+        self._t += 1
+        info = {}
+        at_rest, settle = False, 0.0
+        if not unstable and self._t >= self.horizon:
+            unstable, at_rest, settle = self._settle()
+        final = unstable or self._t >= self.horizon
+        if unstable and not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))):
+            # leave a finite state behind so that render() and the observation stay usable
+            mujoco.mj_resetData(self.model, self.data)
+            mujoco.mj_forward(self.model, self.data)
+        self._ended = final
+        obs = self._get_obs()
+        self._hit = self._hit or obs["achieved_goal"][1] > 0.01
+        info.update({"phase": self._t / self.horizon, "final": bool(final), "puck_position": self.puck_xy,
+                     "puck_speed": float(np.hypot(*self.puck_velocity)), "torque_clipped": bool(clipped),
+                     "constraint_torque": bool(constraint), "hit": bool(self._hit)})
+        if final:
+            err_a = float(wrap_degrees(obs["achieved_goal"][0] - self._desired[0]))
+            err_d = float(obs["achieved_goal"][1] - self._desired[1])
+            info.update({"is_success": bool(not unstable and abs(err_a) <= self.angle_tolerance
+                                            and abs(err_d) <= self.distance_tolerance),
+                         "angle_error": err_a, "distance_error": err_d, "rest_angle": float(obs["achieved_goal"][0]),
+                         "rest_distance": float(obs["achieved_goal"][1]), "settle_time": float(settle),
+                         "puck_at_rest": bool(at_rest), "n_torque_clipped": int(self._n_clipped)})
+        if unstable:
+            info["sim_unstable"] = True
+        reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info))
+        return obs, reward, bool(final), False, info
