@@ -31,7 +31,10 @@ desired angle corrected by the measured angle bias of :data:`ANGLE_TABLE`.
 
 Noise (a human's imprecision; stated defaults, all parameters): the aim angle ``angle_noise_std``
 = 1.0 degree, the relative impact speed ``speed_noise_std`` = 2 %, the postures
-``posture_noise_std`` = 0.001 rad per joint and keyframe (the contact is sensitive to the blade's pose: 0.005 rad gives 0.13 m of distance spread at 1.5 m, 0.001 rad about 0.03 m).  Drawn per episode from the env's
+``posture_noise_std`` = 0.005 rad per joint of the backswing and follow-through postures and of the
+impact posture's null space (the contact is very sensitive to the blade's pose at impact: the same
+noise on the whole impact posture gave a distance spread of 0.13 m at 1.5 m, against 0.04 m from the
+speed noise; the aim noise alone gives an angle spread of 0.75 degrees).  Drawn per episode from the env's
 ``np_random`` at ``act(obs, 0)`` (episode ``i`` of :func:`promp_gym.collect_demonstrations`
 depends only on its reset seed) or from the demonstrator's own ``seed``.
 """
@@ -101,7 +104,12 @@ class StrikePlan:
         back = speed * t_down / 2
         follow = speed * t_follow / 2
         noise = np.zeros((3, N)) if posture_noise is None else np.asarray(posture_noise, dtype=float)
-        q_imp = scene.blade_ik(model, impact, scene.blade_rotation(aim_deg), scene.PREFERRED_POSTURE) + noise[1]
+        q_imp = scene.blade_ik(model, impact, scene.blade_rotation(aim_deg), scene.PREFERRED_POSTURE)
+        jac = scene.blade_jacobian(model, q_imp)
+        # the impact posture varies only in the arm's null space: the blade's pose at impact (which
+        # the contact is very sensitive to) stays where the aim puts it, to first order
+        null = np.eye(N) - np.linalg.pinv(jac) @ jac
+        q_imp = q_imp + null @ noise[1]
         q_back = scene.blade_ik(model, impact - back * n + [0, 0, 0.06], scene.blade_rotation(aim_deg, back / PIVOT_RADIUS),
                                 q_imp) + noise[0]
         q_fol = scene.blade_ik(model, impact + follow * n + [0, 0, 0.12],
@@ -147,7 +155,7 @@ class HockeyDemonstrator:
     """
 
     def __init__(self, env, angle_noise_std: float = 1.0, speed_noise_std: float = 0.02,
-                 posture_noise_std: float = 0.001, kp: float = 100.0, kd: float = 20.0, seed: int | None = None):
+                 posture_noise_std: float = 0.005, kp: float = 100.0, kd: float = 20.0, seed: int | None = None):
         from .env import HockeyEnv
 
         if not isinstance(env, HockeyEnv):

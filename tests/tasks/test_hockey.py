@@ -1,0 +1,210 @@
+"""Tests of promp_gym/Hockey-v0 (thesis Sec. 2.5.5, Fig. 2.12) and its scripted-strike demonstrator."""
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from _env_checks import assert_passes_env_checker  # noqa: E402
+import promp_gym  # noqa: E402,F401
+from promp_gym.demonstrations import collect_demonstration_sets  # noqa: E402
+from promp_gym.tasks import TASKS  # noqa: E402
+from promp_gym.tasks.hockey.demonstrator import HockeyDemonstrator  # noqa: E402
+from promp_gym.tasks.hockey.env import HockeyEnv, start_posture  # noqa: E402
+
+ENV_ID = "promp_gym/Hockey-v0"
+
+
+def _run(env, policy, seed, options=None):
+    obs, info = env.reset(seed=seed, options=options)
+    rewards, infos = [], []
+    for t in range(env.unwrapped.horizon):
+        obs, r, term, trunc, info = env.step(policy(obs, t))
+        rewards.append(r)
+        infos.append(info)
+        if term or trunc:
+            break
+    return obs, rewards, infos
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = HockeyEnv()
+    yield e
+    e.close()
+
+
+# ------------------------------------------------------------------ API conformance
+def test_passes_gymnasium_env_checker():
+    env = gym.make(ENV_ID, movement_duration=0.05)
+    assert_passes_env_checker(env)
+    env.close()
+
+
+def test_passes_sb3_env_checker():
+    """SB3's checker: only its advice on float64 and unbounded / unnormalised boxes (a design choice) may warn."""
+    import warnings
+
+    from stable_baselines3.common.env_checker import check_env
+
+    accepted = ("float64", "symmetric and normalized", "unbounded", "infinity", "-inf")
+    env = HockeyEnv(movement_duration=0.05)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, warn=True)
+    other = [str(w.message) for w in caught if not any(a in str(w.message) for a in accepted)]
+    assert not other, other
+    env.close()
+
+
+def test_spaces_timing_and_model(env):
+    assert set(env.observation_space.spaces) == {"observation", "achieved_goal", "desired_goal"}
+    assert env.observation_space["observation"].shape == (19,)
+    assert env.action_space.shape == (7,) and env.action_space.dtype == np.float64
+    assert env.dt == pytest.approx(0.001) and env.horizon == 1000 and env.n_dof == 7
+    assert env.model.nu == 7 and env.model.nq == 11          # arm 7 + puck x, y, z, yaw
+    assert int(env.model.opt.cone) == int(__import__("mujoco").mjtCone.mjCONE_ELLIPTIC)
+    assert env.model.body("puck").mass[0] == pytest.approx(0.17)
+    obs, info = env.reset(seed=3)
+    assert obs["observation"][18] == 0.0 and not info["final"]
+    np.testing.assert_allclose(obs["observation"][:7], start_posture(), atol=0.005 + 1e-12)
+    np.testing.assert_allclose(obs["observation"][14:16], (0.70, 0.0))
+    assert -20 <= obs["desired_goal"][0] <= 20 and 1.0 <= obs["desired_goal"][1] <= 2.0
+    obs2, _ = env.reset(seed=3)
+    np.testing.assert_array_equal(obs["observation"], obs2["observation"])
+    np.testing.assert_array_equal(obs["desired_goal"], obs2["desired_goal"])
+    obs3, _ = env.reset(seed=4, options={"goal": (5.0, 1.2)})
+    np.testing.assert_array_equal(obs3["desired_goal"], (5.0, 1.2))
+
+
+def test_renders_rgb_array_headless():
+    env = HockeyEnv(render_mode="rgb_array", width=96, height=64, movement_duration=0.01)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (64, 96, 3) and frame.dtype == np.uint8 and frame.std() > 1.0
+    env.close()
+
+
+# ------------------------------------------------------------------ physics
+@pytest.mark.parametrize("speed, distance", [(2.0, 1.0), (4.0, 3.0)])
+def test_struck_puck_stops_at_the_expected_distance(speed, distance):
+    """A puck set sliding at 2 (4) m/s, 30 degrees left, rests 1.0 (3.0) m away (measured 1.008, 3.021 m).
+
+    Tolerance 0.05 m; the same distance in every direction (elliptic cone): angle within 0.01 degrees.
+    """
+    env = HockeyEnv(movement_duration=0.01)
+    env.reset(seed=0)
+    a = np.radians(30.0)
+    adr = env.model.joint("puck_x").dofadr[0]
+    env.data.qvel[adr:adr + 2] = speed * np.cos(a), speed * np.sin(a)
+    hold = np.zeros(7)
+    for t in range(env.horizon):
+        obs, r, term, _, info = env.step(hold)
+    assert term and info["puck_at_rest"]
+    assert info["rest_distance"] == pytest.approx(distance, abs=0.05)
+    assert info["rest_angle"] == pytest.approx(30.0, abs=0.01)
+    env.close()
+
+
+def test_zero_action_holds_the_arm_and_misses_the_puck(env):
+    obs, rewards, infos = _run(env, lambda o, t: np.zeros(7), seed=1)
+    final = infos[-1]
+    assert final["final"] and final["puck_at_rest"] and not final["hit"] and not final["is_success"]
+    np.testing.assert_allclose(obs["observation"][:7], start_posture(), atol=0.01)
+    assert final["n_torque_clipped"] == 0 and all(r == 0.0 for r in rewards[:-1])
+
+
+def test_non_finite_action_ends_the_episode_without_raising(env):
+    env.reset(seed=0)
+    obs, r, term, trunc, info = env.step(np.full(7, np.nan))
+    assert term and info["sim_unstable"] and not info["is_success"]
+    assert all(np.all(np.isfinite(v)) for v in obs.values())
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(7))
+
+
+# ------------------------------------------------------------------ reward
+def test_compute_reward_is_vectorised_and_matches_the_step(env):
+    demo = HockeyDemonstrator(env, seed=0)
+    obs, rewards, infos = _run(env, demo.act, seed=2)
+    final = infos[-1]
+    assert rewards[-1] == env.compute_reward(obs["achieved_goal"], obs["desired_goal"], final)
+    expected = -((final["angle_error"] / 3.0) ** 2 + (final["distance_error"] / 0.1) ** 2)
+    assert rewards[-1] == pytest.approx(expected, rel=1e-12)
+    rng = np.random.default_rng(0)
+    ach = rng.uniform([-30, 0], [30, 3], (4, 5, 2))
+    des = rng.uniform([-30, 0], [30, 3], (4, 5, 2))
+    batch = env.compute_reward(ach, des, None)
+    assert batch.shape == (4, 5)
+    loop = [[env.compute_reward(ach[i, j], des[i, j], {"final": True}) for j in range(5)] for i in range(4)]
+    np.testing.assert_allclose(batch, loop, rtol=1e-12)
+    # one info per goal, as SB3's HER passes them; non-final steps earn 0
+    flags = [{"final": bool(k % 2)} for k in range(5)]
+    np.testing.assert_allclose(env.compute_reward(ach[0], des[0], flags), batch[0] * [0, 1, 0, 1, 0])
+    # the angle difference wraps: 179 vs -179 degrees is 2 degrees apart
+    assert env.compute_reward([179.0, 1.0], [-179.0, 1.0], None) == pytest.approx(-(2 / 3) ** 2)
+    assert np.array_equal(env.compute_terminated(ach[0], des[0], flags), [False, True, False, True, False])
+    with pytest.raises(ValueError, match="achieved_goal"):
+        env.compute_reward(np.zeros(3), np.zeros(2), None)
+
+
+# ------------------------------------------------------------------ arguments
+@pytest.mark.parametrize("kwargs, name", [
+    ({"angle_tolerance": 0.0}, "angle_tolerance"), ({"distance_tolerance": -1.0}, "distance_tolerance"),
+    ({"goal_angle_range": (10.0, -10.0)}, "goal_angle_range"), ({"goal_angle_range": (-100.0, 0.0)}, "goal_angle_range"),
+    ({"goal_distance_range": (0.0, 1.0)}, "goal_distance_range"), ({"goal": (0.0, -1.0)}, "goal"),
+    ({"movement_duration": 0.0105}, "movement_duration"), ({"timestep": 0.01}, "timestep"),
+    ({"puck_position": (2.0, 0.0)}, "puck_position"), ({"puck_mass": 0.0}, "puck_mass"),
+    ({"kp": -1.0}, "kp"), ({"render_mode": "human"}, "render_mode"), ({"width": 0}, "width"),
+    ({"max_settle_time": "long"}, "max_settle_time"),
+])
+def test_bad_arguments_name_the_argument(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        HockeyEnv(**kwargs)
+
+
+def test_bad_step_and_reset_input(env):
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.zeros(6))
+    with pytest.raises(ValueError, match="goal"):
+        env.reset(seed=0, options={"goal": (0.0,)})
+    with pytest.raises(ValueError, match="options"):
+        env.reset(seed=0, options={"puck": 1})
+
+
+# ------------------------------------------------------------------ demonstrations
+def test_demonstration_sets_show_their_spread():
+    """The two sets of Sec. 2.5.5 (seeds 0-9 and 1000-1009), recorded through collect_demonstration_sets.
+
+    Measured: distance set angles -1.2 to 1.5 degrees (std 0.83), distances 1.02-1.90 m (std 0.32);
+    angle set angles -19.3 to 11.2 degrees (std 10.2), distances 1.45-1.59 m (std 0.046); all 20
+    succeed (worst errors 2.0 degrees, 0.089 m).  Asserted: the varied quantity spreads well beyond
+    its tolerance (distance std > 0.2 m = 2 x 0.1 m; angle std > 6 degrees = 2 x 3 degrees), the fixed
+    one stays inside it (|angle| < 3 degrees, std < 1.5; distance std < 0.1 m), >= 7 of 10 succeed.
+    """
+    sets = collect_demonstration_sets(ENV_ID)
+    assert set(sets) == {"distance", "angle"}
+    for name, ds in sets.items():
+        assert len(ds) == 10 and ds.n_dof == 7 and ds.dt == pytest.approx(0.001)
+        assert ds.episodes[0]["observations"].shape == (1001, 23)       # observation 19 + goals 2 + 2
+        assert ds.episodes[0]["actions"].shape == (1000, 7)
+        assert not any(ep["infos"].get("sim_unstable", False) for ep in ds.episodes)
+    ang = {k: np.array([ep["infos"]["rest_angle"] for ep in ds.episodes]) for k, ds in sets.items()}
+    dist = {k: np.array([ep["infos"]["rest_distance"] for ep in ds.episodes]) for k, ds in sets.items()}
+    print({k: (ang[k].std().round(2), dist[k].std().round(3), sets[k].success_rate()) for k in sets})
+    assert dist["distance"].std() > 0.2 and np.abs(ang["distance"]).max() < 3.0 and ang["distance"].std() < 1.5
+    assert ang["angle"].std() > 6.0 and dist["angle"].std() < 0.1
+    assert sets["distance"].success_rate() >= 0.7 and sets["angle"].success_rate() >= 0.7
+
+
+def test_registered_demonstrator_and_sets():
+    spec = TASKS[ENV_ID]
+    assert spec["demonstrator"].endswith(":make_demonstrator")
+    assert {k: v["n_demos"] for k, v in spec["demonstration_sets"].items()} == {"distance": 10, "angle": 10}
+    with pytest.raises(TypeError, match="env"):
+        HockeyDemonstrator(gym.make("promp_gym/ViaPoint-v0").unwrapped)
+    with pytest.raises(ValueError, match="speed_noise_std"):
+        HockeyDemonstrator(HockeyEnv(movement_duration=0.01), speed_noise_std=-0.1)
