@@ -175,6 +175,13 @@ class HockeyEnv(MujocoEnv, GoalEnv):
     sine), 1 ms is the thesis' value and the default.  ``kp``/``kd`` are the computed-torque
     feedback gains (s^-2, s^-1).
 
+    ## Speed
+
+    Measured with ``OMP_NUM_THREADS=1 python scripts/bench_hockey_speed.py --json OUT`` (2-core
+    machine, mujoco 4.0.1): 8,700 steps/s with zero actions, 2,900 agent steps/s for the
+    demonstrator's strikes counting the puck's slide inside the final step (5,400 physics
+    steps/s), about 3 episodes per second; raw ``mj_step`` of the scene 56,000 steps/s.
+
     ## Version History
 
     * v0: initial version.
