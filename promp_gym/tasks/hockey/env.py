@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.mujoco import MujocoEnv
 
+from ...core.dynamics import LinearDynamics
 from ...robots import panda
 from . import scene
 
@@ -287,6 +288,11 @@ class HockeyEnv(MujocoEnv, GoalEnv):
 
     # ------------------------------------------------------------------ API
     n_dof = N
+
+    def dynamics_model(self) -> LinearDynamics:
+        """The plant for the model-based controller: the computed-torque arm is a double integrator
+        in joint space (q̈ = action), stepped velocity first (semi-implicit Euler, ``velocity="backward"``)."""
+        return LinearDynamics.double_integrator(N, self.dt, 0.0, velocity="backward")
 
     @staticmethod
     def flatten_observation(obs) -> np.ndarray:
