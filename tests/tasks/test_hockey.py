@@ -180,8 +180,8 @@ def test_demonstration_sets_show_their_spread():
     """The two sets of Sec. 2.5.5 (seeds 0-9 and 1000-1009), recorded through collect_demonstration_sets.
 
     Measured: distance set angles -1.2 to 1.5 degrees (std 0.83), distances 1.02-1.90 m (std 0.32);
-    angle set angles -19.3 to 11.2 degrees (std 10.2), distances 1.45-1.59 m (std 0.046); all 20
-    succeed (worst errors 2.0 degrees, 0.089 m).  Asserted: the varied quantity spreads well beyond
+    angle set angles -19.3 to 11.2 degrees (std 10.2), distances 1.45-1.59 m (std 0.048); all 20
+    succeed (worst errors 2.0 degrees, 0.087 m).  Asserted: the varied quantity spreads well beyond
     its tolerance (distance std > 0.2 m = 2 x 0.1 m; angle std > 6 degrees = 2 x 3 degrees), the fixed
     one stays inside it (|angle| < 3 degrees, std < 1.5; distance std < 0.1 m), >= 7 of 10 succeed.
     """

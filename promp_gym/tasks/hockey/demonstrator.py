@@ -52,11 +52,11 @@ PIVOT_RADIUS = 0.55
 
 #: calibration (blade speed at impact in m/s, resting distance in m) of straight shots without noise,
 #: from :func:`calibrate` (see its docstring for the command).
-SPEED_TABLE = ((1.0, 0.3932), (1.25, 0.5797), (1.5, 0.7902), (1.75, 1.0213), (2.0, 1.2688), (2.25, 1.5302),
-               (2.5, 1.7844), (2.75, 2.0686), (3.0, 2.3636))
+SPEED_TABLE = ((1.0, 0.5152), (1.25, 0.7521), (1.5, 1.0167), (1.75, 1.3103), (2.0, 1.6263), (2.25, 1.9608),
+               (2.5, 2.2986), (2.75, 2.6623), (3.0, 3.0367))
 #: calibration (blade aim angle in degrees, resting angle in degrees) at 1.5 m, without noise.
-ANGLE_TABLE = ((-30.0, -30.102), (-20.0, -20.079), (-10.0, -10.039), (0.0, 0.008), (10.0, 10.054),
-               (20.0, 20.086), (30.0, 30.098))
+ANGLE_TABLE = ((-30.0, -30.118), (-20.0, -20.087), (-10.0, -10.038), (0.0, 0.018), (10.0, 10.07),
+               (20.0, 20.107), (30.0, 30.122))
 
 
 def _quintic(t, t0, t1, p0, v0, p1, v1):

@@ -179,9 +179,10 @@ class HockeyEnv(MujocoEnv, GoalEnv):
     ## Speed
 
     Measured with ``OMP_NUM_THREADS=1 python scripts/bench_hockey_speed.py --json OUT`` (2-core
-    machine, mujoco 4.0.1): 8,700 steps/s with zero actions, 2,900 agent steps/s for the
-    demonstrator's strikes counting the puck's slide inside the final step (5,400 physics
-    steps/s), about 3 episodes per second; raw ``mj_step`` of the scene 56,000 steps/s.
+    machine shared with other work, mujoco 4.0.1; two runs): 7,700-8,700 steps/s with zero
+    actions, 2,600-2,900 agent steps/s for the demonstrator's strikes counting the puck's slide
+    inside the final step (4,900-5,400 physics steps/s), about 3 episodes per second; raw
+    ``mj_step`` of the scene 51,000-56,000 steps/s.
 
     ## Version History
 

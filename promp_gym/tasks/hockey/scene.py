@@ -9,8 +9,9 @@ A shaft (capsule of radius 1.2 cm, ``SHAFT_LENGTH`` = 0.36 m, 0.25 kg) along the
 and a blade (box 1.6 cm thick, 12 cm wide, 4 cm tall, 0.1 kg) at its end.  The blade's face
 normal is the flange's x axis; the site ``blade`` marks the blade's centre with the flange's
 orientation.  Its contact with the puck has friction 0.05 (a smooth blade: the puck leaves along
-the face normal) and a stiff, under-damped soft contact (``BLADE_SOLREF``): a struck puck leaves at
-about 1.28 times the blade's speed, as a real puck leaves a stick faster than the blade moves.
+the face normal) and a soft, under-damped contact (``BLADE_SOLREF``, ``BLADE_SOLIMP``): a struck
+puck leaves at about 1.33 times the blade's speed, as a real puck leaves a stick faster than the
+blade moves; the blade penetrates the puck by 5-10 mm during the 15-ms contact (1.2-3 m/s).
 
 Puck
 ----
@@ -44,11 +45,15 @@ SHAFT_MASS = 0.25
 #: blade half sizes: thickness (along the face normal), width, height.
 BLADE_HALF = (0.008, 0.06, 0.02)
 BLADE_MASS = 0.1
-#: MuJoCo solref (time constant s, damping ratio) of the blade's contacts: stiff and under-damped, so
-#: the puck leaves faster than the blade (about 1.28 x its speed, a restitution near 0.3) instead of
-#: MuJoCo's default critically damped (0.02, 1), with which the puck leaves slower than the blade
-#: (0.8 x) and the blade runs into it again.
-BLADE_SOLREF = (0.005, 0.3)
+#: MuJoCo solref (time constant s, damping ratio) and solimp of the blade's contacts: a soft,
+#: under-damped contact resolved over about 15 physics steps, so that the puck leaves faster than
+#: the blade (about 1.33 x its speed, a restitution near 0.3, as a puck leaves a stick) and the
+#: outcome does not depend on where between two 1-ms steps the contact begins.  Measured (shifting
+#: the puck by 0-3 mm under the same strike): resting distances within 3.2 %; with a stiff
+#: (0.005 s, 0.3) contact resolved in 3 steps they varied by 19 %, and MuJoCo's default (0.02 s, 1)
+#: lets the puck leave slower than the blade (0.8 x) so that the blade runs into it again.
+BLADE_SOLREF = (0.02, 0.2)
+BLADE_SOLIMP = (0.5, 0.95, 0.01, 0.5, 2.0)
 #: gap between the blade's lower edge and the floor at the nominal strike.
 BLADE_CLEARANCE = 0.004
 #: nominal puck position (x, y) in m, the arm's base at the origin, x forward.
@@ -87,7 +92,8 @@ def hockey_spec(puck_position=PUCK_START, puck_mass: float = PUCK_MASS, puck_fri
                   contype=2, conaffinity=0)
     tool.add_geom(name="blade", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(BLADE_HALF),
                   pos=[0, 0, SHAFT_LENGTH], mass=BLADE_MASS, rgba=[0.15, 0.15, 0.15, 1],
-                  friction=[0.05, 0.005, 0.0001], priority=2, solref=list(BLADE_SOLREF), contype=2, conaffinity=0)
+                  friction=[0.05, 0.005, 0.0001], priority=2, solref=list(BLADE_SOLREF),
+                  solimp=list(BLADE_SOLIMP), contype=2, conaffinity=0)
     tool.add_site(name="blade", pos=[0, 0, SHAFT_LENGTH], size=[0.01, 0.01, 0.01])
 
     puck = world.add_body(name="puck", pos=[puck_position[0], puck_position[1], PUCK_HALF_HEIGHT])
