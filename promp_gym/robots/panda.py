@@ -193,7 +193,8 @@ def panda_spec(timestep: float = TIMESTEP, joint_damping: Sequence[float] | floa
     base_body.quat = [np.cos(base_yaw / 2), 0.0, 0.0, np.sin(base_yaw / 2)]
     for i, jname in enumerate(JOINT_NAMES):
         joint = spec.joint(jname)
-        joint.damping = [float(damping[i]), 0.0, 0.0]
+        # mujoco >= 4 stores joint damping as a 3-vector [d, 0, 0], earlier versions as a scalar
+        joint.damping = [float(damping[i]), 0.0, 0.0] if np.size(joint.damping) == 3 else float(damping[i])
         joint.armature = float(arm[i])
         spec.add_actuator(name=f"motor{i + 1}", target=jname, trntype=mujoco.mjtTrn.mjTRN_JOINT,
                           gainprm=[1.0] + [0.0] * 9, biasprm=[0.0] * 10, ctrllimited=True,
