@@ -26,14 +26,46 @@ angle-dataset cost penalises the distance's deviation from 1.5 m, ``((d - 1.5 m)
 combination cost is their sum.  Both are normalised by the env's success tolerances (3 degrees,
 0.1 m), so a cost of 1 is a shot on the tolerance's edge.
 
-Decision: ``--n-basis`` 25 per joint, not the thesis' 10: with 10 Gaussians over the 1 s movement
-the fit smooths the 0.2 s downswing, the reproduced impact is slower and the straight shots of
-(b) stopped 0.99 m from the start against the demonstrations' 1.45 m (pilot, 3 deterministic
-executions); with 25 they stopped at 1.37 m.
+Decision: ``--n-basis`` 15 per joint, not the thesis' 10, chosen on a pilot with the sets of
+demonstration seed 1 (this script measures seed 0): the conditioned primitive (f) on 12 target
+angles (seeded 1) shot at the 1.5-m goal with distance errors of +0.08 +- 0.05 m (12 bases, 75 %
+success), -0.002 +- 0.048 m (15 bases, 100 %) and -0.09 +- 0.04 m (20 bases, 67 %); on seed 0
+also 10 bases (+0.13 +- 0.12 m, 33 %), 25 (-0.13 m, 33 %) and 40 (-0.17 m, 17 %).  Why the
+number of bases moves the distance: the demonstrations are measured joint trajectories, which
+record the arm's yield when the blade meets the puck; a finer basis reproduces that yield in the
+commanded motion (the reproduction then yields twice and shoots short), a coarser one smooths the
+downswing (the impact differs the other way).  The angle is reproduced to within about 0.5 degrees
+for any of these.
+
+Executions of (b)-(e) are scored against the combination task's goal, straight at 1.5 m (so their
+``success_rate`` says how often they solve both tasks at once); (f) against (target angle, 1.5 m).
 
 Acceptance checks written to the JSON (issue 5): (1) reproduction cost within 10 % of the
 demonstrations' on both sets; (2) the product's combination cost below the combination cost of
 (b) and of (c); (3) >= 90 % success of (f) on random target angles.
+
+Results (seed 0, 50 executions per primitive, 100 target angles; 73 s on the 2-core machine;
+``OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json out/bench_hockey.json``), mean +- std:
+
+=====================  ===============  ===============  ================  =====================
+                       distance cost    angle cost       combination cost  resting angle / dist.
+=====================  ===============  ===============  ================  =====================
+demos, distance set    0.077 +- 0.083   --               --                0.00 +- 0.83 deg
+demos, angle set       --               0.234 +- 0.202   --                1.503 +- 0.048 m
+(b) distance           0.051 +- 0.052   6.50 +- 7.04     6.55 +- 7.05      0.30 +- 0.61 deg
+(c) angle              18.1 +- 23.7     0.597 +- 1.357   18.7 +- 24.8      1.515 +- 0.076 m
+(d) union              5.18 +- 7.84     3.39 +- 4.41     8.57 +- 9.76
+(e) product (b)x(c)    0.021 +- 0.022   1.42 +- 1.65     1.44 +- 1.65      -0.34 +- 0.26 deg, 1.611 +- 0.044 m
+(f) conditioned        --               0.306 +- 0.482   --                angle error 0.40 +- 0.44 deg
+=====================  ===============  ===============  ================  =====================
+
+Checks: (1) not met -- reproduction / demonstration cost 0.67 (distance set: the reproduced angles
+spread 0.61 degrees against the demonstrations' 0.83) and 2.55 (angle set: the distances spread
+0.076 m against 0.048 m); (2) met -- the product's combination cost 1.44 against 6.55 and 18.7,
+its shots straight (-0.34 +- 0.26 degrees) at medium distance (1.61 m); (3) met -- 95 of 100
+conditioned shots succeed (angle errors 0.40 +- 0.44 degrees, worst 1.34).  The angle primitive's
+mean resting angle is -9.5 degrees against the demonstrations' -5.7 (the controller lets the
+state drift along the directions in which the distribution is wide).
 
 Usage::
 
@@ -126,14 +158,14 @@ def figure(result, path):
         for name, colour in (("distance", "tab:blue"), ("angle", "tab:orange")):
             demo = np.array(result["demonstrations"][name]["rest_positions"])
             a = np.radians(demo[:, 0])
-            ax.scatter(demo[:, 1] * np.sin(a), demo[:, 1] * np.cos(a), s=14, marker="x", color=colour, alpha=0.5,
+            ax.scatter(-demo[:, 1] * np.sin(a), demo[:, 1] * np.cos(a), s=14, marker="x", color=colour, alpha=0.5,
                        label=f"demos: {name}")
         rep = np.array(result["reproductions"][key]["rest_positions"])
         a = np.radians(rep[:, 0])
-        ax.scatter(rep[:, 1] * np.sin(a), rep[:, 1] * np.cos(a), s=10, color="k", label="executions")
+        ax.scatter(-rep[:, 1] * np.sin(a), rep[:, 1] * np.cos(a), s=10, color="k", label="executions")
         ax.set_title(title)
         ax.set_aspect("equal")
-        ax.set_xlabel("left-right displacement (m)")
+        ax.set_xlabel("sideways displacement (m; left < 0)")
     axes[0].set_ylabel("forward displacement (m)")
     axes[0].legend(loc="lower left", fontsize=7)
     fig.tight_layout()
@@ -147,7 +179,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--figure", metavar="PNG", help="also draw the Fig. 2.12-style resting positions")
     ap.add_argument("--episodes", type=int, default=50, help="executions per primitive (default 50)")
     ap.add_argument("--conditioned-episodes", type=int, default=100, help="target angles for (f) (default 100)")
-    ap.add_argument("--n-basis", type=int, default=25, help="Gaussian basis functions per joint (default 25)")
+    ap.add_argument("--n-basis", type=int, default=15, help="Gaussian basis functions per joint (default 15)")
     ap.add_argument("--seed", type=int, default=0, help="demonstration and controller seed (default 0)")
     ap.add_argument("--quick", action="store_true", help="3 executions per primitive (smoke test)")
     args = ap.parse_args(argv)
@@ -176,8 +208,9 @@ def main(argv=None) -> dict:
 
     env = HockeyEnv()
     reps = {}
+    combination_goal = [(0.0, ANGLE_SET_DISTANCE)] * n_ep
     for key in ("distance", "angle", "union", "product"):
-        reps[key] = _stats(execute(env, promps[key], n_ep, args.seed))
+        reps[key] = _stats(execute(env, promps[key], n_ep, args.seed, goals=combination_goal))
     lo, hi = float(contexts.min()), float(contexts.max())
     targets = np.random.default_rng(args.seed + 1).uniform(lo, hi, n_cond)
     goals = [(float(a), ANGLE_SET_DISTANCE) for a in targets]
