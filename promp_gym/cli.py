@@ -8,7 +8,8 @@
   demonstrations -> fit -> episodic RL refinement -> ``policies/<Task>-vN.refined.npz``;
   prints the evaluation row before and after refinement.
 * ``promp-gym evaluate [TASK ...]``: one row per shipped policy.
-* ``promp-gym plot TASK --out FILE.png``: Fig. 2.2-style distributions.
+* ``promp-gym plot TASK --out FILE.png``: Fig. 2.2-style distributions (Hockey-v0: Fig. 2.12,
+  the pucks' resting positions under the distance, angle, union, product and conditioned ProMPs).
 * ``promp-gym render TASK --out FILE.png``: the last frame of one episode.
 """
 from __future__ import annotations
@@ -301,7 +302,8 @@ def main(argv=None) -> int:
     p.add_argument("task")
     p.add_argument("--out", required=True)
     p.add_argument("--policy", help="policy file (default: the shipped one)")
-    p.add_argument("--n", type=int, default=200, help="episodes of each distribution")
+    p.add_argument("--n", type=int, default=None,
+                   help="episodes of each distribution (default 200; Hockey-v0: executions of each primitive, default 50)")
     p.add_argument("--seed", type=int, default=0)
 
     p = sub.add_parser("render", help="save the last frame of one episode of the shipped policy")
@@ -369,6 +371,15 @@ def _run(args) -> int:
         from .plotting import plot_distributions, rollout_states
 
         env_id = _task(args.task)
+        if env_id == "promp_gym/Hockey-v0":
+            # Fig. 2.12: the pucks' resting positions under the five primitives (fitted here, no shipped policy)
+            from .hockey_experiments import plot_resting_positions, run_experiments
+
+            n = 50 if args.n is None else args.n
+            plot_resting_positions(run_experiments(seed=args.seed, episodes=n, conditioned_episodes=n), args.out)
+            print(f"-> {args.out}")
+            return 0
+        args.n = 200 if args.n is None else args.n
         policy = ProMPPolicy.load(args.policy or _policy_path(env_id))
         demos = collect_demonstrations(env_id, n=args.n, seed=args.seed + 5_000_000, env_kwargs=policy.env_kwargs)
         repro = rollout_states(policy, env_id, args.n, seed=args.seed + 6_000_000, env_kwargs=policy.env_kwargs)

@@ -82,95 +82,9 @@ import os
 import sys
 import time
 
-import numpy as np
-
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from promp_gym import ContextualProMP, ProMP  # noqa: E402
-from promp_gym.control.model_based import ModelBasedController  # noqa: E402
-from promp_gym.demonstrations import collect_demonstration_sets  # noqa: E402
-from promp_gym.tasks.hockey.env import HockeyEnv  # noqa: E402
-
-ENV_ID = "promp_gym/Hockey-v0"
-ANGLE_SCALE = 3.0        # degrees: the env's angle tolerance
-DISTANCE_SCALE = 0.1     # m: the env's distance tolerance
-ANGLE_SET_DISTANCE = 1.5
-
-
-def costs(angle, distance) -> dict:
-    """Per-shot costs of Table 2.4 (see the module docstring)."""
-    angle, distance = np.asarray(angle, dtype=float), np.asarray(distance, dtype=float)
-    c_dist = (angle / ANGLE_SCALE) ** 2
-    c_angle = ((distance - ANGLE_SET_DISTANCE) / DISTANCE_SCALE) ** 2
-    return {"distance_cost": c_dist, "angle_cost": c_angle, "combination_cost": c_dist + c_angle}
-
-
-def summary(angle, distance) -> dict:
-    out = {}
-    for k, v in costs(angle, distance).items():
-        out[k] = {"mean": float(np.mean(v)), "std": float(np.std(v))}
-    out["angle"] = {"mean": float(np.mean(angle)), "std": float(np.std(angle)), "min": float(np.min(angle)),
-                    "max": float(np.max(angle))}
-    out["distance"] = {"mean": float(np.mean(distance)), "std": float(np.std(distance)),
-                       "min": float(np.min(distance)), "max": float(np.max(distance))}
-    return out
-
-
-def execute(env, promp, n, seed, goals=None, promp_for=None):
-    """``n`` executions; ``promp_for(goal)`` builds a per-episode ProMP (conditioning)."""
-    rng = np.random.default_rng(seed)
-    ctrl = None if promp_for is not None else ModelBasedController(promp, env.dynamics_model(), horizon=env.horizon)
-    rows = []
-    for i in range(n):
-        goal = None if goals is None else goals[i]
-        obs, _ = env.reset(seed=10000 + i, options=None if goal is None else {"goal": goal})
-        c = ctrl if promp_for is None else ModelBasedController(promp_for(goal), env.dynamics_model(),
-                                                                horizon=env.horizon)
-        for t in range(env.horizon):
-            obs, _, term, _, info = env.step(c.act(env.state_from_observation(obs), t, rng))
-        rows.append({"angle": info["rest_angle"], "distance": info["rest_distance"],
-                     "is_success": bool(info["is_success"]), "n_torque_clipped": info["n_torque_clipped"],
-                     "sim_unstable": bool(info.get("sim_unstable", False))})
-    return rows
-
-
-def _stats(rows):
-    a = np.array([r["angle"] for r in rows])
-    d = np.array([r["distance"] for r in rows])
-    out = summary(a, d)
-    out.update({"episodes": len(rows), "success_rate": float(np.mean([r["is_success"] for r in rows])),
-                "torque_clipped_steps_mean": float(np.mean([r["n_torque_clipped"] for r in rows])),
-                "unstable": int(sum(r["sim_unstable"] for r in rows)),
-                "rest_positions": [[r["angle"], r["distance"]] for r in rows]})
-    return out
-
-
-def figure(result, path):
-    """Fig. 2.12 (b)-(f): puck resting positions from above, one panel per primitive."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    keys = ["distance", "angle", "union", "product", "conditioned"]
-    titles = ["(b) distance", "(c) angle", "(d) union", "(e) product (b)x(c)", "(f) conditioned on angle"]
-    fig, axes = plt.subplots(1, 5, figsize=(17, 4), sharex=True, sharey=True)
-    for ax, key, title in zip(axes, keys, titles):
-        for name, colour in (("distance", "tab:blue"), ("angle", "tab:orange")):
-            demo = np.array(result["demonstrations"][name]["rest_positions"])
-            a = np.radians(demo[:, 0])
-            ax.scatter(-demo[:, 1] * np.sin(a), demo[:, 1] * np.cos(a), s=14, marker="x", color=colour, alpha=0.5,
-                       label=f"demos: {name}")
-        rep = np.array(result["reproductions"][key]["rest_positions"])
-        a = np.radians(rep[:, 0])
-        ax.scatter(-rep[:, 1] * np.sin(a), rep[:, 1] * np.cos(a), s=10, color="k", label="executions")
-        ax.set_title(title)
-        ax.set_aspect("equal")
-        ax.set_xlabel("sideways displacement (m; left < 0)")
-    axes[0].set_ylabel("forward displacement (m)")
-    axes[0].legend(loc="lower left", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+from promp_gym.hockey_experiments import N_BASIS, plot_resting_positions, run_experiments  # noqa: E402
 
 
 def main(argv=None) -> dict:
@@ -179,7 +93,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--figure", metavar="PNG", help="also draw the Fig. 2.12-style resting positions")
     ap.add_argument("--episodes", type=int, default=50, help="executions per primitive (default 50)")
     ap.add_argument("--conditioned-episodes", type=int, default=100, help="target angles for (f) (default 100)")
-    ap.add_argument("--n-basis", type=int, default=15, help="Gaussian basis functions per joint (default 15)")
+    ap.add_argument("--n-basis", type=int, default=N_BASIS, help=f"Gaussian basis functions per joint (default {N_BASIS})")
     ap.add_argument("--seed", type=int, default=0, help="demonstration and controller seed (default 0)")
     ap.add_argument("--quick", action="store_true", help="3 executions per primitive (smoke test)")
     args = ap.parse_args(argv)
@@ -189,38 +103,9 @@ def main(argv=None) -> dict:
     n_ep = 3 if args.quick else args.episodes
     n_cond = 3 if args.quick else args.conditioned_episodes
     t_start = time.perf_counter()
-
-    sets = collect_demonstration_sets(ENV_ID, seed=args.seed)
-    demo_rows = {}
-    for name, ds in sets.items():
-        rows = [{"angle": ep["infos"]["rest_angle"], "distance": ep["infos"]["rest_distance"],
-                 "is_success": bool(ep["infos"]["is_success"]), "n_torque_clipped": ep["infos"]["n_torque_clipped"],
-                 "sim_unstable": bool(ep["infos"].get("sim_unstable", False))} for ep in ds.episodes]
-        demo_rows[name] = _stats(rows)
-    dt = sets["distance"].dt
-    fit = {"n_basis": args.n_basis, "dt": dt}
-    promps = {"distance": ProMP.fit(sets["distance"].positions(), **fit),
-              "angle": ProMP.fit(sets["angle"].positions(), **fit),
-              "union": ProMP.fit(sets["distance"].positions() + sets["angle"].positions(), **fit)}
-    promps["product"] = ProMP.product([promps["distance"], promps["angle"]])
-    contexts = np.array([[ep["infos"]["rest_angle"]] for ep in sets["angle"].episodes])
-    contextual = ContextualProMP.fit(sets["angle"].positions(), contexts, **fit)
-
-    env = HockeyEnv()
-    reps = {}
-    combination_goal = [(0.0, ANGLE_SET_DISTANCE)] * n_ep
-    for key in ("distance", "angle", "union", "product"):
-        reps[key] = _stats(execute(env, promps[key], n_ep, args.seed, goals=combination_goal))
-    lo, hi = float(contexts.min()), float(contexts.max())
-    targets = np.random.default_rng(args.seed + 1).uniform(lo, hi, n_cond)
-    goals = [(float(a), ANGLE_SET_DISTANCE) for a in targets]
-    reps["conditioned"] = _stats(execute(env, None, n_cond, args.seed, goals=goals,
-                                         promp_for=lambda g: contextual.promp([g[0]])))
-    reps["conditioned"]["target_angles"] = targets.tolist()
-    errs = np.array([r[0] for r in reps["conditioned"]["rest_positions"]]) - targets
-    reps["conditioned"]["angle_error"] = {"mean": float(errs.mean()), "std": float(errs.std()),
-                                          "abs_max": float(np.abs(errs).max())}
-    env.close()
+    result = run_experiments(seed=args.seed, episodes=n_ep, conditioned_episodes=n_cond, n_basis=args.n_basis)
+    result["settings"]["quick"] = bool(args.quick)
+    demo_rows, reps = result["demonstrations"], result["reproductions"]
 
     def ratio(rep, demo, key):
         return reps[rep][key]["mean"] / demo_rows[demo][key]["mean"]
@@ -228,7 +113,7 @@ def main(argv=None) -> dict:
     r_dist = ratio("distance", "distance", "distance_cost")
     r_angle = ratio("angle", "angle", "angle_cost")
     comb = {k: reps[k]["combination_cost"]["mean"] for k in ("distance", "angle", "product")}
-    checks = {
+    result["checks"] = {
         "1_repro_over_demo_cost_distance_set": r_dist, "1_repro_over_demo_cost_angle_set": r_angle,
         "1_within_10_percent": bool(abs(r_dist - 1) <= 0.1 and abs(r_angle - 1) <= 0.1),
         "2_combination_costs": comb,
@@ -236,20 +121,14 @@ def main(argv=None) -> dict:
         "3_conditioned_success_rate": reps["conditioned"]["success_rate"],
         "3_at_least_90_percent": bool(reps["conditioned"]["success_rate"] >= 0.9),
     }
-    result = {"env_id": ENV_ID, "settings": {"episodes": n_ep, "conditioned_episodes": n_cond, "seed": args.seed,
-                                             "quick": bool(args.quick), "fit": fit, "controller": "model_based",
-                                             "cost_scales": {"angle_deg": ANGLE_SCALE, "distance_m": DISTANCE_SCALE},
-                                             "angle_set_distance": ANGLE_SET_DISTANCE,
-                                             "conditioned_context_range": [lo, hi]},
-              "demonstrations": demo_rows, "reproductions": reps, "checks": checks,
-              "seconds": time.perf_counter() - t_start}
+    result["seconds"] = time.perf_counter() - t_start
     with open(args.json, "w") as f:
         json.dump(result, f, indent=2)
     if args.figure:
-        figure(result, args.figure)
+        plot_resting_positions(result, args.figure)
     table = {k: {c: round(v[c]["mean"], 3) for c in ("distance_cost", "angle_cost", "combination_cost")}
              for k, v in {**{f"demo_{n}": r for n, r in demo_rows.items()}, **reps}.items()}
-    print(json.dumps({"costs": table, "checks": checks}, indent=2))
+    print(json.dumps({"costs": table, "checks": result["checks"]}, indent=2))
     return result
 
 

@@ -1,10 +1,14 @@
-"""Smoke test of scripts/bench_hockey.py --quick (issue 5, Fig. 2.12 / Table 2.4): every part is written."""
+"""scripts/bench_hockey.py (issue 5, Fig. 2.12 / Table 2.4): its arguments, and (slow) a --quick run.
+
+The experiments themselves are tested in process in tests/test_hockey_experiments.py.
+"""
 import json
 import os
 import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SCRIPT = os.path.join(ROOT, "scripts", "bench_hockey.py")
@@ -12,6 +16,7 @@ PRIMITIVES = {"distance", "angle", "union", "product", "conditioned"}
 COSTS = ("distance_cost", "angle_cost", "combination_cost")
 
 
+@pytest.mark.slow
 def test_quick_run_writes_every_part(tmp_path):
     out, fig = tmp_path / "bench.json", tmp_path / "fig.png"
     proc = subprocess.run([sys.executable, SCRIPT, "--json", str(out), "--figure", str(fig), "--quick"],

@@ -1,0 +1,161 @@
+"""The robot-hockey experiments of Fig. 2.12 and Table 2.4 (thesis Sec. 2.5.5) on promp_gym/Hockey-v0.
+
+Shared by ``scripts/bench_hockey.py`` (numbers, JSON; its docstring has the design decisions and
+the measured results) and ``promp-gym plot promp_gym/Hockey-v0`` (the figure of the pucks'
+resting positions).  :func:`run_experiments` records the task's two demonstration sets, fits
+(b) the distance ProMP, (c) the angle ProMP, (d) the union ProMP, (e) their product
+(``ProMP.product``, Eq. 2.24) and (f) the angle-conditioned ProMP (``ContextualProMP``, Eq. 2.23),
+executes each with the model-based stochastic feedback controller (Sec. 2.4.4) on the env's
+acceleration interface and returns resting positions and the costs of Table 2.4.
+
+Costs (the thesis does not give its cost functions, only what they penalise): the distance-set
+cost penalises the angle's deviation from straight, ``(angle / 3 deg)^2``; the angle-set cost the
+distance's deviation from 1.5 m, ``((d - 1.5 m) / 0.1 m)^2`` (both normalised by the env's success
+tolerances); the combination cost is their sum.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .control.model_based import ModelBasedController
+from .core.promp import ContextualProMP, ProMP
+from .demonstrations import collect_demonstration_sets
+from .tasks.hockey.env import HockeyEnv
+
+__all__ = ["run_experiments", "plot_resting_positions", "costs", "PRIMITIVES", "N_BASIS"]
+
+#: the primitives of Fig. 2.12 (b)-(f), in the figure's order.
+PRIMITIVES = ("distance", "angle", "union", "product", "conditioned")
+#: Gaussian bases per joint (see scripts/bench_hockey.py for the pilot that chose 15 over the thesis' 10).
+N_BASIS = 15
+
+ENV_ID = "promp_gym/Hockey-v0"
+ANGLE_SCALE = 3.0        # degrees: the env's angle tolerance
+DISTANCE_SCALE = 0.1     # m: the env's distance tolerance
+ANGLE_SET_DISTANCE = 1.5
+
+
+def costs(angle, distance) -> dict:
+    """Per-shot costs of Table 2.4 (see the module docstring)."""
+    angle, distance = np.asarray(angle, dtype=float), np.asarray(distance, dtype=float)
+    c_dist = (angle / ANGLE_SCALE) ** 2
+    c_angle = ((distance - ANGLE_SET_DISTANCE) / DISTANCE_SCALE) ** 2
+    return {"distance_cost": c_dist, "angle_cost": c_angle, "combination_cost": c_dist + c_angle}
+
+
+def summary(angle, distance) -> dict:
+    out = {}
+    for k, v in costs(angle, distance).items():
+        out[k] = {"mean": float(np.mean(v)), "std": float(np.std(v))}
+    out["angle"] = {"mean": float(np.mean(angle)), "std": float(np.std(angle)), "min": float(np.min(angle)),
+                    "max": float(np.max(angle))}
+    out["distance"] = {"mean": float(np.mean(distance)), "std": float(np.std(distance)),
+                       "min": float(np.min(distance)), "max": float(np.max(distance))}
+    return out
+
+
+def execute(env, promp, n, seed, goals=None, promp_for=None):
+    """``n`` executions; ``promp_for(goal)`` builds a per-episode ProMP (conditioning)."""
+    rng = np.random.default_rng(seed)
+    ctrl = None if promp_for is not None else ModelBasedController(promp, env.dynamics_model(), horizon=env.horizon)
+    rows = []
+    for i in range(n):
+        goal = None if goals is None else goals[i]
+        obs, _ = env.reset(seed=10000 + i, options=None if goal is None else {"goal": goal})
+        c = ctrl if promp_for is None else ModelBasedController(promp_for(goal), env.dynamics_model(),
+                                                                horizon=env.horizon)
+        for t in range(env.horizon):
+            obs, _, term, _, info = env.step(c.act(env.state_from_observation(obs), t, rng))
+        rows.append({"angle": info["rest_angle"], "distance": info["rest_distance"],
+                     "is_success": bool(info["is_success"]), "n_torque_clipped": info["n_torque_clipped"],
+                     "sim_unstable": bool(info.get("sim_unstable", False))})
+    return rows
+
+
+def stats(rows) -> dict:
+    """Summary of executions: costs, resting angles and distances, success, clipping."""
+    a = np.array([r["angle"] for r in rows])
+    d = np.array([r["distance"] for r in rows])
+    out = summary(a, d)
+    out.update({"episodes": len(rows), "success_rate": float(np.mean([r["is_success"] for r in rows])),
+                "torque_clipped_steps_mean": float(np.mean([r["n_torque_clipped"] for r in rows])),
+                "unstable": int(sum(r["sim_unstable"] for r in rows)),
+                "rest_positions": [[r["angle"], r["distance"]] for r in rows]})
+    return out
+
+
+def plot_resting_positions(result: dict, path: str) -> None:
+    """Fig. 2.12 (b)-(f): the pucks' resting positions seen from above, one panel per primitive."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = list(PRIMITIVES)
+    titles = ["(b) distance", "(c) angle", "(d) union", "(e) product (b)x(c)", "(f) conditioned on angle"]
+    fig, axes = plt.subplots(1, 5, figsize=(17, 4), sharex=True, sharey=True)
+    for ax, key, title in zip(axes, keys, titles):
+        for name, colour in (("distance", "tab:blue"), ("angle", "tab:orange")):
+            demo = np.array(result["demonstrations"][name]["rest_positions"])
+            a = np.radians(demo[:, 0])
+            ax.scatter(-demo[:, 1] * np.sin(a), demo[:, 1] * np.cos(a), s=14, marker="x", color=colour, alpha=0.5,
+                       label=f"demos: {name}")
+        rep = np.array(result["reproductions"][key]["rest_positions"])
+        a = np.radians(rep[:, 0])
+        ax.scatter(-rep[:, 1] * np.sin(a), rep[:, 1] * np.cos(a), s=10, color="k", label="executions")
+        ax.set_title(title)
+        ax.set_aspect("equal")
+        ax.set_xlabel("sideways displacement (m; left < 0)")
+    axes[0].set_ylabel("forward displacement (m)")
+    axes[0].legend(loc="lower left", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int = 100,
+                    n_basis: int = N_BASIS) -> dict:
+    """Demonstrations, the five primitives and their executions (module docstring).
+
+    Demonstration sets recorded with ``collect_demonstration_sets(..., seed=seed)``; execution
+    ``i`` of each primitive reset with seed ``10000 + i``, the controller's noise from
+    ``default_rng(seed)``; the target angles of (f) uniform in the demonstrated range from
+    ``default_rng(seed + 1)``.  (b)-(e) are scored against the combination goal (straight, 1.5 m).
+    """
+    for name, val in (("episodes", episodes), ("conditioned_episodes", conditioned_episodes), ("n_basis", n_basis)):
+        if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < 1:
+            raise ValueError(f"{name} must be a positive integer, got {val!r}")
+    sets = collect_demonstration_sets(ENV_ID, seed=seed)
+    demo_rows = {}
+    for name, ds in sets.items():
+        rows = [{"angle": ep["infos"]["rest_angle"], "distance": ep["infos"]["rest_distance"],
+                 "is_success": bool(ep["infos"]["is_success"]), "n_torque_clipped": ep["infos"]["n_torque_clipped"],
+                 "sim_unstable": bool(ep["infos"].get("sim_unstable", False))} for ep in ds.episodes]
+        demo_rows[name] = stats(rows)
+    fit = {"n_basis": int(n_basis), "dt": sets["distance"].dt}
+    promps = {"distance": ProMP.fit(sets["distance"].positions(), **fit),
+              "angle": ProMP.fit(sets["angle"].positions(), **fit),
+              "union": ProMP.fit(sets["distance"].positions() + sets["angle"].positions(), **fit)}
+    promps["product"] = ProMP.product([promps["distance"], promps["angle"]])
+    contexts = np.array([[ep["infos"]["rest_angle"]] for ep in sets["angle"].episodes])
+    contextual = ContextualProMP.fit(sets["angle"].positions(), contexts, **fit)
+
+    env = HockeyEnv()
+    reps = {}
+    combination_goal = [(0.0, ANGLE_SET_DISTANCE)] * int(episodes)
+    for key in ("distance", "angle", "union", "product"):
+        reps[key] = stats(execute(env, promps[key], int(episodes), seed, goals=combination_goal))
+    lo, hi = float(contexts.min()), float(contexts.max())
+    targets = np.random.default_rng(seed + 1).uniform(lo, hi, int(conditioned_episodes))
+    goals = [(float(a), ANGLE_SET_DISTANCE) for a in targets]
+    reps["conditioned"] = stats(execute(env, None, int(conditioned_episodes), seed, goals=goals,
+                                        promp_for=lambda g: contextual.promp([g[0]])))
+    reps["conditioned"]["target_angles"] = targets.tolist()
+    errs = np.array([r[0] for r in reps["conditioned"]["rest_positions"]]) - targets
+    reps["conditioned"]["angle_error"] = {"mean": float(errs.mean()), "std": float(errs.std()),
+                                          "abs_max": float(np.abs(errs).max())}
+    env.close()
+    settings = {"episodes": int(episodes), "conditioned_episodes": int(conditioned_episodes), "seed": int(seed),
+                "fit": fit, "controller": "model_based",
+                "cost_scales": {"angle_deg": ANGLE_SCALE, "distance_m": DISTANCE_SCALE},
+                "angle_set_distance": ANGLE_SET_DISTANCE, "conditioned_context_range": [lo, hi]}
+    return {"env_id": ENV_ID, "settings": settings, "demonstrations": demo_rows, "reproductions": reps}
