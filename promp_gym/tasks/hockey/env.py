@@ -131,8 +131,8 @@ class HockeyEnv(MujocoEnv, GoalEnv):
     ``info["is_success"]`` on the final step: the resting angle within ``angle_tolerance``
     (default 3 degrees) and the distance within ``distance_tolerance`` (default 0.1 m) of the
     desired goal, and the simulation stable.  (The thesis gives no tolerance; these make the
-    demonstrations' spread visible: the straight-shot set varies its distance by about a metre,
-    the angle set its angle by about 40 degrees.)
+    demonstrations' spread visible: the straight-shot set varies its distance over 0.9 m, the
+    angle set its angle over 30 degrees, while each keeps the other quantity within them.)
 
     ## Starting State
 
