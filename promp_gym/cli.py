@@ -41,6 +41,14 @@ def _policy_path(env_id: str, folder: str = "policies") -> str:
     return os.path.join(folder, env_id.split("/", 1)[1] + ".npz")
 
 
+def _check_fittable(env_id: str, spec: dict) -> None:
+    """Tasks without ``fit`` settings in TASKS (goal-conditioned Hockey-v0) have no shipped policy to build."""
+    if "fit" not in spec:
+        raise ValueError(f"{env_id} has no 'fit' settings in promp_gym.tasks.TASKS and no shipped policy "
+                         "(promp_gym/Hockey-v0: its experiments are scripts/bench_hockey.py, its figure "
+                         "promp-gym plot promp_gym/Hockey-v0)")
+
+
 def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int = 100, seed: int | None = None,
              n_demos: int | None = None, **overrides):
     """Demonstrations -> ProMP -> policy, evaluated and saved with its provenance.
@@ -55,6 +63,7 @@ def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int
     :return: ``(policy, evaluation row)``.
     """
     spec = TASKS[env_id]
+    _check_fittable(env_id, spec)
     kind = spec.get("fit", {}).get("kind", "model_based")
     if kind in ("model_free", "mixture"):
         return _fit_model_free(env_id, kind, demos, out, eval_episodes, seed, n_demos, **overrides)
@@ -222,6 +231,7 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
     from .rl import refine
 
     spec = TASKS[env_id]
+    _check_fittable(env_id, spec)
     if spec.get("fit", {}).get("kind", "model_based") != "model_based":
         raise ValueError(f"promp-gym train refines model-based policies; {env_id} has a model-free policy "
                          "(weight-space refinement of model-free ProMPs is not implemented)")

@@ -65,3 +65,9 @@ def test_plot_command_draws_the_resting_positions(result, tmp_path, capsys, monk
     assert main(["plot", "promp_gym/Hockey-v0", "--out", str(out), "--n", "2", "--seed", "0"]) == 0
     assert calls == [{"seed": 0, "episodes": 2, "conditioned_episodes": 2}]
     assert out.stat().st_size > 10_000 and str(out) in capsys.readouterr().out
+
+
+def test_fit_and_train_refuse_the_goal_task_clearly(capsys):
+    for cmd in ("fit", "train"):
+        assert main([cmd, "promp_gym/Hockey-v0"]) == 2
+        assert "no 'fit' settings" in capsys.readouterr().err
