@@ -208,3 +208,32 @@ def test_registered_demonstrator_and_sets():
         HockeyDemonstrator(gym.make("promp_gym/ViaPoint-v0").unwrapped)
     with pytest.raises(ValueError, match="speed_noise_std"):
         HockeyDemonstrator(HockeyEnv(movement_duration=0.01), speed_noise_std=-0.1)
+
+
+def test_dynamics_model_predicts_the_arm(env):
+    """The model-based controller's plant: q̈ = action, stepped velocity first (Euler, dt = 1 ms).
+
+    Seed 0, a 200-step smooth random acceleration (0.2-1 rad/s^2, the blade clear of the floor and the
+    puck) from the start posture: the one-step prediction
+    ``y' = A_d y + B_d u`` (plus the semi-implicit dt^2 u in the positions, which the explicit
+    Eq. 2.27 model omits: at most 1e-6 rad) matches the measured state to 2e-4 rad/s and 2e-6 rad
+    (measured 3.1e-6 rad/s and 9.3e-7 rad; with 1-5 rad/s^2 the blade reaches the floor and the
+    contact, unknown to the model, breaks the prediction by 0.04 rad/s).
+    """
+    dyn = env.dynamics_model()
+    ad, bd, _ = dyn.discrete()
+    assert dyn.velocity == "backward" and ad.shape == (14, 14) and bd.shape == (14, 7)
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    amp, freq, phase = rng.uniform(0.2, 1.0, 7), rng.uniform(0.5, 2, 7), rng.uniform(0, 2 * np.pi, 7)
+    y = env.state_from_observation(obs)
+    worst_q, worst_qd = 0.0, 0.0
+    for t in range(200):
+        u = amp * np.sin(2 * np.pi * freq * t * env.dt + phase)
+        pred = ad @ y + bd @ u
+        obs, *_ = env.step(u)
+        y = env.state_from_observation(obs)
+        worst_q = max(worst_q, float(np.max(np.abs(y[:7] - pred[:7]))))
+        worst_qd = max(worst_qd, float(np.max(np.abs(y[7:] - pred[7:]))))
+    print(f"one-step prediction error: {worst_q:.2g} rad, {worst_qd:.2g} rad/s")
+    assert worst_qd < 2e-4 and worst_q < 2e-6, (worst_q, worst_qd)
