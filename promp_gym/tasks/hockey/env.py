@@ -245,7 +245,7 @@ class HockeyEnv(MujocoEnv, GoalEnv):
             "achieved_goal": spaces.Box(-np.inf, np.inf, (GOAL_DIM,), np.float64),
             "desired_goal": spaces.Box(-np.inf, np.inf, (GOAL_DIM,), np.float64),
         })
-        camera = {"lookat": np.array([1.0, 0.0, 0.0]), "distance": 3.6, "azimuth": 180.0, "elevation": -55.0}
+        camera = {"lookat": np.array([1.1, 0.0, 0.0]), "distance": 3.2, "azimuth": 0.0, "elevation": -50.0}
         # the model is built with MjSpec, not read from a file: MujocoEnv only checks that
         # model_path exists, so it names the scene's builder
         MujocoEnv.__init__(self, scene.__file__, 1, observation_space, render_mode=render_mode, width=int(width),
