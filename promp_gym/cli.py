@@ -8,7 +8,8 @@
   demonstrations -> fit -> episodic RL refinement -> ``policies/<Task>-vN.refined.npz``;
   prints the evaluation row before and after refinement.
 * ``promp-gym evaluate [TASK ...]``: one row per shipped policy.
-* ``promp-gym plot TASK --out FILE.png``: Fig. 2.2-style distributions.
+* ``promp-gym plot TASK --out FILE.png``: Fig. 2.2-style distributions (Hockey-v0: Fig. 2.12,
+  the pucks' resting positions under the distance, angle, union, product and conditioned ProMPs).
 * ``promp-gym render TASK --out FILE.png``: the last frame of one episode.
 """
 from __future__ import annotations
@@ -40,6 +41,14 @@ def _policy_path(env_id: str, folder: str = "policies") -> str:
     return os.path.join(folder, env_id.split("/", 1)[1] + ".npz")
 
 
+def _check_fittable(env_id: str, spec: dict) -> None:
+    """Tasks without ``fit`` settings in TASKS (goal-conditioned Hockey-v0) have no shipped policy to build."""
+    if "fit" not in spec:
+        raise ValueError(f"{env_id} has no 'fit' settings in promp_gym.tasks.TASKS and no shipped policy "
+                         "(promp_gym/Hockey-v0: its experiments are scripts/bench_hockey.py, its figure "
+                         "promp-gym plot promp_gym/Hockey-v0)")
+
+
 def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int = 100, seed: int | None = None,
              n_demos: int | None = None, **overrides):
     """Demonstrations -> ProMP -> policy, evaluated and saved with its provenance.
@@ -54,6 +63,7 @@ def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int
     :return: ``(policy, evaluation row)``.
     """
     spec = TASKS[env_id]
+    _check_fittable(env_id, spec)
     kind = spec.get("fit", {}).get("kind", "model_based")
     if kind in ("model_free", "mixture"):
         return _fit_model_free(env_id, kind, demos, out, eval_episodes, seed, n_demos, **overrides)
@@ -221,6 +231,7 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
     from .rl import refine
 
     spec = TASKS[env_id]
+    _check_fittable(env_id, spec)
     if spec.get("fit", {}).get("kind", "model_based") != "model_based":
         raise ValueError(f"promp-gym train refines model-based policies; {env_id} has a model-free policy "
                          "(weight-space refinement of model-free ProMPs is not implemented)")
@@ -301,7 +312,8 @@ def main(argv=None) -> int:
     p.add_argument("task")
     p.add_argument("--out", required=True)
     p.add_argument("--policy", help="policy file (default: the shipped one)")
-    p.add_argument("--n", type=int, default=200, help="episodes of each distribution")
+    p.add_argument("--n", type=int, default=None,
+                   help="episodes of each distribution (default 200; Hockey-v0: executions of each primitive, default 50)")
     p.add_argument("--seed", type=int, default=0)
 
     p = sub.add_parser("render", help="save the last frame of one episode of the shipped policy")
@@ -369,6 +381,15 @@ def _run(args) -> int:
         from .plotting import plot_distributions, rollout_states
 
         env_id = _task(args.task)
+        if env_id == "promp_gym/Hockey-v0":
+            # Fig. 2.12: the pucks' resting positions under the five primitives (fitted here, no shipped policy)
+            from .hockey_experiments import plot_resting_positions, run_experiments
+
+            n = 50 if args.n is None else args.n
+            plot_resting_positions(run_experiments(seed=args.seed, episodes=n, conditioned_episodes=n), args.out)
+            print(f"-> {args.out}")
+            return 0
+        args.n = 200 if args.n is None else args.n
         policy = ProMPPolicy.load(args.policy or _policy_path(env_id))
         demos = collect_demonstrations(env_id, n=args.n, seed=args.seed + 5_000_000, env_kwargs=policy.env_kwargs)
         repro = rollout_states(policy, env_id, args.n, seed=args.seed + 6_000_000, env_kwargs=policy.env_kwargs)
