@@ -383,7 +383,7 @@ def _run(args) -> int:
         env_id = _task(args.task)
         if env_id == "promp_gym/Hockey-v0":
             # Fig. 2.12: the pucks' resting positions under the five primitives (fitted here, no shipped policy)
-            from .hockey_experiments import plot_resting_positions, run_experiments
+            from .experiments.hockey import plot_resting_positions, run_experiments
 
             n = 50 if args.n is None else args.n
             plot_resting_positions(run_experiments(seed=args.seed, episodes=n, conditioned_episodes=n), args.out)

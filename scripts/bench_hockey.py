@@ -84,7 +84,7 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from promp_gym.hockey_experiments import N_BASIS, plot_resting_positions, run_experiments  # noqa: E402
+from promp_gym.experiments.hockey import N_BASIS, plot_resting_positions, run_experiments  # noqa: E402
 
 
 def main(argv=None) -> dict:

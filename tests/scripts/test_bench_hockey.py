@@ -1,6 +1,6 @@
 """scripts/bench_hockey.py (issue 5, Fig. 2.12 / Table 2.4): its arguments, and (slow) a --quick run.
 
-The experiments themselves are tested in process in tests/test_hockey_experiments.py.
+The experiments themselves are tested in process in tests/experiments/test_hockey_experiments.py.
 """
 import json
 import os

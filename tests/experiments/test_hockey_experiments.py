@@ -1,4 +1,4 @@
-"""promp_gym.hockey_experiments (Fig. 2.12 / Table 2.4) and ``promp-gym plot promp_gym/Hockey-v0``.
+"""promp_gym.experiments.hockey (Fig. 2.12 / Table 2.4) and ``promp-gym plot promp_gym/Hockey-v0``.
 
 One real run (seed 0, two executions per primitive) is shared by the tests; the full benchmark
 is ``scripts/bench_hockey.py`` (its smoke test is slow-marked in tests/scripts/test_bench_hockey.py).
@@ -10,7 +10,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-import promp_gym.hockey_experiments as hx  # noqa: E402
+import promp_gym.experiments.hockey as hx  # noqa: E402
 from promp_gym.cli import main  # noqa: E402
 
 COSTS = ("distance_cost", "angle_cost", "combination_cost")

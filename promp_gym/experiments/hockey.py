@@ -17,10 +17,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .control.model_based import ModelBasedController
-from .core.promp import ContextualProMP, ProMP
-from .demonstrations import collect_demonstration_sets
-from .tasks.hockey.env import HockeyEnv
+from ..control.model_based import ModelBasedController
+from ..core.promp import ContextualProMP, ProMP
+from ..demonstrations import collect_demonstration_sets
+from ..tasks.hockey.env import HockeyEnv
 
 __all__ = ["run_experiments", "plot_resting_positions", "costs", "PRIMITIVES", "N_BASIS"]
 
