@@ -82,9 +82,12 @@ import os
 import sys
 import time
 
+import numpy as np
+
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from promp_gym.experiments.hockey import N_BASIS, plot_resting_positions, run_experiments  # noqa: E402
+from promp_gym.experiments.hockey import (N_BASIS, REGULARIZATION, cost_ratio_interval, costs,  # noqa: E402
+                                          plot_resting_positions, run_experiments)
 
 
 def main(argv=None) -> dict:
@@ -94,21 +97,36 @@ def main(argv=None) -> dict:
     ap.add_argument("--episodes", type=int, default=50, help="executions per primitive (default 50)")
     ap.add_argument("--conditioned-episodes", type=int, default=100, help="target angles for (f) (default 100)")
     ap.add_argument("--n-basis", type=int, default=N_BASIS, help=f"Gaussian basis functions per joint (default {N_BASIS})")
+    ap.add_argument("--regularization", type=float, nargs=2, default=REGULARIZATION, metavar=("POS", "VEL"),
+                    help="the controller's state regularisation, position and velocity variances "
+                         f"(default {REGULARIZATION[0]:g} {REGULARIZATION[1]:g})")
     ap.add_argument("--seed", type=int, default=0, help="demonstration and controller seed (default 0)")
     ap.add_argument("--quick", action="store_true", help="3 executions per primitive (smoke test)")
     args = ap.parse_args(argv)
     for name in ("episodes", "conditioned_episodes", "n_basis"):
         if getattr(args, name) < 1:
             ap.error(f"--{name.replace('_', '-')} must be a positive integer, got {getattr(args, name)}")
+    if min(args.regularization) <= 0:
+        ap.error(f"--regularization must be two positive variances, got {args.regularization}")
     n_ep = 3 if args.quick else args.episodes
     n_cond = 3 if args.quick else args.conditioned_episodes
     t_start = time.perf_counter()
-    result = run_experiments(seed=args.seed, episodes=n_ep, conditioned_episodes=n_cond, n_basis=args.n_basis)
+    result = run_experiments(seed=args.seed, episodes=n_ep, conditioned_episodes=n_cond, n_basis=args.n_basis,
+                             regularization=tuple(args.regularization))
     result["settings"]["quick"] = bool(args.quick)
     demo_rows, reps = result["demonstrations"], result["reproductions"]
 
     def ratio(rep, demo, key):
         return reps[rep][key]["mean"] / demo_rows[demo][key]["mean"]
+
+    def shot_costs(row, key):
+        pos = np.array(row["rest_positions"], dtype=float)
+        return costs(pos[:, 0], pos[:, 1])[key]
+
+    def interval(name, key):
+        if len(reps[name]["rest_positions"]) < 2:
+            return None
+        return cost_ratio_interval(shot_costs(demo_rows[name], key), shot_costs(reps[name], key), seed=args.seed)
 
     r_dist = ratio("distance", "distance", "distance_cost")
     r_angle = ratio("angle", "angle", "angle_cost")
@@ -116,6 +134,8 @@ def main(argv=None) -> dict:
     result["checks"] = {
         "1_repro_over_demo_cost_distance_set": r_dist, "1_repro_over_demo_cost_angle_set": r_angle,
         "1_within_10_percent": bool(abs(r_dist - 1) <= 0.1 and abs(r_angle - 1) <= 0.1),
+        "1_ratio_95_interval_distance_set": interval("distance", "distance_cost"),
+        "1_ratio_95_interval_angle_set": interval("angle", "angle_cost"),
         "2_combination_costs": comb,
         "2_product_below_both": bool(comb["product"] < comb["distance"] and comb["product"] < comb["angle"]),
         "3_conditioned_success_rate": reps["conditioned"]["success_rate"],

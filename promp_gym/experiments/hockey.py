@@ -22,12 +22,16 @@ from ..core.promp import ContextualProMP, ProMP
 from ..demonstrations import collect_demonstration_sets
 from ..tasks.hockey.env import HockeyEnv
 
-__all__ = ["run_experiments", "plot_resting_positions", "costs", "PRIMITIVES", "N_BASIS"]
+__all__ = ["run_experiments", "plot_resting_positions", "costs", "cost_ratio_interval", "PRIMITIVES", "N_BASIS",
+           "REGULARIZATION"]
 
 #: the primitives of Fig. 2.12 (b)-(f), in the figure's order.
 PRIMITIVES = ("distance", "angle", "union", "product", "conditioned")
 #: Gaussian bases per joint (see scripts/bench_hockey.py for the pilot that chose 15 over the thesis' 10).
 N_BASIS = 15
+#: the controller's state regularisation (position, velocity variances; the controller's default),
+#: see scripts/bench_hockey.py for the sweep that kept it.
+REGULARIZATION = (1e-5, 1e-3)
 
 ENV_ID = "promp_gym/Hockey-v0"
 ANGLE_SCALE = 3.0        # degrees: the env's angle tolerance
@@ -54,16 +58,38 @@ def summary(angle, distance) -> dict:
     return out
 
 
-def execute(env, promp, n, seed, goals=None, promp_for=None):
+def cost_ratio_interval(demo_costs, rep_costs, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> list:
+    """Bootstrap interval of ``mean(rep_costs) / mean(demo_costs)`` (percentile method).
+
+    Both samples are resampled with replacement (the demonstrations and the executions are
+    each a finite sample), so the interval shows how far the ratio of acceptance point 1 moves
+    with the sampling alone.
+    """
+    d, r = np.asarray(demo_costs, dtype=float).ravel(), np.asarray(rep_costs, dtype=float).ravel()
+    if d.size < 2 or r.size < 2:
+        raise ValueError(f"demo_costs and rep_costs need at least two values each, got {d.size} and {r.size}")
+    if isinstance(n_boot, bool) or not isinstance(n_boot, (int, np.integer)) or n_boot < 1:
+        raise ValueError(f"n_boot must be a positive integer, got {n_boot!r}")
+    if not 0 < level < 1:
+        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    rng = np.random.default_rng(seed)
+    dm = d[rng.integers(0, d.size, (int(n_boot), d.size))].mean(axis=1)
+    rm = r[rng.integers(0, r.size, (int(n_boot), r.size))].mean(axis=1)
+    ratio = rm / dm
+    return [float(np.quantile(ratio, (1 - level) / 2)), float(np.quantile(ratio, (1 + level) / 2))]
+
+
+def execute(env, promp, n, seed, goals=None, promp_for=None, regularization=REGULARIZATION):
     """``n`` executions; ``promp_for(goal)`` builds a per-episode ProMP (conditioning)."""
     rng = np.random.default_rng(seed)
-    ctrl = None if promp_for is not None else ModelBasedController(promp, env.dynamics_model(), horizon=env.horizon)
+    ctrl = None if promp_for is not None else ModelBasedController(promp, env.dynamics_model(), horizon=env.horizon,
+                                                                   regularization=regularization)
     rows = []
     for i in range(n):
         goal = None if goals is None else goals[i]
         obs, _ = env.reset(seed=10000 + i, options=None if goal is None else {"goal": goal})
         c = ctrl if promp_for is None else ModelBasedController(promp_for(goal), env.dynamics_model(),
-                                                                horizon=env.horizon)
+                                                                horizon=env.horizon, regularization=regularization)
         for t in range(env.horizon):
             obs, _, term, _, info = env.step(c.act(env.state_from_observation(obs), t, rng))
         rows.append({"angle": info["rest_angle"], "distance": info["rest_distance"],
@@ -113,17 +139,24 @@ def plot_resting_positions(result: dict, path: str) -> None:
 
 
 def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int = 100,
-                    n_basis: int = N_BASIS) -> dict:
+                    n_basis: int = N_BASIS, regularization=REGULARIZATION) -> dict:
     """Demonstrations, the five primitives and their executions (module docstring).
 
     Demonstration sets recorded with ``collect_demonstration_sets(..., seed=seed)``; execution
     ``i`` of each primitive reset with seed ``10000 + i``, the controller's noise from
     ``default_rng(seed)``; the target angles of (f) uniform in the demonstrated range from
     ``default_rng(seed + 1)``.  (b)-(e) are scored against the combination goal (straight, 1.5 m).
+    ``regularization`` is the controller's (:class:`ModelBasedController`), (position, velocity).
     """
     for name, val in (("episodes", episodes), ("conditioned_episodes", conditioned_episodes), ("n_basis", n_basis)):
         if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < 1:
             raise ValueError(f"{name} must be a positive integer, got {val!r}")
+    try:
+        reg = tuple(float(v) for v in regularization)
+    except (TypeError, ValueError):
+        reg = ()
+    if len(reg) != 2 or not all(np.isfinite(reg)) or min(reg) <= 0:
+        raise ValueError(f"regularization must be (position, velocity) positive variances, got {regularization!r}")
     sets = collect_demonstration_sets(ENV_ID, seed=seed)
     demo_rows = {}
     for name, ds in sets.items():
@@ -143,19 +176,19 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
     reps = {}
     combination_goal = [(0.0, ANGLE_SET_DISTANCE)] * int(episodes)
     for key in ("distance", "angle", "union", "product"):
-        reps[key] = stats(execute(env, promps[key], int(episodes), seed, goals=combination_goal))
+        reps[key] = stats(execute(env, promps[key], int(episodes), seed, goals=combination_goal, regularization=reg))
     lo, hi = float(contexts.min()), float(contexts.max())
     targets = np.random.default_rng(seed + 1).uniform(lo, hi, int(conditioned_episodes))
     goals = [(float(a), ANGLE_SET_DISTANCE) for a in targets]
     reps["conditioned"] = stats(execute(env, None, int(conditioned_episodes), seed, goals=goals,
-                                        promp_for=lambda g: contextual.promp([g[0]])))
+                                        promp_for=lambda g: contextual.promp([g[0]]), regularization=reg))
     reps["conditioned"]["target_angles"] = targets.tolist()
     errs = np.array([r[0] for r in reps["conditioned"]["rest_positions"]]) - targets
     reps["conditioned"]["angle_error"] = {"mean": float(errs.mean()), "std": float(errs.std()),
                                           "abs_max": float(np.abs(errs).max())}
     env.close()
     settings = {"episodes": int(episodes), "conditioned_episodes": int(conditioned_episodes), "seed": int(seed),
-                "fit": fit, "controller": "model_based",
+                "fit": fit, "controller": "model_based", "regularization": list(reg),
                 "cost_scales": {"angle_deg": ANGLE_SCALE, "distance_m": DISTANCE_SCALE},
                 "angle_set_distance": ANGLE_SET_DISTANCE, "conditioned_context_range": [lo, hi]}
     return {"env_id": ENV_ID, "settings": settings, "demonstrations": demo_rows, "reproductions": reps}

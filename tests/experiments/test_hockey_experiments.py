@@ -35,6 +35,34 @@ def test_bad_arguments_name_the_argument():
         hx.run_experiments(n_basis=1.5)
 
 
+def test_regularization_is_checked_and_recorded(result):
+    for bad in ((1e-5,), (0.0, 1e-3), "small", (1e-5, float("nan"))):
+        with pytest.raises(ValueError, match="regularization"):
+            hx.run_experiments(regularization=bad)
+    assert result["settings"]["regularization"] == list(hx.REGULARIZATION) == [1e-5, 1e-3]
+
+
+def test_cost_ratio_interval():
+    # constant samples: every resample has the same ratio
+    assert hx.cost_ratio_interval([1.0, 1.0, 1.0], [2.0, 2.0]) == pytest.approx([2.0, 2.0], rel=1e-12)
+    rng = np.random.default_rng(3)
+    demo, rep = rng.chisquare(1, 10), rng.chisquare(1, 50)
+    lo, hi = hx.cost_ratio_interval(demo, rep, n_boot=4000, seed=1)
+    point = rep.mean() / demo.mean()
+    assert lo < point < hi
+    # ten chi-square(1) demonstrations alone move the ratio by tens of percent
+    assert hi / lo > 1.5
+    # seeded: the same interval again; more executions and demonstrations narrow it
+    assert hx.cost_ratio_interval(demo, rep, n_boot=4000, seed=1) == [lo, hi]
+    lo2, hi2 = hx.cost_ratio_interval(rng.chisquare(1, 1000), rng.chisquare(1, 1000), n_boot=4000, seed=1)
+    assert hi2 - lo2 < 0.5 * (hi - lo) and lo2 < 1.0 < hi2
+    for kwargs, name in (({"n_boot": 0}, "n_boot"), ({"level": 1.0}, "level")):
+        with pytest.raises(ValueError, match=name):
+            hx.cost_ratio_interval(demo, rep, **kwargs)
+    with pytest.raises(ValueError, match="demo_costs and rep_costs"):
+        hx.cost_ratio_interval([1.0], rep)
+
+
 def test_run_reports_every_primitive(result):
     assert set(result["demonstrations"]) == {"distance", "angle"}
     assert set(result["reproductions"]) == set(hx.PRIMITIVES)
