@@ -41,11 +41,18 @@ Executions of (b)-(e) are scored against the combination task's goal, straight a
 ``success_rate`` says how often they solve both tasks at once); (f) against (target angle, 1.5 m).
 
 Acceptance checks written to the JSON (issue 5): (1) reproduction cost within 10 % of the
-demonstrations' on both sets; (2) the product's combination cost below the combination cost of
-(b) and of (c); (3) >= 90 % success of (f) on random target angles.
+demonstrations' on both sets, with a bootstrap 95 % interval of each ratio
+(:func:`promp_gym.experiments.hockey.cost_ratio_interval`: the 10 demonstrations and the
+executions both resampled; seeded with ``--seed``); (2) the product's combination cost below the
+combination cost of (b) and of (c); (3) >= 90 % success of (f) on random target angles.
 
-Results (seed 0, 50 executions per primitive, 100 target angles; 73 s on the 2-core machine;
-``OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json out/bench_hockey.json``), mean +- std:
+Decision: the controller's state regularisation ``--regularization`` stays at the controller's
+default (1e-5 rad^2, 1e-3 rad^2/s^2), the setting of the sweep below (pilot, demonstration seed 1)
+that came closest to the demonstrations' costs; a parameter of :func:`run_experiments`.
+
+Results (seed 0, 50 executions per primitive, 100 target angles; 94 s on the 2-core machine shared
+with two other jobs; ``OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json out/bench_hockey.json``),
+mean +- std:
 
 =====================  ===============  ===============  ================  =====================
                        distance cost    angle cost       combination cost  resting angle / dist.
@@ -59,18 +66,74 @@ demos, angle set       --               0.234 +- 0.202   --                1.503
 (f) conditioned        --               0.306 +- 0.482   --                angle error 0.40 +- 0.44 deg
 =====================  ===============  ===============  ================  =====================
 
-Checks: (1) not met -- reproduction / demonstration cost 0.67 (distance set: the reproduced angles
-spread 0.61 degrees against the demonstrations' 0.83) and 2.55 (angle set: the distances spread
-0.076 m against 0.048 m); (2) met -- the product's combination cost 1.44 against 6.55 and 18.7,
-its shots straight (-0.34 +- 0.26 degrees) at medium distance (1.61 m); (3) met -- 95 of 100
-conditioned shots succeed (angle errors 0.40 +- 0.44 degrees, worst 1.34).  The angle primitive's
-mean resting angle is -9.5 degrees against the demonstrations' -5.7 (the controller lets the
-state drift along the directions in which the distribution is wide).
+Checks: (1) not met -- reproduction / demonstration cost 0.67 (95 % interval 0.36-1.88; the
+reproduced angles spread 0.61 degrees against the demonstrations' 0.83) on the distance set and
+2.55 (interval 1.01-5.98; the distances spread 0.076 m against 0.048 m) on the angle set;
+(2) met -- the product's combination cost 1.44 against 6.55 and 18.7, its shots straight
+(-0.34 +- 0.26 degrees) at medium distance (1.61 m); (3) met -- 95 of 100 conditioned shots succeed
+(angle errors 0.40 +- 0.44 degrees, worst 1.34).  The angle primitive's mean resting angle is
+-9.5 degrees against the demonstrations' -5.7.
+
+Why (1) is missed (pilot seed 1, 20 executions a row unless stated).  The tracked ProMP samples,
+the controller with and without its injected noise and from the ProMP's start, and the plant-model
+spreads of the default controller are measured by
+``OMP_NUM_THREADS=1 python scripts/diagnose_hockey_repro.py --json out/diag.json --seed 1``; the
+controller variants (target, iterated), the unlimited torques and the commanded-trajectory fit
+were one-off experiments whose code was not kept (none improved the costs):
+
+* Sampling.  The demonstrations' own cost moves with their seed: over demonstration seeds 0-5 the
+  distance set's cost is 0.077, 0.077, 0.116, 0.100, 0.098, 0.113 and the angle set's 0.234,
+  0.269, 0.278, 0.206, 0.206, 0.298 (+-20 %); a mean of 50 squared shots moves by about
+  sqrt(2/50) = 20 % more.  The distance-set miss is inside the bootstrap interval, the angle-set
+  miss only just outside it.
+* (a) The fitted ProMP itself, its samples executed through a tracking path (acceleration plus
+  the demonstrator's PD) without the stochastic controller: cost ratio 1.21 on the distance set
+  (angles 0.03 +- 0.92 deg) and 3.5 on the angle set -- its distances spread like the
+  demonstrations' (0.064 m) but its mean shoots 8 cm short (1.427 m).  The outcome distance
+  hangs on the represented impact: the demonstrations are measured joint trajectories, which
+  record the arm's yield at contact; the 15-basis fit smooths it, the reconstructed commanded
+  trajectories (integrated from the demonstrator's accelerations) fitted instead shoot 10 cm
+  long (1.60 m, ratio 5.9).  The distance scale of the cost is 0.1 m, so such biases alone cost as
+  much as the demonstrations' whole spread.
+* (b) The controller under-reproduces the distribution: the executed joint angles' standard
+  deviation before the impact (step 500) is 0.59-0.92 of the ProMP's (distance set) and
+  0.71-0.86 (angle set), on the env as on its own plant model (0.60-0.92, 300 rollouts).  Cause:
+  the gains invert Sigma_t + R (the regularisation) and map it to Sigma_{t+1}, while the
+  closed loop carries the true Sigma_t, so each step loses about F R F^T and the loss accumulates
+  (F is near the identity over 1 ms).  Along the ProMP's smallest covariance directions (those only
+  the weight prior spans: 10 demonstrations give rank 9 in the 14-dimensional state) the executed
+  variance is instead 20-170 times the ProMP's.  On the distance set this under-reproduction is the
+  miss (angles 0.63 deg against 0.83).  Making the loop match exactly (target Sigma_{t+1} + R, or
+  three iterations of F (Sigma_t + R) F^T = Sigma_{t+1} - noise + F R F^T) brought the plant
+  model to about 0.85-1.15 but made the env's shots worse (iterated: ratios 2.0 and 9.0 at
+  R = (1e-5, 1e-3), 4.6 and 20 at (1e-6, 1e-4); target variant at (1e-6, 1e-4): 2.1 and 10.6),
+  see the next point; neither was kept.
+* The start.  The env starts the arm with independent uniform +-5 mrad joint noise; the ProMP's
+  start covariance is a 10-sample estimate of it, and its correlation with the strike is
+  spurious (the demonstrator's PD forgets the start).  The controller conditions the strike on the
+  start through these correlations: without its injected noise (``deterministic=True``) it still
+  spreads the angle set's shots over 5.0 deg; on the plant model a matching controller reproduces
+  the ProMP's spread from the ProMP's own start (0.85-1.0) but 1.2-2.4 times it from the env's
+  start (iterated variant, R = (1e-6, 1e-4)).  From the ProMP's start distribution that
+  controller shot the distance set at ratio 0.92 (angles 0.04 +- 0.80 deg) and the angle set
+  at -6.8 +- 10.1 deg (demonstrations -6.5 +- 9.0) but with distances spread 0.087 m (ratio 2.9).
+* (c) Torque saturation: the injected noise (10 rad/s^2 median, 30 max at 1 ms) saturates the wrist
+  motors on about 100 steps per execution (10-20 without it).  Removing the torque limits
+  changed the shots by less than the sampling noise (target variant at (1e-6, 1e-4): cost ratios
+  1.85 against 1.84 and 6.8 against 7.5, 15 executions); the injected noise itself doubles the
+  angle set's distance spread (0.030 m without, 0.069 m with).
+* (d) The plant model: with unlimited torques the measured acceleration follows the action to
+  0.02-0.09 rad/s^2 RMS before the impact (1-3 with the limits, from the clipped steps; same
+  variant); the double integrator is not what is wrong.
+
+Regularisation sweep (pilot seed 1, 20-30 executions; distance-set ratio, angle-set ratio):
+(1e-5, 1e-3) 0.68, 1.67; (1e-6, 1e-4) 2.11, 5.8; (3e-7, 3e-5) 3.6, 5.4; from (1e-7, 1e-5) down
+the closed loop diverges on the plant model (angle set).  No setting meets both; the default is kept.
 
 Usage::
 
     OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json bench_hockey.json [--figure fig.png]
-        [--episodes 50] [--conditioned-episodes 100] [--seed 0] [--quick]
+        [--episodes 50] [--conditioned-episodes 100] [--seed 0] [--regularization 1e-5 1e-3] [--quick]
 
 ``--quick`` runs 3 executions per primitive (smoke test).
 """
