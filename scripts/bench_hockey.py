@@ -85,7 +85,9 @@ were one-off experiments whose code was not kept (none improved the costs):
   distance set's cost is 0.077, 0.077, 0.116, 0.100, 0.098, 0.113 and the angle set's 0.234,
   0.269, 0.278, 0.206, 0.206, 0.298 (+-20 %); a mean of 50 squared shots moves by about
   sqrt(2/50) = 20 % more.  The distance-set miss is inside the bootstrap interval, the angle-set
-  miss only just outside it.
+  miss only just outside it.  With the demonstrations of seed 0 fixed, the controller's noise
+  seeds 0, 1, 2 (50 executions each) give ratios 0.67, 0.70, 0.76 and 2.55, 2.32, 2.57: for given
+  demonstrations the misses are systematic, not execution noise.
 * (a) The fitted ProMP itself, its samples executed through a tracking path (acceleration plus
   the demonstrator's PD) without the stochastic controller: cost ratio 1.21 on the distance set
   (angles 0.03 +- 0.92 deg) and 3.5 on the angle set -- its distances spread like the
