@@ -14,6 +14,16 @@ time index is the recurrent ``state`` (a 1-tuple holding an ``(n_envs,)`` int ar
 it is reset to 0 where ``episode_start`` is true.  ``deterministic=True`` switches the
 controller's injected noise off (the plant's own noise is, of course, still there).
 
+Contextual primitives (Eq. 2.23).  A :class:`~promp_gym.core.promp.ContextualProMP` with the
+model-based controller makes a *contextual* policy for goal-conditioned tasks (gymnasium-robotics
+``GoalEnv`` dict observations): at the first step of every episode the context ``s`` is read
+from the observation's ``desired_goal`` (the components ``context_dims``), the primitive is
+conditioned on the context features ``phi(s)`` (``context_features``: ``"linear"``,
+``phi(s) = s``, or ``"quadratic"``, ``phi(s) = [s, s_j s_k (j <= k)]``) and that episode's
+controller is built from ``N(O phi(s) + o, Sigma_w)``.  ``predict`` accepts the dict
+observation (single or batched: each entry with a leading ``n_envs`` axis), which is what SB3
+passes for ``Dict`` observation spaces.
+
 Policy files are ``.npz`` read with ``allow_pickle=False``: the weight distribution as
 arrays plus a JSON ``metadata`` entry (task ID, env version and arguments, basis,
 controller settings, how it was trained, success rate at save time).  Truncated,
@@ -31,10 +41,30 @@ from .control.mixture import PrimitiveMixture
 from .control.model_based import ModelBasedController
 from .control.model_free import ModelFreeController, ModelFreeProMP
 from .core.basis import basis_from_config
-from .core.promp import ProMP
+from .core.promp import ContextualProMP, ProMP
 from .demonstrations import atomic_save_npz
 
-__all__ = ["ProMPPolicy"]
+__all__ = ["ProMPPolicy", "context_feature_vector", "CONTEXT_FEATURES"]
+
+#: context feature maps of a contextual policy (see the module docstring).
+CONTEXT_FEATURES = ("linear", "quadratic")
+
+
+def n_context_features(n_context: int, kind: str) -> int:
+    """Length of ``phi(s)`` for an ``n_context``-dimensional context."""
+    return n_context if kind == "linear" else n_context + n_context * (n_context + 1) // 2
+
+
+def context_feature_vector(context, kind: str = "linear") -> np.ndarray:
+    """``phi(s)`` of a context ``(n,)`` or a batch ``(m, n)``: ``s`` (``"linear"``) or
+    ``[s, s_j s_k (j <= k)]`` (``"quadratic"``)."""
+    if kind not in CONTEXT_FEATURES:
+        raise ValueError(f"context_features must be one of {CONTEXT_FEATURES}, got {kind!r}")
+    s = np.asarray(context, dtype=float)
+    if kind == "linear":
+        return s.copy()
+    j, k = np.triu_indices(s.shape[-1])
+    return np.concatenate([s, s[..., j] * s[..., k]], axis=-1)
 
 _FORMAT = "promp-gym-policy"
 # version 1: model-based files (one weight distribution); version 2 adds the model-free
@@ -75,6 +105,11 @@ class ProMPPolicy:
         mixture: also ``offset_mean``, ``offset_std``, ``n_offsets``, ``memory``).  The
         model-free controllers run with the environment's ``dt`` and ``horizon`` unless given.
     :param metadata: extra provenance stored by :meth:`save`.
+    :param context_dims: contextual policies only (``promp`` a
+        :class:`~promp_gym.core.promp.ContextualProMP`): which components of the observation's
+        ``desired_goal`` are the context ``s`` (default: all of them).
+    :param context_features: contextual policies only: ``"linear"`` or ``"quadratic"`` (module
+        docstring); ``promp.n_context`` must equal the length of ``phi(s)``.
 
     The model-free controllers count the steps at which their correction controller
     dominated (Eq. 3.23-3.25): :attr:`correction_fraction` (None for the model-based
@@ -82,12 +117,15 @@ class ProMPPolicy:
     """
 
     def __init__(self, promp, env, controller: str = "model_based", seed: int | None = None,
-                 metadata: dict | None = None, env_kwargs: dict | None = None, **controller_kwargs):
+                 metadata: dict | None = None, env_kwargs: dict | None = None, *, context_dims=None,
+                 context_features: str = "linear", **controller_kwargs):
         if controller not in _CONTROLLERS:
             raise ValueError(f"controller must be one of {_CONTROLLERS}, got {controller!r}")
+        self.contextual = isinstance(promp, ContextualProMP)
         if controller == "model_based":
-            if not isinstance(promp, ProMP):
-                raise TypeError(f"promp must be a ProMP for controller='model_based', got {type(promp).__name__}")
+            if not isinstance(promp, (ProMP, ContextualProMP)):
+                raise TypeError(f"promp must be a ProMP (or a ContextualProMP) for controller='model_based', got "
+                                f"{type(promp).__name__}")
             primitives = None
         elif controller == "model_free":
             if not isinstance(promp, ModelFreeProMP):
@@ -123,7 +161,19 @@ class ProMPPolicy:
         self._sensor_of = None
         self.controller_name = controller
         self.controller_kwargs = dict(controller_kwargs)
-        if primitives is None:
+        self.context_dims = None
+        self.context_features = None
+        if self.contextual:
+            self._init_context(base, context_dims, context_features)
+            self._dynamics, self._horizon = base.dynamics_model(), base.horizon
+            self.controller = None
+            self._controllers: list = []
+        elif context_dims is not None or context_features != "linear":
+            raise ValueError("context_dims and context_features are for a ContextualProMP only; promp is a "
+                             f"{type(promp).__name__}")
+        if self.contextual:
+            pass  # per-episode controllers, built in predict from the episode's context
+        elif primitives is None:
             self.controller = ModelBasedController(promp, base.dynamics_model(), horizon=base.horizon,
                                                    **controller_kwargs)
         else:
@@ -147,6 +197,50 @@ class ProMPPolicy:
                 self.controller = PrimitiveMixture(promp, **kwargs)
         self.metadata = dict(metadata or {})
         self.rng = np.random.default_rng(seed)
+
+    def _init_context(self, base, context_dims, context_features) -> None:
+        space = self.observation_space
+        if not isinstance(space, gym.spaces.Dict) or "desired_goal" not in space.spaces:
+            raise TypeError("a contextual policy (ContextualProMP) needs a goal-conditioned env whose observation "
+                            f"is a dict with 'desired_goal', got observation space {space}")
+        goal_dim = int(np.prod(space["desired_goal"].shape))
+        if context_dims is None:
+            dims = tuple(range(goal_dim))
+        else:
+            try:
+                dims = tuple(int(d) for d in np.atleast_1d(context_dims))
+            except (TypeError, ValueError):
+                dims = ()
+            if (not dims or len(set(dims)) != len(dims) or min(dims) < 0 or max(dims) >= goal_dim
+                    or any(float(d) != float(e) for d, e in zip(dims, np.atleast_1d(context_dims)))):
+                raise ValueError(f"context_dims must be distinct indices into desired_goal (length {goal_dim}), "
+                                 f"got {context_dims!r}")
+        if context_features not in CONTEXT_FEATURES:
+            raise ValueError(f"context_features must be one of {CONTEXT_FEATURES}, got {context_features!r}")
+        need = n_context_features(len(dims), context_features)
+        if self.promp.n_context != need:
+            raise ValueError(f"the ContextualProMP has {self.promp.n_context} context inputs, but {len(dims)} context "
+                             f"dims with context_features={context_features!r} give {need}")
+        self.context_dims = dims
+        self.context_features = context_features
+
+    def context_from_observation(self, observation) -> np.ndarray:
+        """The context ``s``: ``desired_goal[..., context_dims]`` of a (batched) dict observation."""
+        if not self.contextual:
+            raise ValueError("this policy is not contextual (its promp is a ProMP, not a ContextualProMP)")
+        if not isinstance(observation, dict) or "desired_goal" not in observation:
+            raise ValueError("observation must be a dict with 'desired_goal' (a GoalEnv observation), got "
+                             f"{type(observation).__name__}")
+        return np.asarray(observation["desired_goal"], dtype=float)[..., list(self.context_dims)]
+
+    def promp_for_context(self, context) -> ProMP:
+        """The primitive executed for context ``s``: ``N(O phi(s) + o, Sigma_w)`` (Eq. 2.23)."""
+        if not self.contextual:
+            raise ValueError("this policy is not contextual (its promp is a ProMP, not a ContextualProMP)")
+        s = np.asarray(context, dtype=float).reshape(-1)
+        if s.shape != (len(self.context_dims),) or not np.all(np.isfinite(s)):
+            raise ValueError(f"context must be {len(self.context_dims)} finite numbers, got {context!r}")
+        return self.promp.promp(context_feature_vector(s, self.context_features))
 
     def seed(self, seed: int | None) -> None:
         """Reseed the controller's noise."""
@@ -184,13 +278,20 @@ class ProMPPolicy:
         :return: ``(actions, state)``; actions ``(n_envs, act_dim)`` for batched input,
             ``(act_dim,)`` for a single observation.
         """
-        obs = np.asarray(observation, dtype=float)
-        obs_dim = self.observation_space.shape[0]
-        if obs.shape[-1:] != (obs_dim,) or obs.ndim > 2:
-            raise ValueError(f"observation must have shape ({obs_dim},) or (n_envs, {obs_dim}), got {obs.shape}")
-        single = obs.ndim == 1
-        obs = np.atleast_2d(obs)
-        n = obs.shape[0]
+        if isinstance(observation, dict):
+            obs, single = self._dict_observation(observation)
+            n = obs["observation"].shape[0]
+        else:
+            if isinstance(self.observation_space, gym.spaces.Dict):
+                raise ValueError(f"observation must be a dict with keys {sorted(self.observation_space.spaces)} "
+                                 f"(the env's Dict observation space), got {type(observation).__name__}")
+            obs = np.asarray(observation, dtype=float)
+            obs_dim = self.observation_space.shape[0]
+            if obs.shape[-1:] != (obs_dim,) or obs.ndim > 2:
+                raise ValueError(f"observation must have shape ({obs_dim},) or (n_envs, {obs_dim}), got {obs.shape}")
+            single = obs.ndim == 1
+            obs = np.atleast_2d(obs)
+            n = obs.shape[0]
         if state is None:
             t = np.zeros(n, dtype=int)
         else:
@@ -203,13 +304,56 @@ class ProMPPolicy:
                 raise ValueError(f"episode_start must have shape ({n},), got {start.shape}")
             t = np.where(start, 0, t)
         y = self.observable_state(obs)
-        actions = self.controller.act(y, t, self.rng, deterministic=deterministic)
+        if self.contextual:
+            actions = self._contextual_act(obs, y, t, deterministic)
+        else:
+            actions = self.controller.act(y, t, self.rng, deterministic=deterministic)
         actions = np.asarray(actions, dtype=self.action_space.dtype)
         return (actions[0] if single else actions), (t + 1,)
+
+    def _dict_observation(self, observation):
+        space = self.observation_space
+        if not isinstance(space, gym.spaces.Dict):
+            raise ValueError(f"observation must be an array for the observation space {space}, got a dict")
+        missing = sorted(set(space.spaces) - set(observation))
+        if missing:
+            raise ValueError(f"observation dict lacks the keys {missing} of the env's observation space")
+        obs = {k: np.asarray(observation[k], dtype=float) for k in space.spaces}
+        shape = space["observation"].shape
+        first = obs["observation"]
+        if first.shape[-len(shape):] != shape or first.ndim > len(shape) + 1:
+            raise ValueError(f"observation['observation'] must have shape {shape} or (n_envs, *{shape}), got "
+                             f"{first.shape}")
+        single = first.ndim == len(shape)
+        out = {}
+        for k, v in obs.items():
+            want = space[k].shape
+            v = v[None] if single else v
+            if v.shape != (first.shape[0] if not single else 1, *want):
+                raise ValueError(f"observation[{k!r}] must have shape {want} per environment, got {obs[k].shape}")
+            out[k] = v
+        return out, single
+
+    def _contextual_act(self, obs, y, t, deterministic):
+        """Per-environment controllers, rebuilt from the episode's context where ``t == 0``."""
+        n = y.shape[0]
+        if len(self._controllers) != n:
+            self._controllers = [None] * n
+        ctx = self.context_from_observation(obs)
+        out = []
+        for i in range(n):
+            if t[i] == 0 or self._controllers[i] is None:
+                self._controllers[i] = ModelBasedController(self.promp_for_context(ctx[i]), self._dynamics,
+                                                            horizon=self._horizon, **self.controller_kwargs)
+            out.append(np.asarray(self._controllers[i].act(y[i], int(t[i]), self.rng, deterministic=deterministic)))
+        return np.stack(out)
 
     # --------------------------------------------------------------- save/load
     def save(self, path: str, metadata: dict | None = None) -> None:
         """Write the policy atomically (temporary file, then rename)."""
+        if self.contextual:
+            raise ValueError("saving a contextual policy (ContextualProMP) is not supported by the policy file "
+                             "format yet; save its primitive for one context with promp_for_context(s)")
         meta = {**self.metadata, **(metadata or {})}
         head = {"format": _FORMAT, "format_version": 1 if self.primitives is None else 2,
                 "task": self.env_id, "env_version": (self.env_id or "-v?").rsplit("-", 1)[-1],

@@ -17,6 +17,21 @@ generator state, curve) continues exactly as the uninterrupted run (the ask/tell
 optimisers; SB3 does not store its generators, so a resumed PPO run continues from the
 saved model but not bit-identically).
 
+Contextual tasks (``algorithm="contextual_reps"``, a contextual policy: its primitive a
+:class:`~promp_gym.core.promp.ContextualProMP`, the task goal-conditioned).  Every rollout draws
+its own context: rollout ``j`` of iteration ``i`` resets the task with its own seed (so
+``common_random_numbers`` does not apply), the episode's desired goal gives the context ``s`` and
+the features ``phi(s)`` of the policy; the upper-level policy of
+:class:`~promp_gym.rl.optimizers.ContextualREPS` (Kupcsik et al. 2013) samples the whitened offset
+``a ~ N(b + A phi(s), Sigma)`` around the conditioned ProMP's mean for ``s``
+(:class:`~promp_gym.rl.wrapper.EpisodicWeightSpace`), the policy's model-based controller runs the
+episode and its return is the REPS return.  ``b = 0, A = 0`` at the start: the search starts at the
+conditioned ProMP for every context.  The evaluation episodes draw their contexts from the same task
+distribution with their own fixed seeds (above), and the curve has a row for iteration 0 (the
+conditioned ProMP before refinement) with each evaluation's per-episode successes.  The refined
+policy is again a ``ContextualProMP``: ``O' = O + B A``, ``o' = o + B b`` (``B`` the whitening
+factor), with the conditioned covariance.
+
 Outputs in ``out_dir``: ``checkpoint.npz`` every ``checkpoint_every`` iterations
 (atomic), ``curve.json`` and ``curve.png`` (episodes vs. success rate and return of the
 current mean, evaluated every ``eval_every`` iterations), and the refined policy is
@@ -43,7 +58,7 @@ from .wrapper import DEFAULT_UNSTABLE_RETURN, EpisodicWeightSpace
 
 __all__ = ["refine", "RefineResult", "ALGORITHMS", "episode_seed"]
 
-ALGORITHMS = ("power", "reps", "cmaes", "ppo")
+ALGORITHMS = ("power", "reps", "cmaes", "ppo", "contextual_reps")
 EVAL_STREAM = 1_000_003
 #: default number of rollouts per iteration (PoWER / REPS; CMA-ES uses its own default)
 DEFAULT_BATCH = 10
@@ -73,12 +88,37 @@ def _env_factory(spec: dict):
         import promp_gym  # noqa: F401  (registers the tasks in the worker)
         from ..policy import ProMPPolicy
 
+        if "context" in spec:
+            return _contextual_env(spec)
         promp = ProMP.from_dict(spec["promp"])
         policy = ProMPPolicy(promp, spec["env_id"], env_kwargs=spec["env_kwargs"], **spec["controller_kwargs"])
         return EpisodicWeightSpace(gym.make(spec["env_id"], **spec["env_kwargs"]), policy,
                                    action_scale=spec["action_scale"], unstable_return=spec["unstable_return"])
 
     return make
+
+
+def _contextual_policy(spec: dict, promp_dict: dict):
+    from ..core.basis import basis_from_config
+    from ..core.promp import ContextualProMP
+    from ..policy import ProMPPolicy
+
+    promp = ContextualProMP(basis_from_config(promp_dict["basis"]), int(promp_dict["n_dof"]), promp_dict["gain"],
+                            promp_dict["offset"], promp_dict["weight_cov"], float(promp_dict["duration"]))
+    return ProMPPolicy(promp, spec["env_id"], env_kwargs=spec["env_kwargs"], context_dims=spec["context"]["dims"],
+                       context_features=spec["context"]["features"], **spec["controller_kwargs"])
+
+
+def _contextual_env(spec: dict):
+    policy = _contextual_policy(spec, spec["promp"])
+    return EpisodicWeightSpace(gym.make(spec["env_id"], **spec["env_kwargs"]), policy,
+                               action_scale=spec["action_scale"], unstable_return=spec["unstable_return"],
+                               n_components=spec["context"]["n_components"])
+
+
+def _contextual_promp_dict(promp) -> dict:
+    return {"basis": promp.basis.config(), "n_dof": promp.n_dof, "duration": promp.duration,
+            "gain": np.array(promp.gain), "offset": np.array(promp.offset), "weight_cov": np.array(promp.weight_cov)}
 
 
 _WORKER_ENV = None
@@ -193,12 +233,14 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
            out_dir: str | None = None, checkpoint_every: int = 5, resume: bool = False, progress: bool = True,
            action_scale: float | None = None, unstable_return: float = DEFAULT_UNSTABLE_RETURN,
            optimizer_kwargs: dict | None = None, start: str = "imitation", stop_iteration: int | None = None,
-           target_success: float | None = None, common_random_numbers: bool = True) -> RefineResult:
+           target_success: float | None = None, common_random_numbers: bool | None = None,
+           n_components: int | None = None, initial_std: float | None = None) -> RefineResult:
     """Refine ``policy`` on ``env_id`` by episodic RL in weight space.
 
     :param policy: the imitation :class:`~promp_gym.policy.ProMPPolicy`.
     :param env_id: the task (default: the policy's task).
-    :param algorithm: ``"power"``, ``"reps"``, ``"cmaes"`` or ``"ppo"``.
+    :param algorithm: ``"power"``, ``"reps"``, ``"cmaes"``, ``"ppo"`` or ``"contextual_reps"``
+        (contextual policies on goal-conditioned tasks; module docstring).
     :param episodes: training budget in task episodes (evaluation episodes not counted).
     :param n_envs: worker processes for the rollouts (1: in-process).
     :param seed: seed of everything random in the run.
@@ -229,7 +271,14 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
         (``False``) the success target is still reached, but the mean random-walks in
         directions that only cost effort (CMA-ES, demonstration seed 0, 1000 episodes:
         return of the mean -58k with independent seeds, -36k with common ones; the optimal
-        controller's expected return is -32k).
+        controller's expected return is -32k).  Default (``None``): ``True``, except for
+        ``"contextual_reps"``, where every rollout needs its own context and only ``False`` is
+        allowed.
+    :param n_components: ``"contextual_reps"`` only: search the leading ``n_components``
+        principal directions of the conditioned weight covariance
+        (:class:`~promp_gym.rl.wrapper.EpisodicWeightSpace`); ``None``: all ``d*K`` whitened weights.
+    :param initial_std: ``"contextual_reps"`` only: the initial search standard deviation in
+        whitened units (default 1, the demonstrations' spread).
     """
     from .optimizers import make_optimizer
 
@@ -249,6 +298,20 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     env_id = env_id or policy.env_id
     if env_id is None:
         raise ValueError("env_id is needed: the policy names no task")
+    contextual_policy = bool(getattr(policy, "contextual", False))
+    if algorithm == "contextual_reps":
+        return _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_every, eval_episodes,
+                                  out_dir, checkpoint_every, resume, progress, action_scale, unstable_return,
+                                  optimizer_kwargs, start, stop_iteration, target_success, common_random_numbers,
+                                  n_components, initial_std)
+    if contextual_policy:
+        raise ValueError(f"algorithm must be 'contextual_reps' for a contextual policy (ContextualProMP), got "
+                         f"{algorithm!r}")
+    for name, val in (("n_components", n_components), ("initial_std", initial_std)):
+        if val is not None:
+            raise ValueError(f"{name} applies to algorithm='contextual_reps' only, got {name}={val!r} with "
+                             f"algorithm={algorithm!r}")
+    common_random_numbers = True if common_random_numbers is None else common_random_numbers
     scale = float(action_scale if action_scale is not None else (PPO_ACTION_SCALE if algorithm == "ppo" else 1.0))
     settings = {"algorithm": algorithm, "episodes": int(episodes), "seed": int(seed), "batch_size": batch_size,
                 "eval_every": int(eval_every), "eval_episodes": int(eval_episodes), "action_scale": scale,
@@ -419,3 +482,168 @@ def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, targe
                   "n_envs": int(n_envs)}
     refined = _refined_policy(policy, settings["env_id"], final, settings["action_scale"], {"refinement": provenance})
     return RefineResult(refined, curve, provenance)
+
+
+# ------------------------------------------------------------------ contextual REPS
+def _check_positive_int(value, name):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_every, eval_episodes, out_dir,
+                       checkpoint_every, resume, progress, action_scale, unstable_return, optimizer_kwargs, start,
+                       stop_iteration, target_success, common_random_numbers, n_components, initial_std):
+    """Contextual episodic REPS on a contextual policy (module docstring)."""
+    from ..policy import context_feature_vector
+    from .optimizers import make_optimizer, optimizer_from_state
+
+    if not getattr(policy, "contextual", False):
+        raise ValueError("algorithm='contextual_reps' needs a contextual policy: a ProMPPolicy of a ContextualProMP "
+                         f"on a goal-conditioned task, got a policy of a {type(policy.promp).__name__}")
+    if common_random_numbers:
+        raise ValueError("common_random_numbers must be False (or None) for algorithm='contextual_reps': every "
+                         "rollout draws its own context from its own task seed")
+    if seed is None or isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    batch = DEFAULT_BATCH if batch_size is None else _check_positive_int(batch_size, "batch_size")
+    if batch < 2:
+        raise ValueError(f"batch_size must be >= 2 for a REPS update, got {batch}")
+    eval_every = _check_positive_int(eval_every, "eval_every")
+    eval_episodes = _check_positive_int(eval_episodes, "eval_episodes")
+    checkpoint_every = _check_positive_int(checkpoint_every, "checkpoint_every")
+    scale = 1.0 if action_scale is None else float(action_scale)
+    if not math.isfinite(scale) or scale <= 0:
+        raise ValueError(f"action_scale must be a positive number, got {action_scale!r}")
+    std0 = 1.0 if initial_std is None else float(initial_std)
+    if not math.isfinite(std0) or std0 <= 0:
+        raise ValueError(f"initial_std must be a positive number, got {initial_std!r}")
+    okw = dict(optimizer_kwargs or {})
+    if "n_context" in okw:
+        raise ValueError("optimizer_kwargs must not set n_context: it is the length of the policy's context "
+                         "features phi(s)")
+    if target_success is not None and not 0.0 <= float(target_success) <= 1.0:
+        raise ValueError(f"target_success must be None or in [0, 1], got {target_success!r}")
+    if out_dir:
+        os.makedirs(out_dir, exist_ok=True)
+    spec = {"promp": _contextual_promp_dict(policy.promp), "env_id": env_id, "env_kwargs": dict(policy.env_kwargs),
+            "controller_kwargs": dict(policy.controller_kwargs), "action_scale": scale,
+            "unstable_return": float(unstable_return),
+            "context": {"dims": list(policy.context_dims), "features": policy.context_features,
+                        "n_components": n_components}}
+    local = _contextual_env(spec)   # validates n_components; reads the contexts of the rollouts' seeds
+    dim = local.action_space.shape[0]
+    features = policy.context_features
+
+    def contexts_of(seeds):
+        rows = []
+        for sd in seeds:
+            local.reset(seed=int(sd))
+            rows.append(local.context)
+        s = np.array(rows, dtype=float)
+        return s, context_feature_vector(s, features)
+
+    settings = {"algorithm": "contextual_reps", "episodes": int(episodes), "seed": int(seed), "batch_size": batch,
+                "eval_every": eval_every, "eval_episodes": eval_episodes, "action_scale": scale,
+                "unstable_return": float(unstable_return), "optimizer_kwargs": okw, "start": start,
+                "env_id": env_id, "common_random_numbers": False, "n_components": n_components,
+                "initial_std": std0, "context_dims": list(policy.context_dims), "context_features": features,
+                "popsize": batch}
+    start_mean = (np.zeros(dim) if start == "imitation"
+                  else std0 * np.random.default_rng(episode_seed(seed, 7_000_001)).standard_normal(dim))
+    n_feat = context_feature_vector(np.zeros(len(policy.context_dims)), features).shape[0]
+    opt = make_optimizer("contextual_reps", dim, mean=start_mean, sigma=std0, seed=int(seed), n_context=n_feat,
+                         **okw)
+    ckpt_path = os.path.join(out_dir, "checkpoint.npz") if out_dir else None
+    eval_seeds = [episode_seed(seed, EVAL_STREAM, k) for k in range(eval_episodes)]
+    eval_ctx, eval_phi = contexts_of(eval_seeds)
+    curve, iteration, used = [], 0, 0
+    if resume and ckpt_path and os.path.exists(ckpt_path):
+        state = load_state(ckpt_path)
+        if state["settings"] != json.loads(json.dumps(settings)):
+            raise ValueError(f"checkpoint {ckpt_path} was written with other settings: {state['settings']}")
+        opt = optimizer_from_state(state["optimizer"])
+        curve, iteration, used = state["curve"], int(state["iteration"]), int(state["episodes_used"])
+    n_iter = math.ceil(episodes / batch)
+    runner = _Runner(spec, n_envs)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=n_iter * batch, initial=used, desc=f"contextual_reps {env_id}", unit="ep")
+
+    def evaluate(row):
+        er, es, _ = runner.run(opt.mean_for(eval_phi) / scale, eval_seeds)
+        row["eval_success"], row["eval_return"] = float(np.mean(es)), float(np.mean(er))
+        row["eval_successes"] = es.astype(int).tolist()
+        row["eval_returns"] = er.tolist()
+
+    def save():
+        if ckpt_path:
+            save_state(ckpt_path, {"settings": settings, "optimizer": opt.state_dict(), "curve": curve,
+                                   "iteration": iteration, "episodes_used": used})
+        if out_dir:
+            _write_curve(out_dir, curve, f"contextual_reps on {env_id}")
+
+    t0 = time.perf_counter()
+    try:
+        if not curve:   # iteration 0: the conditioned ProMP before refinement
+            row = {"iteration": 0, "episodes": 0, "batch_return": None, "batch_success": None, "unstable": 0,
+                   "eval_success": None, "eval_return": None}
+            evaluate(row)
+            curve.append(row)
+            save()
+        while iteration < n_iter:
+            seeds = [episode_seed(seed, iteration, j) for j in range(batch)]
+            _, phi = contexts_of(seeds)
+            samples = opt.ask(batch, contexts=phi)
+            rets, succ, bad = runner.run(samples / scale, seeds)
+            opt.tell(samples, rets, contexts=phi)
+            iteration += 1
+            used += batch
+            row = {"iteration": iteration, "episodes": used, "batch_return": float(np.mean(rets)),
+                   "batch_success": float(np.mean(succ)), "unstable": int(bad.sum()),
+                   "eval_success": None, "eval_return": None}
+            if iteration % eval_every == 0 or iteration == n_iter:
+                evaluate(row)
+            curve.append(row)
+            if bar is not None:
+                bar.update(batch)
+                if row["eval_success"] is not None:
+                    bar.set_postfix(success=f"{100 * row['eval_success']:.0f}%", ret=f"{row['eval_return']:.4g}")
+            if iteration % checkpoint_every == 0 or iteration == n_iter:
+                save()
+            elif out_dir:
+                _write_curve(out_dir, curve, f"contextual_reps on {env_id}")
+            if stop_iteration is not None and iteration >= stop_iteration:
+                break
+            if target_success is not None and row["eval_success"] is not None and row["eval_success"] >= target_success:
+                break
+    finally:
+        runner.close()
+        local.close()
+        if bar is not None:
+            bar.close()
+    provenance = {**settings, "iterations": iteration, "episodes_used": used,
+                  "unstable_rollouts": int(sum(c["unstable"] for c in curve)),
+                  "wall_time_s": time.perf_counter() - t0, "n_envs": int(n_envs),
+                  "eval_seeds": [int(x) for x in eval_seeds], "eval_contexts": eval_ctx.tolist()}
+    refined = _refined_contextual_policy(policy, env_id, local.chol, opt, {"refinement": _jsonable(provenance)})
+    return RefineResult(refined, curve, provenance)
+
+
+def _jsonable(d):
+    return json.loads(json.dumps(d))
+
+
+def _refined_contextual_policy(policy, env_id, factor, opt, metadata):
+    """``O' = O + B A``, ``o' = o + B b``: the upper-level mean in weight space (module docstring)."""
+    from ..core.promp import ContextualProMP
+    from ..policy import ProMPPolicy
+
+    p = policy.promp
+    promp = ContextualProMP(p.basis, p.n_dof, p.gain + factor @ opt.gain, p.offset + factor @ opt.mean,
+                            p.weight_cov, p.duration)
+    return ProMPPolicy(promp, env_id, env_kwargs=policy.env_kwargs, metadata=metadata,
+                       context_dims=policy.context_dims, context_features=policy.context_features,
+                       **policy.controller_kwargs)

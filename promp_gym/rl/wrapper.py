@@ -15,6 +15,25 @@ The reward is the episode's return, ``info`` carries ``is_success`` and the task
 final-step metrics.  This is the "PPO on weights" set-up of Otto et al. (2022,
 "Deep black-box reinforcement learning with movement primitives", CoRL) and the search
 space of the episodic optimisers in :mod:`promp_gym.rl.optimizers`.
+
+Contextual tasks (goal-conditioned envs run by a contextual policy, whose primitive is a
+:class:`~promp_gym.core.promp.ContextualProMP`, Eq. 2.23): the whitening is around the
+*conditioned* mean of the episode's context ``s`` (read from the observation's
+``desired_goal`` at reset),
+
+    w = O phi(s) + o + B (action_scale * a),
+
+the observation of this env is ``s``, and ``a = 0`` reproduces the conditioned ProMP.  This is the
+lower level of contextual policy search (Kupcsik et al. 2013; Deisenroth, Neumann & Peters 2013,
+Sec. 2.4.2): an upper-level policy ``a = pi(s)`` (:class:`~promp_gym.rl.optimizers.ContextualREPS`)
+chooses the offset per context.
+
+``n_components`` restricts the search to the leading principal directions of ``Sigma_w``:
+``B = U_r diag(sqrt(lambda_r))`` (the ``r`` largest eigenpairs) instead of the Cholesky factor
+``L``.  A covariance fitted from ``N`` demonstrations has rank ``N - 1`` (``N - 1 - n_context`` for
+a contextual fit); the other directions carry only the fit's prior (``1e-7`` per weight for the
+hockey fits, against ``1e-4``-``4e-3`` in the demonstrated directions), so an optimiser in the full
+space spends its samples on directions in which a unit step changes nothing measurable.
 """
 from __future__ import annotations
 
@@ -28,7 +47,7 @@ from ..control.model_based import ModelBasedController
 from ..core.learning import nearest_spd
 from ..core.promp import ProMP
 
-__all__ = ["EpisodicWeightSpace", "whitening_factor", "DEFAULT_UNSTABLE_RETURN"]
+__all__ = ["EpisodicWeightSpace", "whitening_factor", "principal_factor", "DEFAULT_UNSTABLE_RETURN"]
 
 #: return given to an episode whose simulation blew up or whose controller failed.
 DEFAULT_UNSTABLE_RETURN = -1e7
@@ -55,6 +74,21 @@ def whitening_factor(cov: np.ndarray) -> tuple[np.ndarray, float]:
         except np.linalg.LinAlgError:
             jitter *= 10
     raise ValueError("the weight covariance is not positive definite even after regularisation")
+
+
+def principal_factor(cov: np.ndarray, n_components: int) -> np.ndarray:
+    """``B = U_r diag(sqrt(lambda_r))`` of the ``n_components`` largest eigenpairs of ``cov``
+    (``(D, r)``; columns ordered by decreasing eigenvalue, each eigenvector's sign fixed so that
+    its largest-magnitude entry is positive, for reproducible coordinates)."""
+    cov = np.asarray(cov, dtype=float)
+    vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
+    order = np.argsort(vals)[::-1][:n_components]
+    vals, vecs = vals[order], vecs[:, order]
+    if vals[-1] <= 0:
+        raise ValueError(f"the weight covariance has only {int(np.sum(vals > 0))} positive eigenvalues, "
+                         f"n_components={n_components} asks for more")
+    sign = np.sign(vecs[np.argmax(np.abs(vecs), axis=0), np.arange(vecs.shape[1])])
+    return vecs * sign * np.sqrt(vals)
 
 
 class EpisodicWeightSpace(gym.Env):
@@ -103,6 +137,14 @@ class EpisodicWeightSpace(gym.Env):
     :param action_scale: whitened offset per unit of action (default 1).
     :param unstable_return: reward of a blown-up episode.
     :param deterministic: switch the controller's injected noise off.
+    :param n_components: ``None`` (default): whiten with the Cholesky factor, the action has
+        ``d*K`` entries.  An integer ``r``: search the ``r`` leading principal directions of
+        ``Sigma_w`` (module docstring); the action has ``r`` entries.
+
+    For a contextual policy (its primitive a ``ContextualProMP``, the task a goal-conditioned
+    env) the observation is the context ``s = desired_goal[context_dims]`` of the episode
+    (``Box(-inf, inf, (len(context_dims),), float32)``) and the whitening is around the
+    conditioned mean for ``s``; :attr:`context` holds it between ``reset`` and ``step``.
 
     ## Version History
 
@@ -112,7 +154,7 @@ class EpisodicWeightSpace(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, env, policy, action_scale: float = 1.0, unstable_return: float = DEFAULT_UNSTABLE_RETURN,
-                 deterministic: bool = False):
+                 deterministic: bool = False, n_components: int | None = None):
         from ..policy import ProMPPolicy
 
         if not isinstance(policy, ProMPPolicy):
@@ -133,12 +175,25 @@ class EpisodicWeightSpace(gym.Env):
         self.action_scale = float(action_scale)
         self.unstable_return = float(unstable_return)
         self.deterministic = bool(deterministic)
-        self.chol, self.whitening_jitter = whitening_factor(self.promp.weight_cov)
-        dim = self.promp.dim
+        self.contextual = bool(getattr(policy, "contextual", False))
+        weight_dim = self.promp.weight_cov.shape[0]
+        if n_components is None:
+            self.chol, self.whitening_jitter = whitening_factor(self.promp.weight_cov)
+            dim = weight_dim
+        else:
+            if (isinstance(n_components, bool) or not isinstance(n_components, (int, np.integer))
+                    or not 1 <= n_components <= weight_dim):
+                raise ValueError(f"n_components must be None or an integer in [1, {weight_dim}], got {n_components!r}")
+            self.chol, self.whitening_jitter = principal_factor(self.promp.weight_cov, int(n_components)), 0.0
+            dim = int(n_components)
+        self.n_components = None if n_components is None else int(n_components)
         self.action_space = spaces.Box(-1.0, 1.0, (dim,), np.float32)
         ctx_space = getattr(self.base, "context_space", None)
-        self.has_context = ctx_space is not None
-        if self.has_context:
+        self.has_context = ctx_space is not None or self.contextual
+        self.context = None
+        if self.contextual:
+            self.observation_space = spaces.Box(-np.inf, np.inf, (len(policy.context_dims),), np.float32)
+        elif self.has_context:
             self.observation_space = spaces.Box(ctx_space.low.astype(np.float32), ctx_space.high.astype(np.float32),
                                                 ctx_space.shape, np.float32)
         else:
@@ -149,24 +204,42 @@ class EpisodicWeightSpace(gym.Env):
         self._ctrl_rng = None
 
     # ------------------------------------------------------------------ helpers
-    def weights(self, action) -> np.ndarray:
-        """Weight vector ``mu_w + L (action_scale * a)`` of an action (or batch of actions)."""
-        a = np.asarray(action, dtype=float)
-        return self.promp.weight_mean + (self.action_scale * a) @ self.chol.T
+    def mean_weights(self, context=None) -> np.ndarray:
+        """The weights that ``a = 0`` executes: ``mu_w``, or for a contextual policy the conditioned
+        mean ``O phi(s) + o`` of ``context`` (default: the context of the current episode)."""
+        if not self.contextual:
+            return self.promp.weight_mean
+        if context is None:
+            if self.context is None:
+                raise RuntimeError("call reset() first (or pass the context): the whitening of a contextual "
+                                   "policy is around the mean of the episode's context")
+            context = self.context
+        return self.policy.promp_for_context(context).weight_mean
 
-    def action_of(self, weights) -> np.ndarray:
-        """Inverse of :meth:`weights`: the action whose weight vector is ``weights``."""
+    def weights(self, action, context=None) -> np.ndarray:
+        """Weight vector ``mu_w + L (action_scale * a)`` of an action (or batch of actions);
+        contextual policies: around the conditioned mean of ``context`` (see :meth:`mean_weights`)."""
+        a = np.asarray(action, dtype=float)
+        return self.mean_weights(context) + (self.action_scale * a) @ self.chol.T
+
+    def action_of(self, weights, context=None) -> np.ndarray:
+        """Inverse of :meth:`weights`: the action whose weight vector is ``weights`` (with
+        ``n_components``: of its projection onto the searched subspace)."""
         from scipy.linalg import solve_triangular
 
-        w = np.asarray(weights, dtype=float) - self.promp.weight_mean
+        w = np.asarray(weights, dtype=float) - self.mean_weights(context)
+        if self.n_components is not None:
+            return np.linalg.lstsq(self.chol, w.T, rcond=None)[0].T / self.action_scale
         return solve_triangular(self.chol, w.T, lower=True).T / self.action_scale
 
-    def promp_for(self, action) -> ProMP:
+    def promp_for(self, action, context=None) -> ProMP:
         """The distribution executed for ``action``: ``N(weights(action), Sigma_w)``."""
-        return ProMP(self.promp.basis, self.promp.n_dof, self.weights(action), self.promp.weight_cov,
+        return ProMP(self.promp.basis, self.promp.n_dof, self.weights(action, context), self.promp.weight_cov,
                      self.promp.duration)
 
     def _context_obs(self):
+        if self.contextual:
+            return np.asarray(self.context, dtype=np.float32).reshape(self.observation_space.shape)
         if self.has_context:
             return np.asarray(self.base.context(), dtype=np.float32).reshape(self.observation_space.shape)
         return np.ones(1, dtype=np.float32)
@@ -177,6 +250,8 @@ class EpisodicWeightSpace(gym.Env):
         self._task_seed = int(self.np_random.integers(2 ** 31 - 1))
         self._ctrl_rng = np.random.default_rng(int(self.np_random.integers(2 ** 63 - 1)))
         self._task_obs, _ = self.task.reset(seed=self._task_seed, options=options)
+        if self.contextual:
+            self.context = self.policy.context_from_observation(self._task_obs).astype(float)
         self._obs = self._context_obs()
         return self._obs.copy(), {"task_seed": self._task_seed}
 
@@ -196,7 +271,11 @@ class EpisodicWeightSpace(gym.Env):
                                             **self.policy.controller_kwargs)
                 obs, t, done = self._task_obs, 0, False
                 while not done:
-                    y = self.base.state_from_observation(np.asarray(obs, dtype=float)[None])[0]
+                    if isinstance(obs, dict):   # GoalEnv observation
+                        y = self.base.state_from_observation({k: np.asarray(v, dtype=float)[None]
+                                                              for k, v in obs.items()})[0]
+                    else:
+                        y = self.base.state_from_observation(np.asarray(obs, dtype=float)[None])[0]
                     u = ctrl.act(y, t, rng=self._ctrl_rng, deterministic=self.deterministic)
                     obs, r, term, trunc, final = self.task.step(np.asarray(u, dtype=self.base.action_space.dtype))
                     ret += float(r)

@@ -1,0 +1,86 @@
+"""Refining the angle-conditioned hockey primitive by contextual episodic REPS (issue 5, point 5).
+
+The thesis's outlook (Sec. 5.2) starts reinforcement learning from the imitation policy.  Here the
+start is the angle-conditioned ProMP (f) of Fig. 2.12 (Sec. 2.5.5): ``ContextualProMP.fit`` of the
+task's angle demonstration set (10 shots at angles uniform in [-20, 20] degrees, 1.5 m) with the
+demonstrations' resting angles as the context (Eq. 2.23), run by the model-based stochastic feedback
+controller (Sec. 2.4.4).  It is refined on targets over the whole marked table range,
+:data:`TABLE_ANGLE_RANGE` = [-30, 30] degrees at 1.5 m: the scene draws its shooting lines from -30
+to +30 degrees and the demonstrator is calibrated over that range, while the demonstrations cover
+only [-20, 20] degrees (and a given seed's ten angles less than that).  Outside the demonstrated
+angles the conditioned primitive still aims well (angle errors below 1 degree at +-30 degrees in a
+pilot with demonstration seed 1) but shoots too far (1.6-2.2 m instead of 1.5 m): its linear context
+map extrapolates the strike speed wrongly.  The distance error depends on the angle roughly
+quadratically and asymmetrically, so the upper-level policy gets the features ``phi(s) = [s, s^2]``
+(``context_features="quadratic"``; a correction linear in ``s`` cannot fix both ends).
+
+Used by ``scripts/bench_hockey_rl.py`` (its docstring has the settings and the measured numbers) and
+the tests.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..core.promp import ContextualProMP
+from ..demonstrations import collect_demonstration_sets
+from ..policy import ProMPPolicy, n_context_features
+from .hockey import ANGLE_SET_DISTANCE, ENV_ID, N_BASIS
+
+__all__ = ["TABLE_ANGLE_RANGE", "conditioned_policy", "wilson_interval", "rl_env_kwargs"]
+
+#: the whole table's range of shooting angles (degrees): the scene's marked shooting lines.
+TABLE_ANGLE_RANGE = (-30.0, 30.0)
+
+
+def rl_env_kwargs(angle_range=TABLE_ANGLE_RANGE, distance: float = ANGLE_SET_DISTANCE, **extra) -> dict:
+    """Env arguments of the refinement: target angles uniform in ``angle_range``, distance fixed."""
+    lo, hi = (float(v) for v in angle_range)
+    if not (math.isfinite(lo) and math.isfinite(hi) and -90.0 <= lo < hi <= 90.0):
+        raise ValueError(f"angle_range must be (lo, hi) degrees with -90 <= lo < hi <= 90, got {angle_range!r}")
+    return {"goal_angle_range": (lo, hi), "goal_distance_range": (float(distance), float(distance)), **extra}
+
+
+def conditioned_policy(seed: int = 0, angle_range=TABLE_ANGLE_RANGE, distance: float = ANGLE_SET_DISTANCE,
+                       context_features: str = "quadratic", n_basis: int = N_BASIS, n_demos: int | None = None,
+                       env_kwargs: dict | None = None) -> tuple[ProMPPolicy, dict]:
+    """The angle-conditioned ProMP (f) as a contextual :class:`~promp_gym.policy.ProMPPolicy`.
+
+    Demonstrations: the task's ``"angle"`` set recorded with
+    ``collect_demonstration_sets(ENV_ID, names=["angle"], seed=seed)`` (the same set as in
+    ``scripts/bench_hockey.py`` for that seed), the first ``n_demos`` of them if given.  The
+    context is the desired goal's angle (``context_dims=(0,)``); with ``"quadratic"`` features the
+    fitted linear map (Eq. 2.23) gets a zero column for ``s^2``, so the policy is exactly the
+    conditioned ProMP of ``bench_hockey.py`` until the refinement changes it.
+
+    :return: ``(policy, info)``; ``info`` has the demonstrations' resting angles and distances.
+    """
+    sets = collect_demonstration_sets(ENV_ID, names=["angle"], seed=int(seed))
+    ds = sets["angle"]
+    episodes = ds.episodes if n_demos is None else ds.episodes[: int(n_demos)]
+    positions = ds.positions() if n_demos is None else ds.positions()[: int(n_demos)]
+    contexts = np.array([[ep["infos"]["rest_angle"]] for ep in episodes])
+    fitted = ContextualProMP.fit(positions, contexts, n_basis=int(n_basis), dt=ds.dt)
+    extra = n_context_features(1, context_features) - 1
+    gain = np.hstack([fitted.gain, np.zeros((fitted.gain.shape[0], extra))])
+    promp = ContextualProMP(fitted.basis, fitted.n_dof, gain, fitted.offset, fitted.weight_cov, fitted.duration)
+    kwargs = rl_env_kwargs(angle_range, distance, **(env_kwargs or {}))
+    policy = ProMPPolicy(promp, ENV_ID, env_kwargs=kwargs, context_dims=(0,), context_features=context_features,
+                         metadata={"demonstrations": {"set": "angle", "seed": int(seed), "n": len(episodes)}})
+    info = {"demo_angles": contexts[:, 0].tolist(),
+            "demo_distances": [float(ep["infos"]["rest_distance"]) for ep in episodes]}
+    return policy, info
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (Wilson 1927; 95 % for the default ``z``)."""
+    if n <= 0:
+        raise ValueError(f"n must be positive, got {n!r}")
+    if not 0 <= successes <= n:
+        raise ValueError(f"successes must be in [0, n={n}], got {successes!r}")
+    p = successes / n
+    den = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, centre - half), min(1.0, centre + half)
