@@ -124,7 +124,7 @@ class ProMPPolicy:
         self.contextual = isinstance(promp, ContextualProMP)
         if controller == "model_based":
             if not isinstance(promp, (ProMP, ContextualProMP)):
-                raise TypeError(f"promp must be a ProMP (or a ContextualProMP) for controller='model_based', got "
+                raise TypeError(f"promp must be a ProMP for controller='model_based' (or a ContextualProMP), got "
                                 f"{type(promp).__name__}")
             primitives = None
         elif controller == "model_free":
@@ -149,6 +149,10 @@ class ProMPPolicy:
             if not hasattr(base, attr):
                 raise TypeError(f"env must be a promp_gym task environment (missing {attr!r}), "
                                 f"got {type(base).__name__}")
+        if self.contextual and not (isinstance(base.observation_space, gym.spaces.Dict)
+                                    and "desired_goal" in base.observation_space.spaces):
+            raise TypeError("a contextual policy (ContextualProMP) needs a goal-conditioned env whose observation "
+                            f"is a dict with 'desired_goal', got observation space {base.observation_space}")
         n_dof = promp.n_dof if primitives is None else primitives[0].n_dof
         if base.n_dof != n_dof:
             raise ValueError(f"the ProMP has {n_dof} DoFs but the environment has {base.n_dof}")
@@ -200,9 +204,6 @@ class ProMPPolicy:
 
     def _init_context(self, base, context_dims, context_features) -> None:
         space = self.observation_space
-        if not isinstance(space, gym.spaces.Dict) or "desired_goal" not in space.spaces:
-            raise TypeError("a contextual policy (ContextualProMP) needs a goal-conditioned env whose observation "
-                            f"is a dict with 'desired_goal', got observation space {space}")
         goal_dim = int(np.prod(space["desired_goal"].shape))
         if context_dims is None:
             dims = tuple(range(goal_dim))

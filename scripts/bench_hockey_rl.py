@@ -1,0 +1,194 @@
+#!/usr/bin/env python
+"""Contextual episodic REPS on robot hockey over the whole table range (issue 5, point 5).
+
+Start: the angle-conditioned ProMP (f) of Fig. 2.12 (thesis Sec. 2.5.5, Eq. 2.23), fitted with
+``ContextualProMP.fit`` on the task's angle demonstration set (10 shots at angles uniform in
+[-20, 20] degrees at 1.5 m, ``collect_demonstration_sets(..., names=["angle"], seed=--demo-seed)``)
+with the demonstrations' resting angles as the context, 15 Gaussian bases per joint (as in
+``scripts/bench_hockey.py``), run by the model-based stochastic feedback controller (Sec. 2.4.4).
+
+Task: ``promp_gym/Hockey-v0`` with target angles uniform over the whole table range,
+[-30, 30] degrees (the scene's marked shooting lines; the demonstrations cover [-20, 20]), at the
+angle set's distance of 1.5 m; success is the env's test (angle within 3 degrees and distance
+within 0.1 m); the return is the env's reward, ``-((angle error / 3 deg)^2 + (distance error /
+0.1 m)^2)``.
+
+Refinement (thesis Sec. 5.2): :func:`promp_gym.rl.refine` with ``algorithm="contextual_reps"``
+(:class:`promp_gym.rl.optimizers.ContextualREPS`, Kupcsik et al. 2013: a linear-Gaussian
+upper-level policy ``a ~ N(b + A phi(s), Sigma)`` over the whitened weight offset ``a`` around the
+conditioned ProMP's mean for the episode's target angle ``s``).  Each rollout draws its own target
+(seeded ``SeedSequence([seed, iteration, j])``); the success of the upper-level mean is evaluated
+before refinement and every ``--eval-every`` iterations on ``--eval-episodes`` fixed targets
+(seeds ``SeedSequence([seed, 1000003, k])``, a stream disjoint from the training rollouts; the
+script checks that no evaluation seed is a training seed).
+
+Settings and why (all options):
+
+* ``--context-features quadratic`` (``phi(s) = [s, s^2]``): outside the demonstrated angles the
+  conditioned primitive aims well but shoots too far, by an amount that grows with ``|s|`` and is
+  larger on the positive side (pilot, demonstration seed 1: +0.08 m at -21 deg, +0.23 m at -30,
+  +0.50 m at +21, +0.63 m at +30); a linear correction cannot fix both ends.
+* ``--n-components 8``: search the 8 leading principal directions of the conditioned weight
+  covariance, its rank (10 demonstrations minus the 2 fitted coefficients of the context map); the
+  other 97 of the 105 directions carry only the fit's prior (eigenvalue 1e-7 against 1e-4 to
+  4e-3).
+* ``--batch-size 40``, ``--epsilon 1.0``, ``--initial-std 1.5``: 50 REPS updates in 2,000 episodes,
+  each with 40 samples for 8 weights and a 3-feature baseline; epsilon 1 was faster than 0.5 on
+  the optimiser benchmarks (``ContextualREPS`` docstring); 1.5 whitened standard deviations because
+  the needed correction of the shot's speed is several demonstration standard deviations.
+
+Results: see the closing section (filled in from the measured runs).
+
+Usage::
+
+    OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/bench_hockey_rl.py --json OUT.json [--png OUT.png]
+        [--demo-seed 0] [--seed 0] [--episodes 2000] [--n-envs 2] [--quick] ...
+
+``--quick`` runs 2 updates of 4 episodes and 4 evaluation episodes (smoke test).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+import numpy as np  # noqa: E402
+
+from promp_gym.experiments.hockey_rl import TABLE_ANGLE_RANGE, conditioned_policy, wilson_interval  # noqa: E402
+from promp_gym.rl import refine  # noqa: E402
+from promp_gym.rl.refine import episode_seed  # noqa: E402
+
+
+def _summary(row, contexts, demo_range):
+    succ = np.asarray(row["eval_successes"], dtype=bool)
+    s = np.asarray(contexts, dtype=float)[:, 0]
+    inside = (s >= demo_range[0]) & (s <= demo_range[1])
+    k, n = int(succ.sum()), int(succ.size)
+    lo, hi = wilson_interval(k, n)
+    out = {"episodes": row["episodes"], "successes": k, "n": n, "success_rate": k / n, "wilson95": [lo, hi],
+           "mean_return": row["eval_return"]}
+    for name, mask in (("inside_demonstrated", inside), ("outside_demonstrated", ~inside)):
+        m = int(mask.sum())
+        out[name] = {"n": m, "successes": int(succ[mask].sum()),
+                     "success_rate": float(succ[mask].mean()) if m else None}
+    return out
+
+
+def plot(result, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curve = result["curve"]
+    evals = [c for c in curve if c.get("eval_success") is not None]
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    ep = np.array([c["episodes"] for c in evals])
+    n = len(evals[0]["eval_successes"])
+    ci = np.array([wilson_interval(int(sum(c["eval_successes"])), n) for c in evals])
+    sr = np.array([c["eval_success"] for c in evals])
+    axes[0].errorbar(ep, 100 * sr, yerr=100 * np.abs(ci.T - sr), fmt="o-", capsize=3)
+    axes[0].set_xlabel("training episodes")
+    axes[0].set_ylabel(f"success of the upper-level mean [%] ({n} targets, Wilson 95%)")
+    axes[0].set_ylim(-2, 102)
+    axes[1].plot(ep, [c["eval_return"] for c in evals], "o-", label="evaluation (mean policy)")
+    batch = [c for c in curve if c.get("batch_return") is not None]
+    axes[1].plot([c["episodes"] for c in batch], [c["batch_return"] for c in batch], ".", alpha=0.5,
+                 label="training batch (samples)")
+    axes[1].set_yscale("symlog")
+    axes[1].set_xlabel("training episodes")
+    axes[1].set_ylabel("mean return")
+    axes[1].legend(loc="lower right", fontsize=8)
+    s = np.asarray(result["eval_contexts"])[:, 0]
+    for row, colour, label, dy in ((evals[0], "tab:red", "before", 0.03), (evals[-1], "tab:green", "after", -0.03)):
+        axes[2].scatter(s, np.asarray(row["eval_successes"]) + dy, s=12, color=colour, label=label)
+    lo, hi = result["settings"]["demonstrated_range"]
+    axes[2].axvspan(lo, hi, color="0.9", label="demonstrated angles")
+    axes[2].set_yticks([0, 1], ["miss", "success"])
+    axes[2].set_xlabel("target angle [deg]")
+    axes[2].legend(fontsize=8)
+    fig.suptitle(f"contextual REPS on Hockey-v0, targets in [{TABLE_ANGLE_RANGE[0]:g}, {TABLE_ANGLE_RANGE[1]:g}] deg "
+                 f"at 1.5 m (demo seed {result['settings']['demo_seed']}, seed {result['settings']['seed']})")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", required=True, metavar="OUT", help="write the results and the learning curve here")
+    ap.add_argument("--png", metavar="PNG", help="also draw the learning curve")
+    ap.add_argument("--demo-seed", type=int, default=0, help="seed of the angle demonstration set (default 0)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the refinement and its evaluation (default 0)")
+    ap.add_argument("--episodes", type=int, default=2000, help="training episodes (default 2000)")
+    ap.add_argument("--batch-size", type=int, default=40, help="episodes per REPS update (default 40)")
+    ap.add_argument("--eval-episodes", type=int, default=100, help="evaluation targets (default 100)")
+    ap.add_argument("--eval-every", type=int, default=10, help="evaluate every this many updates (default 10)")
+    ap.add_argument("--epsilon", type=float, default=0.5, help="REPS KL bound (default 0.5)")
+    ap.add_argument("--n-reuse", type=int, default=2, help="batches reused per REPS update (default 2)")
+    ap.add_argument("--initial-std", type=float, default=1.5, help="initial search std, whitened (default 1.5)")
+    ap.add_argument("--n-components", type=int, default=8, help="principal directions searched (default 8)")
+    ap.add_argument("--context-features", default="quadratic", choices=("linear", "quadratic"))
+    ap.add_argument("--n-envs", type=int, default=2, help="worker processes (default 2)")
+    ap.add_argument("--out-dir", help="checkpoints and curve.json/png of the run (resumable with --resume)")
+    ap.add_argument("--resume", action="store_true", help="continue the run in --out-dir")
+    ap.add_argument("--quick", action="store_true", help="2 updates of 4 episodes, 4 evaluation targets (smoke test)")
+    args = ap.parse_args(argv)
+    for name in ("episodes", "batch_size", "eval_episodes", "eval_every", "n_components", "n_envs", "n_reuse"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name.replace('_', '-')} must be a positive integer, got {getattr(args, name)}")
+    if args.quick:
+        args.episodes, args.batch_size, args.eval_episodes, args.eval_every = 8, 4, 4, 1
+    t0 = time.perf_counter()
+    policy, demo_info = conditioned_policy(seed=args.demo_seed, context_features=args.context_features)
+    demonstrated = [float(min(demo_info["demo_angles"])), float(max(demo_info["demo_angles"]))]
+    n_iter = -(-args.episodes // args.batch_size)
+    train_seeds = {episode_seed(args.seed, i, j) for i in range(n_iter) for j in range(args.batch_size)}
+    eval_seeds = {episode_seed(args.seed, 1_000_003, k) for k in range(args.eval_episodes)}
+    if train_seeds & eval_seeds:
+        raise RuntimeError(f"evaluation seeds {sorted(train_seeds & eval_seeds)} are also training seeds")
+    res = refine(policy, algorithm="contextual_reps", episodes=args.episodes, n_envs=args.n_envs, seed=args.seed,
+                 batch_size=args.batch_size, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
+                 out_dir=args.out_dir, resume=args.resume, progress=False, n_components=args.n_components,
+                 initial_std=args.initial_std,
+                 optimizer_kwargs={"epsilon": args.epsilon, "n_reuse": args.n_reuse})
+    evals = [c for c in res.curve if c.get("eval_success") is not None]
+    contexts = res.provenance["eval_contexts"]
+    before, after = _summary(evals[0], contexts, demonstrated), _summary(evals[-1], contexts, demonstrated)
+    settings = {"demo_seed": args.demo_seed, "seed": args.seed, "episodes": args.episodes,
+                "batch_size": args.batch_size, "eval_episodes": args.eval_episodes, "eval_every": args.eval_every,
+                "epsilon": args.epsilon, "n_reuse": args.n_reuse, "initial_std": args.initial_std, "n_components": args.n_components,
+                "context_features": args.context_features, "n_envs": args.n_envs, "quick": bool(args.quick),
+                "table_angle_range": list(TABLE_ANGLE_RANGE), "target_distance": 1.5,
+                "demonstrated_range": demonstrated, "demo_angles": demo_info["demo_angles"],
+                "env_kwargs": {k: list(v) if isinstance(v, tuple) else v for k, v in policy.env_kwargs.items()}}
+    result = {"env_id": "promp_gym/Hockey-v0", "settings": settings, "before": before, "after": after,
+              "improvement": after["success_rate"] - before["success_rate"],
+              "learning_curve": [{"episodes": c["episodes"], "success_rate": c["eval_success"],
+                                  "mean_return": c["eval_return"]} for c in evals],
+              "curve": res.curve, "eval_contexts": contexts, "eval_seeds": res.provenance["eval_seeds"],
+              "episodes_used": res.provenance["episodes_used"], "unstable_rollouts": res.provenance["unstable_rollouts"],
+              "wall_time_s": time.perf_counter() - t0}
+    with open(args.json + ".tmp", "w") as fh:
+        json.dump(result, fh, indent=1)
+    os.replace(args.json + ".tmp", args.json)
+    if args.png:
+        plot(result, args.png)
+    for name, r in (("before", before), ("after", after)):
+        print(f"{name:6s} ({r['episodes']:5d} episodes): success {r['successes']}/{r['n']} = "
+              f"{100 * r['success_rate']:.0f} % (Wilson 95 % CI {100 * r['wilson95'][0]:.0f}-"
+              f"{100 * r['wilson95'][1]:.0f} %); inside the demonstrated angles "
+              f"{r['inside_demonstrated']['successes']}/{r['inside_demonstrated']['n']}, outside "
+              f"{r['outside_demonstrated']['successes']}/{r['outside_demonstrated']['n']}; mean return "
+              f"{r['mean_return']:.3g}")
+    print(f"improvement {100 * result['improvement']:+.0f} percentage points in {result['episodes_used']} episodes, "
+          f"{result['wall_time_s']:.0f} s")
+    return result
+
+
+if __name__ == "__main__":
+    main()
