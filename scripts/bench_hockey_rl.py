@@ -93,21 +93,24 @@ def plot(result, path):
     sr = np.array([c["eval_success"] for c in evals])
     axes[0].errorbar(ep, 100 * sr, yerr=100 * np.abs(ci.T - sr), fmt="o-", capsize=3)
     axes[0].set_xlabel("training episodes")
-    axes[0].set_ylabel(f"success of the upper-level mean [%] ({n} targets, Wilson 95%)")
+    axes[0].set_ylabel("success of the mean policy [%]")
+    axes[0].set_title(f"{n} evaluation targets, Wilson 95 % CI", fontsize=9)
     axes[0].set_ylim(-2, 102)
     axes[1].plot(ep, [c["eval_return"] for c in evals], "o-", label="evaluation (mean policy)")
     batch = [c for c in curve if c.get("batch_return") is not None]
     axes[1].plot([c["episodes"] for c in batch], [c["batch_return"] for c in batch], ".", alpha=0.5,
                  label="training batch (samples)")
-    axes[1].set_yscale("symlog")
     axes[1].set_xlabel("training episodes")
     axes[1].set_ylabel("mean return")
     axes[1].legend(loc="lower right", fontsize=8)
     s = np.asarray(result["eval_contexts"])[:, 0]
-    for row, colour, label, dy in ((evals[0], "tab:red", "before", 0.03), (evals[-1], "tab:green", "after", -0.03)):
-        axes[2].scatter(s, np.asarray(row["eval_successes"]) + dy, s=12, color=colour, label=label)
     lo, hi = result["settings"]["demonstrated_range"]
-    axes[2].axvspan(lo, hi, color="0.9", label="demonstrated angles")
+    axes[2].axvspan(lo, hi, color="0.9", zorder=0, label="demonstrated angles")
+    for row, colour, label, dy in ((evals[0], "tab:red", "before", 0.03), (evals[-1], "tab:green", "after", -0.03)):
+        axes[2].scatter(s, np.asarray(row["eval_successes"]) + dy, s=12, color=colour, zorder=2,
+                        label=f"{label} ({row['episodes']} episodes)")
+    axes[2].set_xlim(TABLE_ANGLE_RANGE[0] - 1, TABLE_ANGLE_RANGE[1] + 1)
+    axes[2].set_ylim(-0.5, 1.5)
     axes[2].set_yticks([0, 1], ["miss", "success"])
     axes[2].set_xlabel("target angle [deg]")
     axes[2].legend(fontsize=8)
