@@ -22,7 +22,8 @@ conditioned on the context features ``phi(s)`` (``context_features``: ``"linear"
 ``phi(s) = s``, or ``"quadratic"``, ``phi(s) = [s, s_j s_k (j <= k)]``) and that episode's
 controller is built from ``N(O phi(s) + o, Sigma_w)``.  ``predict`` accepts the dict
 observation (single or batched: each entry with a leading ``n_envs`` axis), which is what SB3
-passes for ``Dict`` observation spaces.
+passes for ``Dict`` observation spaces.  Their policy files (format version 3) hold the context
+map ``O``, ``o`` and ``Sigma_w`` and the context settings.
 
 Policy files are ``.npz`` read with ``allow_pickle=False``: the weight distribution as
 arrays plus a JSON ``metadata`` entry (task ID, env version and arguments, basis,
@@ -70,7 +71,10 @@ _FORMAT = "promp-gym-policy"
 # version 1: model-based files (one weight distribution); version 2 adds the model-free
 # controllers (one set of arrays per primitive).  Model-based files are still written as
 # version 1, byte for byte as before, so that the shipped ViaPoint files do not change.
-_FORMAT_VERSION = 2
+# Version 3 adds contextual model-based policies (arrays context_gain, context_offset,
+# weight_cov; metadata "context": dims and features); the others keep their versions.
+_FORMAT_VERSION = 3
+_CONTEXT_ARRAYS = ("context_gain", "context_offset", "weight_cov")
 _CONTROLLERS = ("model_based", "model_free", "mixture")
 _MODEL_FREE = ("model_free", "mixture")
 # the per-primitive arrays of a model-free policy file ("p<j>_<name>")
@@ -352,10 +356,16 @@ class ProMPPolicy:
     # --------------------------------------------------------------- save/load
     def save(self, path: str, metadata: dict | None = None) -> None:
         """Write the policy atomically (temporary file, then rename)."""
-        if self.contextual:
-            raise ValueError("saving a contextual policy (ContextualProMP) is not supported by the policy file "
-                             "format yet; save its primitive for one context with promp_for_context(s)")
         meta = {**self.metadata, **(metadata or {})}
+        if self.contextual:
+            body = {"format": _FORMAT, "format_version": 3, "task": self.env_id,
+                    "env_version": (self.env_id or "-v?").rsplit("-", 1)[-1], "env_kwargs": _jsonable(self.env_kwargs),
+                    "n_dof": self.promp.n_dof, "duration": self.promp.duration, "basis": self.promp.basis.config(),
+                    "context": {"dims": list(self.context_dims), "features": self.context_features},
+                    "controller": {"name": self.controller_name, **_jsonable(self.controller_kwargs)}, **meta}
+            atomic_save_npz(path, {"context_gain": self.promp.gain, "context_offset": self.promp.offset,
+                                   "weight_cov": self.promp.weight_cov, "metadata": np.array(json.dumps(body))})
+            return
         head = {"format": _FORMAT, "format_version": 1 if self.primitives is None else 2,
                 "task": self.env_id, "env_version": (self.env_id or "-v?").rsplit("-", 1)[-1],
                 "env_kwargs": self.env_kwargs}
@@ -398,7 +408,10 @@ class ProMPPolicy:
         name = ctrl.pop("name", "model_based")
         if name not in _CONTROLLERS:
             raise ValueError(f"policy file {path} names an unknown controller {name!r} (known: {_CONTROLLERS})")
-        if name == "model_based":
+        context = {}
+        if name == "model_based" and "context" in meta:
+            promp, context = _contextual_promp(path, meta, arrays)
+        elif name == "model_based":
             promp = _model_based_promp(path, meta, arrays)
         else:
             prims = _model_free_primitives(path, meta, arrays)
@@ -412,8 +425,8 @@ class ProMPPolicy:
             env = gym.make(meta["task"], **env_kwargs)
         keep = {k: v for k, v in meta.items() if k not in ("format", "format_version", "task", "env_version",
                                                           "env_kwargs", "n_dof", "duration", "basis", "controller",
-                                                          "primitives")}
-        return cls(promp, env, controller=name, seed=seed, metadata=keep, env_kwargs=env_kwargs, **ctrl)
+                                                          "primitives", "context")}
+        return cls(promp, env, controller=name, seed=seed, metadata=keep, env_kwargs=env_kwargs, **context, **ctrl)
 
 
 def _model_based_promp(path, meta, arrays) -> ProMP:
@@ -428,6 +441,25 @@ def _model_based_promp(path, meta, arrays) -> ProMP:
             raise ValueError(f"policy file {path} has weights of shape {mean.shape} / {cov.shape}, expected "
                              f"({dim},) / ({dim}, {dim}) for {meta['n_dof']} DoFs x {basis.n_basis} basis functions")
         return ProMP(basis, int(meta["n_dof"]), mean, cov, float(meta["duration"]))
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"policy file {path} has incomplete metadata ({exc!r})") from None
+
+
+def _contextual_promp(path, meta, arrays):
+    missing = sorted(set(_CONTEXT_ARRAYS) - set(arrays))
+    if missing:
+        raise ValueError(f"{path} is not a contextual promp-gym policy file (missing {missing})")
+    gain, offset, cov = (arrays[k] for k in _CONTEXT_ARRAYS)
+    try:
+        basis = basis_from_config(meta["basis"])
+        dim = int(meta["n_dof"]) * basis.n_basis
+        ctx = meta["context"]
+        context = {"context_dims": tuple(int(d) for d in ctx["dims"]), "context_features": str(ctx["features"])}
+        if gain.ndim != 2 or gain.shape[0] != dim or offset.shape != (dim,) or cov.shape != (dim, dim):
+            raise ValueError(f"policy file {path} has context map / covariance of shapes {gain.shape}, {offset.shape}, "
+                             f"{cov.shape}, expected ({dim}, n), ({dim},), ({dim}, {dim}) for {meta['n_dof']} DoFs x "
+                             f"{basis.n_basis} basis functions")
+        return ContextualProMP(basis, int(meta["n_dof"]), gain, offset, cov, float(meta["duration"])), context
     except (KeyError, TypeError) as exc:
         raise ValueError(f"policy file {path} has incomplete metadata ({exc!r})") from None
 
@@ -490,7 +522,7 @@ def _read(path):
         raise ValueError(f"{path} has policy format version {meta.get('format_version')}, this promp-gym reads "
                          f"<= {_FORMAT_VERSION}; upgrade promp-gym")
     ctrl = meta.get("controller", {})
-    if not isinstance(ctrl, dict) or ctrl.get("name", "model_based") == "model_based":
+    if (not isinstance(ctrl, dict) or ctrl.get("name", "model_based") == "model_based") and "context" not in meta:
         missing = sorted({"weight_mean", "weight_cov"} - set(arrays))
         if missing:
             raise ValueError(f"{path} is not a promp-gym policy file (missing {missing})")

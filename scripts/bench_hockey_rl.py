@@ -139,6 +139,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--n-envs", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--out-dir", help="checkpoints and curve.json/png of the run (resumable with --resume)")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out-dir")
+    ap.add_argument("--save-policy", metavar="NPZ", help="write the refined contextual policy here")
     ap.add_argument("--quick", action="store_true", help="2 updates of 4 episodes, 4 evaluation targets (smoke test)")
     args = ap.parse_args(argv)
     for name in ("episodes", "batch_size", "eval_episodes", "eval_every", "n_components", "n_envs", "n_reuse"):
@@ -181,6 +182,9 @@ def main(argv=None) -> dict:
     os.replace(args.json + ".tmp", args.json)
     if args.png:
         plot(result, args.png)
+    if args.save_policy:
+        res.policy.save(args.save_policy, metadata={"success_rate": after["success_rate"],
+                                                    "success_targets": after["n"]})
     for name, r in (("before", before), ("after", after)):
         print(f"{name:6s} ({r['episodes']:5d} episodes): success {r['successes']}/{r['n']} = "
               f"{100 * r['success_rate']:.0f} % (Wilson 95 % CI {100 * r['wilson95'][0]:.0f}-"

@@ -118,8 +118,27 @@ def test_contextual_policy_rejects_bad_arguments(contextual):
         ProMPPolicy(p, ENV_ID, context_dims=(0,), context_features="linear")
     with pytest.raises(TypeError, match="desired_goal"):
         ProMPPolicy(p, "promp_gym/ViaPoint-v0", context_dims=(0,), context_features="quadratic")
-    with pytest.raises(ValueError, match="not supported"):
-        policy.save("/tmp/never-written.npz")
+
+
+def test_contextual_policy_file_round_trip(contextual, tmp_path):
+    """Save/load keeps the context map, the context settings and the env arguments; a file
+    missing the context map fails with a clear error."""
+    policy, _ = contextual
+    path = str(tmp_path / "ctx.npz")
+    policy.save(path, metadata={"note": "x"})
+    meta = ProMPPolicy.read_metadata(path)
+    assert meta["format_version"] == 3 and meta["context"] == {"dims": [0], "features": "quadratic"}
+    loaded = ProMPPolicy.load(path)
+    assert loaded.contextual and loaded.context_dims == (0,) and loaded.context_features == "quadratic"
+    np.testing.assert_array_equal(loaded.promp.gain, policy.promp.gain)
+    np.testing.assert_array_equal(loaded.promp.offset, policy.promp.offset)
+    # ContextualProMP re-symmetrises (nearest SPD) the covariance it is given: equal to round-off
+    np.testing.assert_allclose(loaded.promp.weight_cov, policy.promp.weight_cov, rtol=1e-10, atol=1e-18)
+    assert loaded.metadata["note"] == "x" and loaded.env_kwargs["max_settle_time"] == 0.3
+    with np.load(path) as data:
+        np.savez(tmp_path / "broken.npz", metadata=data["metadata"], weight_cov=data["weight_cov"])
+    with pytest.raises(ValueError, match="context_gain"):
+        ProMPPolicy.load(str(tmp_path / "broken.npz"))
 
 
 def test_refine_rejects_bad_contextual_arguments(contextual):
