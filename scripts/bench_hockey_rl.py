@@ -32,12 +32,47 @@ Settings and why (all options):
   covariance, its rank (10 demonstrations minus the 2 fitted coefficients of the context map); the
   other 97 of the 105 directions carry only the fit's prior (eigenvalue 1e-7 against 1e-4 to
   4e-3).
-* ``--batch-size 40``, ``--epsilon 1.0``, ``--initial-std 1.5``: 50 REPS updates in 2,000 episodes,
-  each with 40 samples for 8 weights and a 3-feature baseline; epsilon 1 was faster than 0.5 on
-  the optimiser benchmarks (``ContextualREPS`` docstring); 1.5 whitened standard deviations because
-  the needed correction of the shot's speed is several demonstration standard deviations.
+* ``--batch-size 40``, ``--epsilon 0.5``, ``--n-reuse 2``, ``--initial-std 1.5``: 50 REPS updates in
+  2,000 episodes, each with the last two batches (80 samples) for 8 weights and a 3-feature
+  baseline.  The first pilot (demonstration seed 1, seed 1) used epsilon 1 with one batch per
+  update: the search standard deviation fell from 1.5 to 0.57 in 5 updates (premature collapse);
+  on the quadratic contextual bandit of ``tests/rl/test_contextual.py`` epsilon 0.5 with two reused
+  batches reached the optimum for all of seeds 0-4 (worst error 0.001) where epsilon 1 with one batch
+  stalled at 0.09-0.42.  1.5 whitened standard deviations because the needed correction is several
+  demonstration standard deviations (see the diagnosis below).
 
-Results: see the closing section (filled in from the measured runs).
+Results (measurement: demonstration seed 0, refinement seed 0, 100 evaluation targets; the
+settings were piloted on demonstration seed 1 / seed 1; 2,000 episodes, 21 min wall time with
+``--n-envs 2`` on the 2-core machine shared with other jobs; stored in
+``scripts/results/bench_hockey_rl.json`` and ``.png``; reproduce with
+``OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/bench_hockey_rl.py --json OUT.json --png OUT.png``):
+
+==================  =============  ===================  ==============================  ============
+                    success        Wilson 95 % CI       demonstrated angles / outside   mean return
+==================  =============  ===================  ==============================  ============
+before (0 ep.)      53 / 100       43-62 %              52 / 56, 1 / 44                 -4.45
+after (2,000 ep.)   58 / 100       48-67 %              47 / 56, 11 / 44                -7.39
+==================  =============  ===================  ==============================  ============
+
+Learning curve (success of the upper-level mean at 0, 400, ..., 2,000 episodes): 53, 56, 56, 56,
+59, 58 %.  The demonstrated angles of seed 0 span [-19.3, 11.2] degrees; outside them the success
+rose from 1/44 to 11/44 (angles below -19.3: 1/11 -> 7/11; above 11.2: 0/33 -> 4/33), inside it
+fell from 52/56 to 47/56.  So: +5 percentage points within 2,000 episodes, not significant at this
+sample size (the intervals overlap); no unstable rollouts.  Pilot (demonstration seed 1, seed 1,
+60 targets, stopped after 840 episodes to free the cores for the measurement):
+31/60 -> 34/60 (400 episodes) -> 33/60 (800 episodes).
+
+Diagnosis.  (1) The needed correction is far: the demonstrator's noise-free strike at +30 degrees
+differs from the conditioned mean by 9.3 whitened standard deviations within the 8-D subspace
+(87 % of the difference lies in it; +25 deg: 6.7, -30 deg: 3.3, 0 deg: 0.7; in the full Cholesky
+coordinates 541, which is why the subspace is searched).  The refined mean did move that far
+(norm 9.8 at +30 and 8.7 at -30 degrees), but (2) the search covariance collapsed before it got
+there: its standard deviations fell from 1.5 to 0.013-0.38 in 50 updates (REPS has no step-size
+control; ``ContextualREPS`` docstring), and (3) the one global quadratic map ``b + A [s, s^2]``
+trades the inside against the outside: it moved the mean 3.1 units at 0 degrees, where no
+correction was needed, and five inside shots were lost.  Next steps, not tried here: localised
+context features (e.g. radial bases over the angle) so that corrections at the edges leave the
+centre alone, a larger budget or a step-size-controlled optimiser for the remaining distance.
 
 Usage::
 

@@ -39,3 +39,18 @@ def test_quick_run_writes_the_curve_and_before_after(tmp_path):
     assert all(-30 <= c[0] <= 30 for c in data["eval_contexts"])
     assert png.exists() and png.stat().st_size > 10_000
     assert "before" in proc.stdout and "Wilson" in proc.stdout
+
+
+@pytest.mark.slow
+def test_full_measurement_reproduces_the_documented_numbers(tmp_path):
+    """The documented measurement (demonstration seed 0, seed 0, 2,000 episodes, 100 targets over
+    [-30, 30] degrees; about 21 min with 2 workers): before 53/100, after 58/100 (script docstring).
+    The run is seeded, so on this machine it reproduces exactly; the tolerance of 2 / 3 shots allows
+    for floating-point differences of other BLAS builds flipping marginal shots."""
+    out = tmp_path / "rl.json"
+    proc = _run(["--json", str(out), "--n-envs", "2"], timeout=3 * 3600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    data = json.loads(out.read_text())
+    assert data["episodes_used"] == 2000 and len(data["learning_curve"]) == 6
+    assert abs(data["before"]["successes"] - 53) <= 2
+    assert abs(data["after"]["successes"] - 58) <= 3
