@@ -71,9 +71,11 @@ _FORMAT = "promp-gym-policy"
 # version 1: model-based files (one weight distribution); version 2 adds the model-free
 # controllers (one set of arrays per primitive).  Model-based files are still written as
 # version 1, byte for byte as before, so that the shipped ViaPoint files do not change.
-# Version 3 adds contextual model-based policies (arrays context_gain, context_offset,
-# weight_cov; metadata "context": dims and features); the others keep their versions.
-_FORMAT_VERSION = 3
+# Version 3 is the contextual model-based policy (arrays context_gain, context_offset,
+# weight_cov; metadata "context": dims and features), and only that: a version-3 file without
+# "context" is from a future promp-gym; the other policies keep their versions.
+_FORMAT_VERSION = 2
+_CONTEXT_FORMAT_VERSION = 3
 _CONTEXT_ARRAYS = ("context_gain", "context_offset", "weight_cov")
 _CONTROLLERS = ("model_based", "model_free", "mixture")
 _MODEL_FREE = ("model_free", "mixture")
@@ -358,7 +360,7 @@ class ProMPPolicy:
         """Write the policy atomically (temporary file, then rename)."""
         meta = {**self.metadata, **(metadata or {})}
         if self.contextual:
-            body = {"format": _FORMAT, "format_version": 3, "task": self.env_id,
+            body = {"format": _FORMAT, "format_version": _CONTEXT_FORMAT_VERSION, "task": self.env_id,
                     "env_version": (self.env_id or "-v?").rsplit("-", 1)[-1], "env_kwargs": _jsonable(self.env_kwargs),
                     "n_dof": self.promp.n_dof, "duration": self.promp.duration, "basis": self.promp.basis.config(),
                     "context": {"dims": list(self.context_dims), "features": self.context_features},
@@ -518,9 +520,10 @@ def _read(path):
         version = int(meta.get("format_version", -1))
     except (TypeError, ValueError):
         raise ValueError(f"{path} has an unreadable policy format version {meta.get('format_version')!r}") from None
-    if version > _FORMAT_VERSION:
+    contextual_file = version == _CONTEXT_FORMAT_VERSION and "context" in meta
+    if version > _FORMAT_VERSION and not contextual_file:
         raise ValueError(f"{path} has policy format version {meta.get('format_version')}, this promp-gym reads "
-                         f"<= {_FORMAT_VERSION}; upgrade promp-gym")
+                         f"<= {_FORMAT_VERSION} ({_CONTEXT_FORMAT_VERSION} for contextual policies); upgrade promp-gym")
     ctrl = meta.get("controller", {})
     if (not isinstance(ctrl, dict) or ctrl.get("name", "model_based") == "model_based") and "context" not in meta:
         missing = sorted({"weight_mean", "weight_cov"} - set(arrays))
