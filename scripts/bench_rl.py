@@ -28,7 +28,7 @@ over seeds 1-5 (demonstration seed 0 was the pilot on which the per-algorithm se
                       their deterministic policy is evaluated every 5000 steps (50 episodes).
 
 Per method: episodes to 95% success (the first in-training evaluation with 100 episodes on
-fixed evaluation seeds that reaches 0.95; resolution <= 50 training episodes, stated per
+fixed evaluation seeds that reaches 0.95; resolution <= 20 training episodes, stated per
 method) or "not reached", the final success rate and mean return (100 episodes on a seed
 stream disjoint from training and from the in-training evaluations), median and per seed;
 the imitation policy's own success on the same final-evaluation seeds; the check
@@ -63,8 +63,11 @@ import numpy as np  # noqa: E402
 
 ENV_ID = "promp_gym/ViaPoint-v0"
 TARGET = 0.95
-#: largest number of training episodes between two evaluations of a weight-space method
-RESOLUTION = 50
+#: largest number of training episodes between two evaluations of a weight-space method.  It was
+#: 50 until the refinements from imitation turned out to cross 95% between two evaluations
+#: (REPS: 0.84-0.90 after its first 20 episodes): 50 quantised their episodes-to-95% in steps
+#: of 50 where the from-scratch rows need hundreds; 20 measures the same quantity more finely.
+RESOLUTION = 20
 #: whitened prior std (m) of the demonstration-free weight-space baseline
 PRIOR_STD = 0.1
 #: seed streams: demonstrations 1000*seed + i (i < 200); final evaluation FINAL + 1000*seed + k;
