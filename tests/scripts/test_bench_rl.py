@@ -53,8 +53,11 @@ def test_quick_run_layout(quick):
             assert 0 < episodes <= row["episodes_used"] and 0.0 <= success <= 1.0 and math.isfinite(ret)
         if row["episodes_to_95"] is not None:
             assert 0 < row["episodes_to_95"] <= row["episodes_used"]
-        if not name.startswith("sb3-"):
+        if name.split("-")[0] in bench.ALGOS:
             assert row["resolution_episodes"] <= bench.RESOLUTION
+        if name == "ppo-weights":        # evaluated after every PPO update of one batch
+            assert row["resolution_episodes"] == row["batch_size"] and row["eval_every"] == 1
+        if not name.startswith("sb3-"):
             assert row["eval_episodes"] == 100
             assert row["episodes_used"] >= 100
         if name.split("-")[0] in bench.ALGOS:
