@@ -93,7 +93,8 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
-from promp_gym.experiments.hockey_rl import TABLE_ANGLE_RANGE, conditioned_policy, wilson_interval  # noqa: E402
+from promp_gym.evaluation import wilson_interval  # noqa: E402
+from promp_gym.experiments.hockey_rl import TABLE_ANGLE_RANGE, conditioned_policy  # noqa: E402
 from promp_gym.rl import refine  # noqa: E402
 from promp_gym.rl.refine import episode_seed  # noqa: E402
 

@@ -28,7 +28,7 @@ from ..demonstrations import collect_demonstration_sets
 from ..policy import ProMPPolicy, n_context_features
 from .hockey import ANGLE_SET_DISTANCE, ENV_ID, N_BASIS
 
-__all__ = ["TABLE_ANGLE_RANGE", "conditioned_policy", "wilson_interval", "rl_env_kwargs"]
+__all__ = ["TABLE_ANGLE_RANGE", "conditioned_policy", "rl_env_kwargs"]
 
 #: the whole table's range of shooting angles (degrees): the scene's marked shooting lines.
 TABLE_ANGLE_RANGE = (-30.0, 30.0)
@@ -71,16 +71,3 @@ def conditioned_policy(seed: int = 0, angle_range=TABLE_ANGLE_RANGE, distance: f
     info = {"demo_angles": contexts[:, 0].tolist(),
             "demo_distances": [float(ep["infos"]["rest_distance"]) for ep in episodes]}
     return policy, info
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (Wilson 1927; 95 % for the default ``z``)."""
-    if n <= 0:
-        raise ValueError(f"n must be positive, got {n!r}")
-    if not 0 <= successes <= n:
-        raise ValueError(f"successes must be in [0, n={n}], got {successes!r}")
-    p = successes / n
-    den = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, centre - half), min(1.0, centre + half)

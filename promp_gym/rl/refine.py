@@ -121,6 +121,22 @@ def _contextual_promp_dict(promp) -> dict:
             "gain": np.array(promp.gain), "offset": np.array(promp.offset), "weight_cov": np.array(promp.weight_cov)}
 
 
+def _show_progress(bar, row: dict, n_episodes: int) -> None:
+    """Advance the progress bar by one iteration's episodes; show the last evaluation."""
+    if bar is None:
+        return
+    bar.update(n_episodes)
+    if row["eval_success"] is not None:
+        bar.set_postfix(success=f"{100 * row['eval_success']:.0f}%", ret=f"{row['eval_return']:.4g}")
+
+
+def _should_stop(row: dict, iteration: int, stop_iteration, target_success) -> bool:
+    """An interrupted run (``stop_iteration``) or a reached success target ends the loop."""
+    if stop_iteration is not None and iteration >= stop_iteration:
+        return True
+    return target_success is not None and row["eval_success"] is not None and row["eval_success"] >= target_success
+
+
 _WORKER_ENV = None
 
 
@@ -369,18 +385,13 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
                 er, es, _ = runner.run(np.tile(np.asarray(opt.mean) / scale, (eval_episodes, 1)), eval_seeds)
                 row["eval_success"], row["eval_return"] = float(np.mean(es)), float(np.mean(er))
             curve.append(row)
-            if bar is not None:
-                bar.update(popsize)
-                if row["eval_success"] is not None:
-                    bar.set_postfix(success=f"{100 * row['eval_success']:.0f}%", ret=f"{row['eval_return']:.4g}")
+            _show_progress(bar, row, popsize)
             if ckpt_path and (iteration % max(1, checkpoint_every) == 0 or iteration == n_iter):
                 save_state(ckpt_path, {"settings": settings, "optimizer": opt.state_dict(), "curve": curve,
                                        "iteration": iteration, "episodes_used": used})
             if out_dir:
                 _write_curve(out_dir, curve, f"{algorithm} on {env_id}")
-            if stop_iteration is not None and iteration >= stop_iteration:
-                break
-            if target_success is not None and row["eval_success"] is not None and row["eval_success"] >= target_success:
+            if _should_stop(row, iteration, stop_iteration, target_success):
                 break
     finally:
         runner.close()
@@ -607,17 +618,12 @@ def _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_
             if iteration % eval_every == 0 or iteration == n_iter:
                 evaluate(row)
             curve.append(row)
-            if bar is not None:
-                bar.update(batch)
-                if row["eval_success"] is not None:
-                    bar.set_postfix(success=f"{100 * row['eval_success']:.0f}%", ret=f"{row['eval_return']:.4g}")
+            _show_progress(bar, row, batch)
             if iteration % checkpoint_every == 0 or iteration == n_iter:
                 save()
             elif out_dir:
                 _write_curve(out_dir, curve, f"contextual_reps on {env_id}")
-            if stop_iteration is not None and iteration >= stop_iteration:
-                break
-            if target_success is not None and row["eval_success"] is not None and row["eval_success"] >= target_success:
+            if _should_stop(row, iteration, stop_iteration, target_success):
                 break
     finally:
         runner.close()

@@ -4,7 +4,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from promp_gym.experiments.hockey_rl import TABLE_ANGLE_RANGE, conditioned_policy, wilson_interval
+from promp_gym.evaluation import wilson_interval
+from promp_gym.experiments.hockey_rl import TABLE_ANGLE_RANGE, conditioned_policy
 from promp_gym.policy import ProMPPolicy, context_feature_vector
 from promp_gym.rl import EpisodicWeightSpace, refine
 from promp_gym.rl.checkpoint import load_state
