@@ -386,7 +386,9 @@ def _run(args) -> int:
             from .experiments.hockey import plot_resting_positions, run_experiments
 
             n = 50 if args.n is None else args.n
-            plot_resting_positions(run_experiments(seed=args.seed, episodes=n, conditioned_episodes=n), args.out)
+            plot_resting_positions(run_experiments(seed=args.seed, episodes=n, conditioned_episodes=n, teacher_episodes=0,
+                                                   diagnose=False),
+                                   args.out)
             print(f"-> {args.out}")
             return 0
         args.n = 200 if args.n is None else args.n

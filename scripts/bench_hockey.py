@@ -151,8 +151,30 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from promp_gym.experiments.hockey import (N_BASIS, REGULARIZATION, cost_ratio_interval, costs,  # noqa: E402
-                                          plot_resting_positions, run_experiments)
+from promp_gym.control.model_based import COVARIANCE_TARGETS  # noqa: E402
+from promp_gym.experiments.hockey import (FEEDBACK, N_BASIS, REGULARIZATION, TRACKING_GAINS,  # noqa: E402
+                                          cost_ratio_interval, costs, plot_resting_positions, run_experiments)
+
+
+def perfect_reproduction_pass_probability(pools: dict, n_demos: dict, n_reproductions: int, n_draws: int = 20000,
+                                          tolerance: float = 0.1, seed: int = 0) -> dict:
+    """How often a reproduction that *is* the teacher meets acceptance point 1.
+
+    ``pools[name]`` are per-shot costs of the teacher on set ``name`` (its demonstrations and its
+    fresh shots: one distribution).  Each draw takes ``n_demos[name]`` shots as the
+    demonstrations and ``n_reproductions`` others as the reproduction (both with replacement
+    from the pool) and checks ``|mean(rep) / mean(demo) - 1| <= tolerance``; returns the
+    fraction of draws per set and for both sets at once (independent sets).
+    """
+    rng = np.random.default_rng(seed)
+    out = {}
+    for name, pool in pools.items():
+        pool = np.asarray(pool, dtype=float)
+        d = pool[rng.integers(0, pool.size, (n_draws, int(n_demos[name])))].mean(axis=1)
+        r = pool[rng.integers(0, pool.size, (n_draws, int(n_reproductions)))].mean(axis=1)
+        out[name] = float(np.mean(np.abs(r / d - 1) <= tolerance))
+    out["both"] = float(np.prod([out[n] for n in pools]))
+    return out
 
 
 def main(argv=None) -> dict:
@@ -165,19 +187,36 @@ def main(argv=None) -> dict:
     ap.add_argument("--regularization", type=float, nargs=2, default=REGULARIZATION, metavar=("POS", "VEL"),
                     help="the controller's state regularisation, position and velocity variances "
                          f"(default {REGULARIZATION[0]:g} {REGULARIZATION[1]:g})")
+    ap.add_argument("--feedback", choices=FEEDBACK, default="reference",
+                    help="the controller's loop: on the tracked reference (default) or the measured arm state")
+    ap.add_argument("--covariance-target", choices=COVARIANCE_TARGETS, default="closed_loop",
+                    help="what the controller's gains match (default closed_loop)")
+    ap.add_argument("--tracking-gains", type=float, nargs=2, default=TRACKING_GAINS, metavar=("KP", "KD"),
+                    help=f"the reproducing env's PD (default {TRACKING_GAINS[0]:g} {TRACKING_GAINS[1]:g})")
+    ap.add_argument("--teacher-episodes", type=int, default=100,
+                    help="fresh demonstrator shots per set, the perfect-reproduction reference (default 100)")
+    ap.add_argument("--no-diagnosis", action="store_true",
+                    help="skip playing back the demonstrations' own fits and the ProMPs' samples")
     ap.add_argument("--seed", type=int, default=0, help="demonstration and controller seed (default 0)")
     ap.add_argument("--quick", action="store_true", help="3 executions per primitive (smoke test)")
     args = ap.parse_args(argv)
     for name in ("episodes", "conditioned_episodes", "n_basis"):
         if getattr(args, name) < 1:
             ap.error(f"--{name.replace('_', '-')} must be a positive integer, got {getattr(args, name)}")
+    if args.teacher_episodes < 0:
+        ap.error(f"--teacher-episodes must be >= 0, got {args.teacher_episodes}")
+    if min(args.tracking_gains) < 0:
+        ap.error(f"--tracking-gains must be >= 0, got {args.tracking_gains}")
     if min(args.regularization) <= 0:
         ap.error(f"--regularization must be two positive variances, got {args.regularization}")
     n_ep = 3 if args.quick else args.episodes
     n_cond = 3 if args.quick else args.conditioned_episodes
     t_start = time.perf_counter()
+    n_teacher = min(args.teacher_episodes, 3) if args.quick else args.teacher_episodes
     result = run_experiments(seed=args.seed, episodes=n_ep, conditioned_episodes=n_cond, n_basis=args.n_basis,
-                             regularization=tuple(args.regularization))
+                             regularization=tuple(args.regularization), feedback=args.feedback,
+                             covariance_target=args.covariance_target, tracking_gains=tuple(args.tracking_gains),
+                             teacher_episodes=n_teacher, diagnose=not args.no_diagnosis)
     result["settings"]["quick"] = bool(args.quick)
     demo_rows, reps = result["demonstrations"], result["reproductions"]
 
@@ -206,13 +245,28 @@ def main(argv=None) -> dict:
         "3_conditioned_success_rate": reps["conditioned"]["success_rate"],
         "3_at_least_90_percent": bool(reps["conditioned"]["success_rate"] >= 0.9),
     }
+    teacher = result["teacher"]
+    if teacher:
+        keys = {"distance": "distance_cost", "angle": "angle_cost"}
+        result["checks"]["1_teacher_over_demo_cost"] = {
+            n: teacher[n][k]["mean"] / demo_rows[n][k]["mean"] for n, k in keys.items()}
+        pools = {n: np.concatenate([shot_costs(demo_rows[n], k), shot_costs(teacher[n], k)]) for n, k in keys.items()}
+        result["checks"]["1_perfect_reproduction_pass_probability"] = perfect_reproduction_pass_probability(
+            pools, n_demos={n: len(demo_rows[n]["rest_positions"]) for n in keys}, n_reproductions=n_ep, seed=args.seed)
+    diag = result["diagnosis"]
+    if diag:
+        keys = {"distance": "distance_cost", "angle": "angle_cost"}
+        result["checks"]["1_diagnosis_over_demo_cost"] = {
+            n: {row: diag[n][row][k]["mean"] / demo_rows[n][k]["mean"] for row in ("demo_fits", "promp_samples")}
+            for n, k in keys.items()}
     result["seconds"] = time.perf_counter() - t_start
     with open(args.json, "w") as f:
         json.dump(result, f, indent=2)
     if args.figure:
         plot_resting_positions(result, args.figure)
     table = {k: {c: round(v[c]["mean"], 3) for c in ("distance_cost", "angle_cost", "combination_cost")}
-             for k, v in {**{f"demo_{n}": r for n, r in demo_rows.items()}, **reps}.items()}
+             for k, v in {**{f"demo_{n}": r for n, r in demo_rows.items()},
+                          **{f"teacher_{n}": r for n, r in result["teacher"].items()}, **reps}.items()}
     print(json.dumps({"costs": table, "checks": result["checks"]}, indent=2))
     return result
 

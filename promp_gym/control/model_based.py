@@ -43,6 +43,18 @@ Regularisation.  From a fixed start the state covariance is almost singular near
 positive feedback.  ``Sigma_t + regularization`` is what the gains invert (default
 ``diag(1e-5 I, 1e-3 I)`` for positions and velocities); it is a parameter.
 
+What the gains map (``covariance_target``, ``"exact"`` only).  ``"regularized"`` (default, as
+above): ``F (Sigma_t + R) F^T + noise = Sigma_{t+1}``.  The closed loop, though, carries
+``Sigma_t``, so each step loses ``F R F^T`` and the loss accumulates: on the hockey arm
+(``scripts/bench_hockey.py``) the executed joint spread before the impact is 0.6-0.9 of the
+ProMP's.  ``"closed_loop"`` asks instead for ``F (Sigma_t + R) F^T + noise = Sigma_{t+1} + F R F^T``,
+i.e. ``F Sigma_t F^T + noise = Sigma_{t+1}``: a fixed point in ``F``, found by
+``closed_loop_iterations`` (default 3) iterations started from the regularised gains.  The
+regularisation still conditions the inversion (so the gains stay bounded in the directions
+the ProMP does not span); only the variance it would swallow is handed back.  The thesis
+does not regularise (its Eq. 2.38 inverts ``Sigma_t``); this restores its covariance
+constraint (Eq. 2.32) for the covariance the loop really has.
+
 Time-invariant plants get all gains for the horizon in one vectorised pass
 (:attr:`gains`).  A plant with ``dynamics.linearize`` is linearised at the measured
 state every step and the same formulas are evaluated online.
@@ -54,7 +66,10 @@ import numpy as np
 from ..core.dynamics import LinearDynamics
 from ..core.learning import symmetrize
 
-__all__ = ["ModelBasedController", "compute_gains", "state_regularization"]
+__all__ = ["ModelBasedController", "compute_gains", "state_regularization", "COVARIANCE_TARGETS"]
+
+#: what the exact gains map to ``Sigma_{t+1}`` (see :class:`ModelBasedController`).
+COVARIANCE_TARGETS = ("regularized", "closed_loop")
 
 
 def _t(a):
@@ -97,51 +112,10 @@ def state_regularization(reg, n: int, n_sensor: int = 0) -> np.ndarray:
     return symmetrize(out)
 
 
-def compute_gains(ad, bd, cd, mean_t, cov_t, mean_n, cov_n, cross, system_noise, dt,
-                  regularization, discretization="exact", dmean=None, dcov_half=None,
-                  a_cont=None, b_cont=None, c_cont=None):
-    """Gains ``K``, feed-forward ``k`` and injected noise ``Sigma_u`` for a batch of steps.
-
-    All arrays carry a leading batch (time) axis, or broadcast against it.
-
-    :param ad, bd, cd: discrete plant ``(I + A dt, B dt, c dt)``: ``(..., n, n)``, ``(..., n, m)``, ``(..., n)``.
-    :param mean_t, cov_t: moments of ``y_t``; ``mean_n, cov_n``: of ``y_{t+1}``.
-    :param cross: ``C_t = Cov(y_t, y_{t+1})``, ``(..., n, n)``.
-    :param system_noise: the plant's noise intensity ``Sigma'_u``, ``(m, m)``.
-    :param regularization: ``(n, n)`` added to ``Sigma_t`` before it is inverted.
-    :param discretization: ``"exact"`` or ``"continuous"`` (module docstring).
-    :param dmean, dcov_half: for ``"continuous"``: ``dmu_t = dPsi mu_w`` and ``dPsi Sigma_w Psi^T``.
-    :param a_cont, b_cont, c_cont: continuous-time plant for ``"continuous"``.
-    :return: dict with ``K (..., m, n)``, ``k (..., m)``, ``noise (..., m, m)`` (injected
-        intensity), ``required_noise`` (Eq. 2.44), ``unmatched`` (per step: the plant's
-        noise exceeds what the distribution allows, so the covariance cannot be matched).
-    """
-    n = cov_t.shape[-1]
-    m = bd.shape[-1]
-    cov_r = symmetrize(cov_t) + regularization
-    chol = np.linalg.cholesky(cov_r)
-    # regression F0 = C^T Sigma^-1 and its whitened form G0 = F0 L = C^T L^-T
-    x = np.linalg.solve(chol, cross)            # L^-1 C
-    g0_full = _t(x)                              # G0
-    req_state = symmetrize(cov_n - g0_full @ _t(g0_full))   # Sigma_s dt   (Eq. 2.43)
-    bd_pinv = np.linalg.pinv(bd)
-    required = symmetrize(dt * bd_pinv @ req_state @ _t(bd_pinv))   # Sigma_u (Eq. 2.44)
-    injected, _ = _psd_part(required - system_noise)                # Eq. 2.45 and the rule below 2.44
-    total = system_noise + injected
-
-    if discretization == "continuous":
-        b_pinv = np.linalg.pinv(b_cont)
-        sigma_s = b_cont @ total @ _t(b_cont)
-        mmat = dcov_half - a_cont @ cov_r - 0.5 * sigma_s               # Eq. 2.37
-        gain = b_pinv @ _t(np.linalg.solve(cov_r, _t(mmat)))            # Eq. 2.38 (Sigma symmetric)
-        ff = np.einsum("...ij,...j->...i", b_pinv,
-                       dmean - np.einsum("...ij,...j->...i", a_cont + b_cont @ gain, mean_t) - c_cont)  # Eq. 2.40
-        return {"K": gain, "k": ff, "noise": injected, "required_noise": required,
-                "unmatched": np.zeros(gain.shape[:-2], dtype=bool)}
-    if discretization != "exact":
-        raise ValueError(f"discretization must be 'exact' or 'continuous', got {discretization!r}")
-
-    target = symmetrize(cov_n - bd @ total @ _t(bd) / dt)   # F Sigma_t F^T must equal this
+def _exact_gain(ad, bd, chol, g0_full, target, m):
+    """Gain ``K`` with ``F (L L^T) F^T + noise = target`` (``F = ad + bd K``) closest to the regression
+    (the ``"exact"`` discretisation of the module docstring); also the per-step ``unmatched`` flags."""
+    n = chol.shape[-1]
     u_full, _, _ = np.linalg.svd(bd)
     ub, un = u_full[..., :, :m], u_full[..., :, m:]
     adl = ad @ chol
@@ -169,6 +143,73 @@ def compute_gains(ad, bd, cd, mean_t, cov_t, mean_n, cov_n, cross, system_noise,
     z = g - _t(ub) @ adl                                     # = (U_B^T B_d) K L
     kl = _t(np.linalg.solve(_t(chol), _t(z)))                # z L^-1
     gain = np.linalg.solve(_t(ub) @ bd, kl)
+    return gain, unmatched
+
+
+def compute_gains(ad, bd, cd, mean_t, cov_t, mean_n, cov_n, cross, system_noise, dt,
+                  regularization, discretization="exact", dmean=None, dcov_half=None,
+                  a_cont=None, b_cont=None, c_cont=None, covariance_target="regularized",
+                  closed_loop_iterations=3):
+    """Gains ``K``, feed-forward ``k`` and injected noise ``Sigma_u`` for a batch of steps.
+
+    All arrays carry a leading batch (time) axis, or broadcast against it.
+
+    :param ad, bd, cd: discrete plant ``(I + A dt, B dt, c dt)``: ``(..., n, n)``, ``(..., n, m)``, ``(..., n)``.
+    :param mean_t, cov_t: moments of ``y_t``; ``mean_n, cov_n``: of ``y_{t+1}``.
+    :param cross: ``C_t = Cov(y_t, y_{t+1})``, ``(..., n, n)``.
+    :param system_noise: the plant's noise intensity ``Sigma'_u``, ``(m, m)``.
+    :param regularization: ``(n, n)`` added to ``Sigma_t`` before it is inverted.
+    :param discretization: ``"exact"`` or ``"continuous"`` (module docstring).
+    :param dmean, dcov_half: for ``"continuous"``: ``dmu_t = dPsi mu_w`` and ``dPsi Sigma_w Psi^T``.
+    :param a_cont, b_cont, c_cont: continuous-time plant for ``"continuous"``.
+    :param covariance_target: ``"regularized"`` or ``"closed_loop"`` (``"exact"`` only; see
+        :class:`ModelBasedController`); ``closed_loop_iterations`` fixed-point steps for the latter.
+    :return: dict with ``K (..., m, n)``, ``k (..., m)``, ``noise (..., m, m)`` (injected
+        intensity), ``required_noise`` (Eq. 2.44), ``unmatched`` (per step: the plant's
+        noise exceeds what the distribution allows, so the covariance cannot be matched).
+    """
+    if covariance_target not in COVARIANCE_TARGETS:
+        raise ValueError(f"covariance_target must be one of {COVARIANCE_TARGETS}, got {covariance_target!r}")
+    if covariance_target != "regularized" and discretization != "exact":
+        raise ValueError(f"covariance_target={covariance_target!r} needs discretization='exact', got "
+                         f"{discretization!r}")
+    if isinstance(closed_loop_iterations, bool) or int(closed_loop_iterations) != closed_loop_iterations \
+            or closed_loop_iterations < 1:
+        raise ValueError(f"closed_loop_iterations must be a positive integer, got {closed_loop_iterations!r}")
+    n = cov_t.shape[-1]
+    m = bd.shape[-1]
+    cov_r = symmetrize(cov_t) + regularization
+    chol = np.linalg.cholesky(cov_r)
+    # regression F0 = C^T Sigma^-1 and its whitened form G0 = F0 L = C^T L^-T
+    x = np.linalg.solve(chol, cross)            # L^-1 C
+    g0_full = _t(x)                              # G0
+    req_state = symmetrize(cov_n - g0_full @ _t(g0_full))   # Sigma_s dt   (Eq. 2.43)
+    bd_pinv = np.linalg.pinv(bd)
+    required = symmetrize(dt * bd_pinv @ req_state @ _t(bd_pinv))   # Sigma_u (Eq. 2.44)
+    injected, _ = _psd_part(required - system_noise)                # Eq. 2.45 and the rule below 2.44
+    total = system_noise + injected
+
+    if discretization == "continuous":
+        b_pinv = np.linalg.pinv(b_cont)
+        sigma_s = b_cont @ total @ _t(b_cont)
+        mmat = dcov_half - a_cont @ cov_r - 0.5 * sigma_s               # Eq. 2.37
+        gain = b_pinv @ _t(np.linalg.solve(cov_r, _t(mmat)))            # Eq. 2.38 (Sigma symmetric)
+        ff = np.einsum("...ij,...j->...i", b_pinv,
+                       dmean - np.einsum("...ij,...j->...i", a_cont + b_cont @ gain, mean_t) - c_cont)  # Eq. 2.40
+        return {"K": gain, "k": ff, "noise": injected, "required_noise": required,
+                "unmatched": np.zeros(gain.shape[:-2], dtype=bool)}
+    if discretization != "exact":
+        raise ValueError(f"discretization must be 'exact' or 'continuous', got {discretization!r}")
+
+    base_target = symmetrize(cov_n - bd @ total @ _t(bd) / dt)   # F Sigma_t F^T must equal this
+    gain, unmatched = _exact_gain(ad, bd, chol, g0_full, base_target, m)
+    if covariance_target == "closed_loop":
+        # the closed loop carries Sigma_t, not Sigma_t + R: ask F (Sigma_t + R) F^T for
+        # Sigma_{t+1} - noise + F R F^T, a fixed point in F solved by iteration
+        for _ in range(int(closed_loop_iterations)):
+            f = ad + bd @ gain
+            gain, unmatched = _exact_gain(ad, bd, chol, g0_full,
+                                          symmetrize(base_target + f @ regularization @ _t(f)), m)
     f = ad + bd @ gain
     ff = np.einsum("...ij,...j->...i", bd_pinv,
                    mean_n - np.einsum("...ij,...j->...i", f, mean_t) - cd)
@@ -189,11 +230,13 @@ class ModelBasedController:
         literally; needs a ProMP).
     :param seed: seed of the controller's own generator, used by :meth:`act` when no
         ``rng`` is passed.
+    :param covariance_target: ``"regularized"`` (default) or ``"closed_loop"`` (module docstring:
+        what the gains map to ``Sigma_{t+1}``); ``closed_loop_iterations`` its fixed-point steps.
     """
 
     def __init__(self, distribution, dynamics: LinearDynamics, horizon: int | None = None,
                  speed: float = 1.0, regularization=(1e-5, 1e-3), discretization: str = "exact",
-                 seed: int | None = None):
+                 seed: int | None = None, covariance_target: str = "regularized", closed_loop_iterations: int = 3):
         if not isinstance(dynamics, LinearDynamics):
             raise TypeError(f"dynamics must be a LinearDynamics, got {type(dynamics).__name__}")
         if not hasattr(distribution, "joint_moments"):
@@ -201,6 +244,14 @@ class ModelBasedController:
                             f"(with joint_moments), got {type(distribution).__name__}")
         if discretization not in ("exact", "continuous"):
             raise ValueError(f"discretization must be 'exact' or 'continuous', got {discretization!r}")
+        if covariance_target not in COVARIANCE_TARGETS:
+            raise ValueError(f"covariance_target must be one of {COVARIANCE_TARGETS}, got {covariance_target!r}")
+        if covariance_target != "regularized" and discretization != "exact":
+            raise ValueError(f"covariance_target={covariance_target!r} needs discretization='exact', got "
+                             f"{discretization!r}")
+        if isinstance(closed_loop_iterations, bool) or not isinstance(closed_loop_iterations, (int, np.integer)) \
+                or closed_loop_iterations < 1:
+            raise ValueError(f"closed_loop_iterations must be a positive integer, got {closed_loop_iterations!r}")
         if discretization == "continuous" and not hasattr(distribution, "basis_matrix"):
             raise ValueError("discretization='continuous' needs a ProMP (it uses the analytic basis derivatives)")
         n = dynamics.n_state
@@ -212,6 +263,7 @@ class ModelBasedController:
         self.distribution, self.dynamics = distribution, dynamics
         self.rng = np.random.default_rng(seed)
         self.speed, self.discretization = float(speed), discretization
+        self.covariance_target, self.closed_loop_iterations = covariance_target, int(closed_loop_iterations)
         self.dt = dynamics.dt
         self.duration = distribution.duration
         if horizon is None:
@@ -267,12 +319,17 @@ class ModelBasedController:
                          b_cont=bd / dt, c_cont=cd / dt)
         return compute_gains(ad, bd, cd, mo["mean_t"], mo["cov_t"], mo["mean_n"], mo["cov_n"], mo["cross"],
                              self.dynamics.system_noise, self.dt, self.regularization, self.discretization,
-                             **extra)
+                             covariance_target=self.covariance_target,
+                             closed_loop_iterations=self.closed_loop_iterations, **extra)
 
     @staticmethod
     def _chol(noise):
         vals, vecs = np.linalg.eigh(noise)
         return vecs * np.sqrt(np.maximum(vals, 0.0))[..., None, :]
+
+    def start_distribution(self) -> tuple[np.ndarray, np.ndarray]:
+        """Mean ``(n,)`` and covariance ``(n, n)`` of the state at step 0 under the distribution."""
+        return self._moments["mean_t"][0].copy(), self._moments["cov_t"][0].copy()
 
     def act(self, y, t: int, rng: np.random.Generator | None = None, deterministic: bool = False) -> np.ndarray:
         """Action for state ``y`` (``(n,)`` or batch ``(B, n)``) at step ``t`` (int or ``(B,)``).

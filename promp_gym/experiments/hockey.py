@@ -8,6 +8,28 @@ resting positions).  :func:`run_experiments` records the task's two demonstratio
 executes each with the model-based stochastic feedback controller (Sec. 2.4.4) on the env's
 acceleration interface and returns resting positions and the costs of Table 2.4.
 
+Execution (thesis Sec. 2.5.5: "The ProMPs provide at every time point the desired acceleration,
+while the desired position is obtained from second-order Euler integration of the acceleration";
+an inverse-dynamics controller tracks it).  The env's computed-torque loop integrates the
+commanded accelerations into exactly that reference, so with ``feedback="reference"`` (default)
+the stochastic controller closes its loop on the reference state: its plant is then exactly its
+model, the joint-space double integrator, and the arm tracks the reference with the loop's PD.
+The reference starts at a sample of the ProMP's start distribution (the arm at the env's reset
+state; the PD pulls it on).  Three decisions, each a parameter, chosen on a pilot with the
+demonstration sets of seed 1 (100 executions per row; ``scripts/bench_hockey.py`` has the numbers):
+
+* ``feedback="reference"`` rather than the measured arm state (``"measured"``, the earlier
+  default): on the measured state the controller also acts on the start's deviation from the
+  ProMP's 10-sample start covariance and on the contact's deflection of the arm;
+* ``covariance_target="closed_loop"`` (:class:`ModelBasedController`): the regularised gains
+  reproduce only 0.6-0.9 of the ProMP's joint spread even on the exact model;
+* ``tracking_gains`` (kp, kd) = (10000, 200) (critically damped at 100 rad/s) for the
+  reproductions, while the demonstrations are recorded with the env's default (400, 40): the
+  demonstrations are measured joint trajectories that include the arm's yield at the contact
+  (kinesthetic teaching records the compliant arm); played back through the soft default loop
+  the arm yields a second time and the angle primitive shoots 15 cm short (1.36 m, pilot),
+  with (2500, 100) 5 cm short, with (10000, 200) on target (1.52 m).
+
 Costs (the thesis does not give its cost functions, only what they penalise): the distance-set
 cost penalises the angle's deviation from straight, ``(angle / 3 deg)^2``; the angle-set cost the
 distance's deviation from 1.5 m, ``((d - 1.5 m) / 0.1 m)^2`` (both normalised by the env's success
@@ -19,11 +41,11 @@ import numpy as np
 
 from ..control.model_based import ModelBasedController
 from ..core.promp import ContextualProMP, ProMP
-from ..demonstrations import collect_demonstration_sets
+from ..demonstrations import SET_SEED_STRIDE, collect_demonstration_sets, collect_demonstrations
 from ..tasks.hockey.env import HockeyEnv
 
-__all__ = ["run_experiments", "plot_resting_positions", "costs", "cost_ratio_interval", "PRIMITIVES", "N_BASIS",
-           "REGULARIZATION"]
+__all__ = ["run_experiments", "plot_resting_positions", "costs", "cost_ratio_interval", "execute", "PRIMITIVES",
+           "N_BASIS", "REGULARIZATION", "FEEDBACK", "TRACKING_GAINS", "playback"]
 
 #: the primitives of Fig. 2.12 (b)-(f), in the figure's order.
 PRIMITIVES = ("distance", "angle", "union", "product", "conditioned")
@@ -34,6 +56,12 @@ N_BASIS = 15
 REGULARIZATION = (1e-5, 1e-3)
 
 ENV_ID = "promp_gym/Hockey-v0"
+#: how the controller closes its loop (see :func:`execute` and the module docstring).
+FEEDBACK = ("reference", "measured")
+#: (kp, kd) of the reproducing env's computed-torque loop (module docstring).
+TRACKING_GAINS = (10000.0, 200.0)
+#: reset-seed offset of the teacher's fresh shots (disjoint from the demonstrations' seeds).
+TEACHER_SEED = 1_000_000
 ANGLE_SCALE = 3.0        # degrees: the env's angle tolerance
 DISTANCE_SCALE = 0.1     # m: the env's distance tolerance
 ANGLE_SET_DISTANCE = 1.5
@@ -79,23 +107,74 @@ def cost_ratio_interval(demo_costs, rep_costs, n_boot: int = 2000, level: float 
     return [float(np.quantile(ratio, (1 - level) / 2)), float(np.quantile(ratio, (1 + level) / 2))]
 
 
-def execute(env, promp, n, seed, goals=None, promp_for=None, regularization=REGULARIZATION):
-    """``n`` executions; ``promp_for(goal)`` builds a per-episode ProMP (conditioning)."""
+def execute(env, promp, n, seed, goals=None, promp_for=None, regularization=REGULARIZATION,
+            feedback: str = "reference", covariance_target: str = "closed_loop"):
+    """``n`` executions; ``promp_for(goal)`` builds a per-episode ProMP (conditioning).
+
+    ``feedback`` (module docstring): ``"reference"`` -- the controller acts on the reference the
+    env's computed-torque loop tracks, started at a sample of the ProMP's start distribution;
+    ``"measured"`` -- on the measured arm state.  Episode ``i`` is reset with seed ``10000 + i``;
+    the controller's noise and the reference starts come from ``default_rng(seed)``.
+    """
+    if feedback not in FEEDBACK:
+        raise ValueError(f"feedback must be one of {FEEDBACK}, got {feedback!r}")
     rng = np.random.default_rng(seed)
-    ctrl = None if promp_for is not None else ModelBasedController(promp, env.dynamics_model(), horizon=env.horizon,
-                                                                   regularization=regularization)
+
+    def controller(p):
+        return ModelBasedController(p, env.dynamics_model(), horizon=env.horizon, regularization=regularization,
+                                    covariance_target=covariance_target)
+
+    ctrl = None if promp_for is not None else controller(promp)
     rows = []
     for i in range(n):
         goal = None if goals is None else goals[i]
         obs, _ = env.reset(seed=10000 + i, options=None if goal is None else {"goal": goal})
-        c = ctrl if promp_for is None else ModelBasedController(promp_for(goal), env.dynamics_model(),
-                                                                horizon=env.horizon, regularization=regularization)
+        c = ctrl if promp_for is None else controller(promp_for(goal))
+        if feedback == "reference":
+            env.set_reference_state(rng.multivariate_normal(*c.start_distribution()))
         for t in range(env.horizon):
-            obs, _, term, _, info = env.step(c.act(env.state_from_observation(obs), t, rng))
+            y = env.reference_state() if feedback == "reference" else env.state_from_observation(obs)
+            obs, _, term, _, info = env.step(c.act(y, t, rng))
+            if term:
+                break
         rows.append({"angle": info["rest_angle"], "distance": info["rest_distance"],
                      "is_success": bool(info["is_success"]), "n_torque_clipped": info["n_torque_clipped"],
                      "sim_unstable": bool(info.get("sim_unstable", False))})
     return rows
+
+
+def playback(env, promp, weights, seed_offset: int = 10000):
+    """Shots of given ProMP weight vectors, played back open loop through the env's reference.
+
+    Each ``weights[i]`` gives the trajectory ``q(z) = Psi(z) w``; the reference starts at its
+    first state and is driven by its accelerations (finite differences at the env's step), so the
+    reference *is* that trajectory and the arm tracks it with the env's PD.  Reset seed
+    ``seed_offset + i``; scored against the combination goal.  No stochastic controller: this
+    separates what the representation shoots from what the controller adds.
+    """
+    z = np.arange(env.horizon + 1) / env.horizon
+    psi = promp.basis_matrix(z)[:, : promp.n_dof]
+    rows = []
+    for i, w in enumerate(np.asarray(weights, dtype=float)):
+        q = psi @ w
+        qd = np.diff(q, axis=0) / env.dt
+        qd = np.vstack([qd, qd[-1:]])
+        env.reset(seed=seed_offset + i, options={"goal": (0.0, ANGLE_SET_DISTANCE)})
+        env.set_reference_state(np.r_[q[0], qd[0]])
+        for t in range(env.horizon):
+            _, _, term, _, info = env.step((qd[t + 1] - qd[t]) / env.dt)
+            if term:
+                break
+        rows.append({"angle": info["rest_angle"], "distance": info["rest_distance"],
+                     "is_success": bool(info["is_success"]), "n_torque_clipped": info["n_torque_clipped"],
+                     "sim_unstable": bool(info.get("sim_unstable", False))})
+    return rows
+
+
+def _episode_rows(ds):
+    return [{"angle": ep["infos"]["rest_angle"], "distance": ep["infos"]["rest_distance"],
+             "is_success": bool(ep["infos"]["is_success"]), "n_torque_clipped": ep["infos"]["n_torque_clipped"],
+             "sim_unstable": bool(ep["infos"].get("sim_unstable", False))} for ep in ds.episodes]
 
 
 def stats(rows) -> dict:
@@ -139,15 +218,35 @@ def plot_resting_positions(result: dict, path: str) -> None:
 
 
 def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int = 100,
-                    n_basis: int = N_BASIS, regularization=REGULARIZATION) -> dict:
+                    n_basis: int = N_BASIS, regularization=REGULARIZATION, feedback: str = "reference",
+                    covariance_target: str = "closed_loop", tracking_gains=TRACKING_GAINS,
+                    teacher_episodes: int = 50, diagnose: bool = True) -> dict:
     """Demonstrations, the five primitives and their executions (module docstring).
 
     Demonstration sets recorded with ``collect_demonstration_sets(..., seed=seed)``; execution
     ``i`` of each primitive reset with seed ``10000 + i``, the controller's noise from
     ``default_rng(seed)``; the target angles of (f) uniform in the demonstrated range from
     ``default_rng(seed + 1)``.  (b)-(e) are scored against the combination goal (straight, 1.5 m).
-    ``regularization`` is the controller's (:class:`ModelBasedController`), (position, velocity).
+    ``regularization`` is the controller's (:class:`ModelBasedController`), (position, velocity);
+    ``covariance_target`` too; ``feedback`` see :func:`execute`; ``tracking_gains`` the
+    ``(kp, kd)`` of the reproducing env's computed-torque loop (the demonstrations are recorded
+    with the env's defaults).  ``teacher_episodes`` fresh shots of the demonstrator per set
+    (reset seeds ``TEACHER_SEED + seed + 1000 k + i``, disjoint from the demonstrations'): what a
+    perfect reproduction of the teacher would score (0 leaves them out).  ``diagnose``: also
+    :func:`playback` each demonstration's own basis fit (``ProMP.fit`` of the demonstration
+    twice: its least-squares weights) and ``episodes`` samples of the set's ProMP (weights from
+    ``default_rng(seed + 2)``), as ``result["diagnosis"][set]``.
     """
+    if feedback not in FEEDBACK:
+        raise ValueError(f"feedback must be one of {FEEDBACK}, got {feedback!r}")
+    try:
+        gains = tuple(float(v) for v in tracking_gains)
+    except (TypeError, ValueError):
+        gains = ()
+    if len(gains) != 2 or not all(np.isfinite(gains)) or min(gains) < 0:
+        raise ValueError(f"tracking_gains must be (kp, kd) >= 0, got {tracking_gains!r}")
+    if isinstance(teacher_episodes, bool) or not isinstance(teacher_episodes, (int, np.integer)) or teacher_episodes < 0:
+        raise ValueError(f"teacher_episodes must be a non-negative integer, got {teacher_episodes!r}")
     for name, val in (("episodes", episodes), ("conditioned_episodes", conditioned_episodes), ("n_basis", n_basis)):
         if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < 1:
             raise ValueError(f"{name} must be a positive integer, got {val!r}")
@@ -158,12 +257,17 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
     if len(reg) != 2 or not all(np.isfinite(reg)) or min(reg) <= 0:
         raise ValueError(f"regularization must be (position, velocity) positive variances, got {regularization!r}")
     sets = collect_demonstration_sets(ENV_ID, seed=seed)
-    demo_rows = {}
-    for name, ds in sets.items():
-        rows = [{"angle": ep["infos"]["rest_angle"], "distance": ep["infos"]["rest_distance"],
-                 "is_success": bool(ep["infos"]["is_success"]), "n_torque_clipped": ep["infos"]["n_torque_clipped"],
-                 "sim_unstable": bool(ep["infos"].get("sim_unstable", False))} for ep in ds.episodes]
-        demo_rows[name] = stats(rows)
+    demo_rows = {name: stats(_episode_rows(ds)) for name, ds in sets.items()}
+    teacher_rows = {}
+    if teacher_episodes:
+        from ..tasks import TASKS
+
+        cfgs = TASKS[ENV_ID]["demonstration_sets"]
+        for k, name in enumerate(cfgs):
+            fresh = collect_demonstrations(ENV_ID, n=int(teacher_episodes), seed=TEACHER_SEED + int(seed) + SET_SEED_STRIDE * k,
+                                           env_kwargs=cfgs[name].get("env_kwargs"),
+                                           demonstrator_kwargs=cfgs[name].get("demonstrator_kwargs"))
+            teacher_rows[name] = stats(_episode_rows(fresh))
     fit = {"n_basis": int(n_basis), "dt": sets["distance"].dt}
     promps = {"distance": ProMP.fit(sets["distance"].positions(), **fit),
               "angle": ProMP.fit(sets["angle"].positions(), **fit),
@@ -172,23 +276,38 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
     contexts = np.array([[ep["infos"]["rest_angle"]] for ep in sets["angle"].episodes])
     contextual = ContextualProMP.fit(sets["angle"].positions(), contexts, **fit)
 
-    env = HockeyEnv()
+    env = HockeyEnv(kp=gains[0], kd=gains[1])
     reps = {}
+    run = {"regularization": reg, "feedback": feedback, "covariance_target": covariance_target}
     combination_goal = [(0.0, ANGLE_SET_DISTANCE)] * int(episodes)
     for key in ("distance", "angle", "union", "product"):
-        reps[key] = stats(execute(env, promps[key], int(episodes), seed, goals=combination_goal, regularization=reg))
+        reps[key] = stats(execute(env, promps[key], int(episodes), seed, goals=combination_goal, **run))
     lo, hi = float(contexts.min()), float(contexts.max())
     targets = np.random.default_rng(seed + 1).uniform(lo, hi, int(conditioned_episodes))
     goals = [(float(a), ANGLE_SET_DISTANCE) for a in targets]
     reps["conditioned"] = stats(execute(env, None, int(conditioned_episodes), seed, goals=goals,
-                                        promp_for=lambda g: contextual.promp([g[0]]), regularization=reg))
+                                        promp_for=lambda g: contextual.promp([g[0]]), **run))
     reps["conditioned"]["target_angles"] = targets.tolist()
     errs = np.array([r[0] for r in reps["conditioned"]["rest_positions"]]) - targets
     reps["conditioned"]["angle_error"] = {"mean": float(errs.mean()), "std": float(errs.std()),
                                           "abs_max": float(np.abs(errs).max())}
+    diagnosis = {}
+    if diagnose:
+        # what the representation itself shoots (no controller): (i) each demonstration's own
+        # basis fit played back, (ii) samples of the set's ProMP played back
+        rng = np.random.default_rng(seed + 2)
+        for name in ("distance", "angle"):
+            positions = sets[name].positions()
+            own = [ProMP.fit([x, x], **fit).weight_mean for x in positions]
+            samples = rng.multivariate_normal(promps[name].weight_mean, promps[name].weight_cov, int(episodes))
+            diagnosis[name] = {"demo_fits": stats(playback(env, promps[name], own)),
+                               "promp_samples": stats(playback(env, promps[name], samples))}
     env.close()
     settings = {"episodes": int(episodes), "conditioned_episodes": int(conditioned_episodes), "seed": int(seed),
-                "fit": fit, "controller": "model_based", "regularization": list(reg),
+                "fit": fit, "controller": "model_based", "regularization": list(reg), "feedback": feedback,
+                "covariance_target": covariance_target, "tracking_gains": list(gains),
+                "teacher_episodes": int(teacher_episodes), "diagnose": bool(diagnose),
                 "cost_scales": {"angle_deg": ANGLE_SCALE, "distance_m": DISTANCE_SCALE},
                 "angle_set_distance": ANGLE_SET_DISTANCE, "conditioned_context_range": [lo, hi]}
-    return {"env_id": ENV_ID, "settings": settings, "demonstrations": demo_rows, "reproductions": reps}
+    return {"env_id": ENV_ID, "settings": settings, "demonstrations": demo_rows, "teacher": teacher_rows,
+            "reproductions": reps, "diagnosis": diagnosis}

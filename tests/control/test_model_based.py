@@ -155,3 +155,50 @@ def test_bad_arguments_are_clear_errors(shipped_promp):
         ModelBasedController(shipped_promp, env.dynamics_model(), horizon=0)
     with pytest.raises(TypeError, match="distribution"):
         ModelBasedController(np.zeros(3), env.dynamics_model())
+    with pytest.raises(ValueError, match="covariance_target"):
+        ModelBasedController(shipped_promp, env.dynamics_model(), covariance_target="exact")
+    with pytest.raises(ValueError, match="covariance_target"):
+        ModelBasedController(shipped_promp, env.dynamics_model(), covariance_target="closed_loop",
+                             discretization="continuous")
+    with pytest.raises(ValueError, match="closed_loop_iterations"):
+        ModelBasedController(shipped_promp, env.dynamics_model(), covariance_target="closed_loop",
+                             closed_loop_iterations=0)
+
+
+def test_closed_loop_target_hands_back_the_variance_the_regularisation_swallows():
+    """``covariance_target="closed_loop"`` reproduces the ProMP's spread where the regularised gains lose it.
+
+    ViaPoint-v0's ProMP fitted on only 10 demonstrations (seed 0; rank-deficient, like hockey's
+    sets), a deliberately large regularisation (1e-3, 1e-1), 4000 rollouts of the controller on
+    its own plant (the env's double-integrator model with its noise) started from the ProMP's
+    start distribution (seed 5).  Std ratio executed / ProMP of positions and velocities, median
+    over the steps after 0.05 s (its standard error ~1/sqrt(8000) = 1.1 %): the regularised gains
+    lose 17 % (analytic median 0.832), the closed-loop target gives it back (analytic 0.996).
+    """
+    cfg = dict(TASKS[ENV_ID]["fit"])
+    cfg.pop("n_demos")
+    demos = promp_gym.collect_demonstrations(ENV_ID, n=10, seed=cfg.pop("seed"))
+    promp = promp_gym.ProMP.fit(demos, **cfg)
+    env = gym.make(ENV_ID).unwrapped
+    dyn = env.dynamics_model()
+    ad, bd, cd = dyn.discrete()
+    noise_chol = np.linalg.cholesky(dyn.system_noise / env.dt)
+    z = np.arange(env.horizon + 1) / env.horizon
+    _, cov = promp.state_distribution(z, dt=env.dt, velocity=dyn.velocity)
+    sd = np.sqrt(np.einsum("tii->ti", cov))
+    medians = {}
+    for target in ("regularized", "closed_loop"):
+        ctl = ModelBasedController(promp, dyn, horizon=env.horizon, regularization=(1e-3, 1e-1),
+                                   covariance_target=target)
+        rng = np.random.default_rng(5)
+        y = rng.multivariate_normal(*ctl.start_distribution(), size=4000)
+        ratios = []
+        for t in range(env.horizon):
+            u = ctl.act(y, np.full(len(y), t), rng)
+            y = y @ ad.T + (u + rng.standard_normal(u.shape) @ noise_chol.T) @ bd.T + cd
+            if t + 1 >= 5 and t + 1 < env.horizon:
+                ratios.append(y.std(0) / sd[t + 1])
+        medians[target] = float(np.median(ratios))
+    print(medians)
+    assert medians["regularized"] < 0.88, medians
+    assert abs(medians["closed_loop"] - 1) < 0.04, medians

@@ -18,7 +18,7 @@ COSTS = ("distance_cost", "angle_cost", "combination_cost")
 
 @pytest.fixture(scope="module")
 def result():
-    return hx.run_experiments(seed=0, episodes=2, conditioned_episodes=2)
+    return hx.run_experiments(seed=0, episodes=2, conditioned_episodes=2, teacher_episodes=2)
 
 
 def test_costs_of_table_2_4():
@@ -40,6 +40,69 @@ def test_regularization_is_checked_and_recorded(result):
         with pytest.raises(ValueError, match="regularization"):
             hx.run_experiments(regularization=bad)
     assert result["settings"]["regularization"] == list(hx.REGULARIZATION) == [1e-5, 1e-3]
+
+
+def test_execution_settings_are_checked_and_recorded(result):
+    for kwargs, name in (({"feedback": "state"}, "feedback"), ({"tracking_gains": (1.0,)}, "tracking_gains"),
+                         ({"tracking_gains": (-1.0, 2.0)}, "tracking_gains"),
+                         ({"teacher_episodes": -1}, "teacher_episodes"),
+                         ({"covariance_target": "exact", "episodes": 1, "conditioned_episodes": 1,
+                           "teacher_episodes": 0}, "covariance_target")):
+        with pytest.raises(ValueError, match=name):
+            hx.run_experiments(**kwargs)
+    s = result["settings"]
+    assert (s["feedback"], s["covariance_target"], s["tracking_gains"], s["teacher_episodes"]) == \
+        ("reference", "closed_loop", list(hx.TRACKING_GAINS), 2)
+    # the teacher's fresh shots: same sets, other reset seeds than the demonstrations
+    assert set(result["teacher"]) == {"distance", "angle"}
+    for name, row in result["teacher"].items():
+        assert row["episodes"] == 2 and row["rest_positions"] != result["demonstrations"][name]["rest_positions"][:2]
+
+
+def test_playing_back_a_demonstrations_own_fit_repeats_its_shot(result):
+    """The diagnosis rows: each demonstration's 15-basis fit, played back through the stiff reference
+    loop, lands where the demonstration did (seed 0, measured: worst 0.41 deg and 0.056 m over the 20,
+    +0.01 to +0.02 m on average; the fit smooths the impact, so not exactly); ProMP samples are
+    ``episodes`` further shots."""
+    for name in ("distance", "angle"):
+        demo = np.array(result["demonstrations"][name]["rest_positions"])
+        own = np.array(result["diagnosis"][name]["demo_fits"]["rest_positions"])
+        assert own.shape == demo.shape == (10, 2)
+        assert np.max(np.abs(own[:, 0] - demo[:, 0])) < 1.0 and np.max(np.abs(own[:, 1] - demo[:, 1])) < 0.1, name
+        assert result["diagnosis"][name]["promp_samples"]["episodes"] == 2
+
+
+def test_reference_feedback_starts_the_reference_in_the_promp_and_tracks_it():
+    """``execute(feedback="reference")``: the controller acts on the env's reference state, whose start is a
+    sample of the ProMP's start distribution; with ``"measured"`` the reference starts at the arm."""
+    from promp_gym.control.model_based import ModelBasedController
+    from promp_gym.core.promp import ProMP
+    from promp_gym.demonstrations import collect_demonstration_sets
+    from promp_gym.tasks.hockey.env import HockeyEnv
+
+    ds = collect_demonstration_sets(hx.ENV_ID, names=["distance"], seed=0)["distance"]
+    promp = ProMP.fit(ds.positions(), n_basis=hx.N_BASIS, dt=ds.dt)
+    env = HockeyEnv(kp=hx.TRACKING_GAINS[0], kd=hx.TRACKING_GAINS[1])
+    seen = []
+    real_act = ModelBasedController.act
+
+    def spy(self, y, t, rng=None, deterministic=False):
+        if t == 0:
+            seen.append((np.array(y), env.state_from_observation(env._get_obs())))
+        return real_act(self, y, t, rng, deterministic)
+
+    ModelBasedController.act = spy
+    try:
+        rows = {fb: hx.execute(env, promp, 2, 0, feedback=fb) for fb in hx.FEEDBACK}
+    finally:
+        ModelBasedController.act = real_act
+    (ref0, arm0), (ref1, arm1), (meas0, arm2), _ = seen
+    assert np.max(np.abs(ref0 - arm0)) > 1e-4 and np.max(np.abs(ref1 - ref0)) > 1e-4   # ProMP start samples
+    np.testing.assert_array_equal(meas0, arm2)                                          # measured: the arm
+    for fb, r in rows.items():
+        assert len(r) == 2 and all(np.isfinite(x["distance"]) and not x["sim_unstable"] for x in r), fb
+    with pytest.raises(ValueError, match="feedback"):
+        hx.execute(env, promp, 1, 0, feedback="state")
 
 
 def test_cost_ratio_interval():
@@ -91,7 +154,8 @@ def test_plot_command_draws_the_resting_positions(result, tmp_path, capsys, monk
     monkeypatch.setattr(hx, "run_experiments", cached)
     out = tmp_path / "hockey.png"
     assert main(["plot", "promp_gym/Hockey-v0", "--out", str(out), "--n", "2", "--seed", "0"]) == 0
-    assert calls == [{"seed": 0, "episodes": 2, "conditioned_episodes": 2}]
+    assert calls == [{"seed": 0, "episodes": 2, "conditioned_episodes": 2, "teacher_episodes": 0,
+                     "diagnose": False}]
     assert out.stat().st_size > 10_000 and str(out) in capsys.readouterr().out
 
 

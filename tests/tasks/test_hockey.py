@@ -237,3 +237,32 @@ def test_dynamics_model_predicts_the_arm(env):
         worst_qd = max(worst_qd, float(np.max(np.abs(y[7:] - pred[7:]))))
     print(f"one-step prediction error: {worst_q:.2g} rad, {worst_qd:.2g} rad/s")
     assert worst_qd < 2e-4 and worst_q < 2e-6, (worst_q, worst_qd)
+
+
+def test_reference_state_is_the_integrated_command_and_can_start_elsewhere(env):
+    """``reference_state`` is what the computed-torque loop tracks (Sec. 2.5.5: second-order Euler
+    integration of the commanded accelerations, velocity first); ``set_reference_state`` moves its start."""
+    obs, _ = env.reset(seed=3)
+    y0 = env.state_from_observation(obs)
+    np.testing.assert_array_equal(env.reference_state(), y0)           # at reset: the measured state
+    start = y0 + np.r_[np.full(7, 0.004), np.zeros(7)]
+    env.set_reference_state(start)
+    rng = np.random.default_rng(0)
+    ref = start.copy()
+    for _ in range(200):
+        u = rng.uniform(-1, 1, 7)
+        env.step(u)
+        ref[7:] += u * env.dt
+        ref[:7] += ref[7:] * env.dt
+    np.testing.assert_allclose(env.reference_state(), ref, rtol=0, atol=1e-12)
+    # the loop's PD (critically damped at 20 rad/s) pulls the arm from its reset posture onto the
+    # moved reference: after 0.2 s a 4-mrad offset has decayed to (1 + 4) e^-4 = 9 % of itself
+    y = env.state_from_observation(env._get_obs())
+    assert np.max(np.abs(y[:7] - ref[:7])) < 0.25 * 0.004
+    with pytest.raises(RuntimeError, match="set_reference_state"):
+        env.set_reference_state(start)
+    env.reset(seed=3)
+    with pytest.raises(ValueError, match="14"):
+        env.set_reference_state(np.zeros(7))
+    with pytest.raises(ValueError, match="finite"):
+        env.set_reference_state(np.full(14, np.nan))

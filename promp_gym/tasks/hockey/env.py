@@ -328,6 +328,33 @@ class HockeyEnv(MujocoEnv, GoalEnv):
         dist = float(np.hypot(d[0], d[1]))
         return np.array([float(np.degrees(np.arctan2(d[1], d[0]))) if dist > 1e-9 else 0.0, dist])
 
+    def reference_state(self) -> np.ndarray:
+        """``[q_ref, qd_ref]`` (14,): the reference the computed-torque loop tracks.
+
+        It is integrated from the commanded accelerations by second-order Euler steps (thesis
+        Sec. 2.5.5: "the desired position is obtained from second-order Euler integration of the
+        acceleration") and starts at the measured state at reset, or where
+        :meth:`set_reference_state` put it.
+        """
+        ctrl = self.inverse_dynamics
+        return np.concatenate([ctrl.q_ref, ctrl.qd_ref])
+
+    def set_reference_state(self, y) -> None:
+        """Start the reference at ``y = [q, qd]`` (14,) instead of the measured state.
+
+        Only between :meth:`reset` and the first step; the arm itself stays where the reset put
+        it, and the loop's PD pulls it onto the reference.
+        """
+        if self._t != 0 or self._ended:
+            raise RuntimeError("set_reference_state() only between reset() and the first step")
+        try:
+            y = np.asarray(y, dtype=float).reshape(2 * N)
+        except (TypeError, ValueError):
+            raise ValueError(f"y must be {2 * N} numbers [q, qd], got shape {np.shape(y)}") from None
+        if not np.all(np.isfinite(y)):
+            raise ValueError("y must be finite")
+        self.inverse_dynamics.q_ref, self.inverse_dynamics.qd_ref = y[:N].copy(), y[N:].copy()
+
     def _get_obs(self):
         obs = np.concatenate([self.data.qpos[:N], self.data.qvel[:N], self.puck_xy, self.puck_velocity,
                               [self._t / self.horizon]])
