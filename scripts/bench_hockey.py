@@ -16,9 +16,12 @@ recorded with :func:`promp_gym.demonstrations.collect_demonstration_sets`, seed 
 
 Each is executed ``--episodes`` times (``--conditioned-episodes`` for (f)) by the model-based
 stochastic feedback controller (:class:`promp_gym.control.model_based.ModelBasedController`,
-Sec. 2.4.4) on the env's acceleration interface, whose plant model is the joint-space double
-integrator (``HockeyEnv.dynamics_model``); episode ``i`` is reset with seed ``10000 + i`` and the
-controller's noise comes from ``numpy.random.default_rng(seed)``.
+Sec. 2.4.4) as the thesis ran it on the arm (Sec. 2.5.5): the controller gives the desired
+accelerations, the desired positions are their second-order Euler integral, and the arm's
+inverse-dynamics loop tracks them (:func:`promp_gym.experiments.hockey.execute` with
+``feedback="reference"``; the module docstring of :mod:`promp_gym.experiments.hockey` has the
+three decisions of this execution).  Episode ``i`` is reset with seed ``10000 + i``; the
+controller's noise and the reference's start samples come from ``numpy.random.default_rng(seed)``.
 
 Costs (Table 2.4; the thesis does not give its cost functions, only what they penalise): the
 distance-dataset cost penalises the angle's deviation from straight, ``(angle / 3 deg)^2``; the
@@ -35,7 +38,8 @@ number of bases moves the distance: the demonstrations are measured joint trajec
 record the arm's yield when the blade meets the puck; a finer basis reproduces that yield in the
 commanded motion (the reproduction then yields twice and shoots short), a coarser one smooths the
 downswing (the impact differs the other way).  The angle is reproduced to within about 0.5 degrees
-for any of these.
+for any of these.  (This pilot ran the earlier execution, feedback on the measured arm state; the
+number of bases was not re-piloted.)
 
 Executions of (b)-(e) are scored against the combination task's goal, straight at 1.5 m (so their
 ``success_rate`` says how often they solve both tasks at once); (f) against (target angle, 1.5 m).
@@ -46,96 +50,120 @@ demonstrations' on both sets, with a bootstrap 95 % interval of each ratio
 executions both resampled; seeded with ``--seed``); (2) the product's combination cost below the
 combination cost of (b) and of (c); (3) >= 90 % success of (f) on random target angles.
 
-Decision: the controller's state regularisation ``--regularization`` stays at the controller's
-default (1e-5 rad^2, 1e-3 rad^2/s^2), the setting of the sweep below (pilot, demonstration seed 1)
-that came closest to the demonstrations' costs; a parameter of :func:`run_experiments`.
+References for acceptance point 1, also in the JSON:
 
-Results (seed 0, 50 executions per primitive, 100 target angles; 94 s on the 2-core machine shared
-with two other jobs; ``OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json out/bench_hockey.json``),
-mean +- std:
+* ``teacher``: ``--teacher-episodes`` fresh shots of the demonstrator per set (other reset seeds,
+  same sets): what a perfect reproduction -- the teacher itself -- scores against the ten
+  demonstrations (``1_teacher_over_demo_cost``), and the probability that such a perfect
+  reproduction lands within 10 % of the ten demonstrations' cost on each set and on both
+  (``1_perfect_reproduction_pass_probability``: 20,000 draws of 10 "demonstrations" and
+  ``--episodes`` "reproductions" from the teacher's pooled shots);
+* ``diagnosis`` (skip with ``--no-diagnosis``): (i) each demonstration's own 15-basis fit and (ii)
+  ``--episodes`` samples of the set's ProMP, played back open loop through the same stiff
+  reference loop without the stochastic controller (:func:`promp_gym.experiments.hockey.playback`):
+  (i) is what the basis and the playback lose, (ii) what the Gaussian over the weights shoots,
+  and the reproduction against (ii) is what the controller adds.
 
-=====================  ===============  ===============  ================  =====================
-                       distance cost    angle cost       combination cost  resting angle / dist.
-=====================  ===============  ===============  ================  =====================
-demos, distance set    0.077 +- 0.083   --               --                0.00 +- 0.83 deg
-demos, angle set       --               0.234 +- 0.202   --                1.503 +- 0.048 m
-(b) distance           0.051 +- 0.052   6.50 +- 7.04     6.55 +- 7.05      0.30 +- 0.61 deg
-(c) angle              18.1 +- 23.7     0.597 +- 1.357   18.7 +- 24.8      1.515 +- 0.076 m
-(d) union              5.18 +- 7.84     3.39 +- 4.41     8.57 +- 9.76
-(e) product (b)x(c)    0.021 +- 0.022   1.42 +- 1.65     1.44 +- 1.65      -0.34 +- 0.26 deg, 1.611 +- 0.044 m
-(f) conditioned        --               0.306 +- 0.482   --                angle error 0.40 +- 0.44 deg
-=====================  ===============  ===============  ================  =====================
+Execution decisions (:mod:`promp_gym.experiments.hockey`; each a parameter and an option here),
+chosen on a pilot with the demonstration sets of seed 1, 100 executions per row ([20]: 20)
+(distance-set ratio / angle-set ratio of reproduction to demonstration cost, i.e. the rows (b)
+and (c) of ``OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json OUT --seed 1 --episodes 100
+--feedback F --reference-start S --covariance-target C --tracking-gains KP KD``; the angle set's
+demonstrations: 1.506 +- 0.052 m):
 
-Checks: (1) not met -- reproduction / demonstration cost 0.67 (95 % interval 0.36-1.88; the
-reproduced angles spread 0.61 degrees against the demonstrations' 0.83) on the distance set and
-2.55 (interval 1.01-5.98; the distances spread 0.076 m against 0.048 m) on the angle set;
-(2) met -- the product's combination cost 1.44 against 6.55 and 18.7, its shots straight
-(-0.34 +- 0.26 degrees) at medium distance (1.61 m); (3) met -- 95 of 100 conditioned shots succeed
-(angle errors 0.40 +- 0.44 degrees, worst 1.34).  The angle primitive's mean resting angle is
--9.5 degrees against the demonstrations' -5.7.
+=============================================================  ===========  ======================
+feedback, start; covariance target; tracking (kp, kd)           ratios       angle set: distance
+=============================================================  ===========  ======================
+measured state (earlier default); regularized; (400, 40) [20]   0.76 / 1.87  1.515 +- 0.069 m
+reference, ProMP start; regularized; (400, 40) [20]             0.45 / 7.9   1.361 +- 0.044 m
+reference, ProMP start; regularized; (10000, 200) [20]          0.47 / 0.17  1.501 +- 0.021 m
+reference, ProMP start; closed_loop; (2500, 100)                0.88 / 2.27  1.452 +- 0.061 m
+reference, ProMP start; closed_loop; (10000, 200) -- chosen     0.91 / 1.52  1.516 +- 0.062 m
+reference, measured start; closed_loop; (10000, 200)            1.46 / 7.9   1.587 +- 0.117 m
+as chosen, regularisation (1e-6, 1e-4)                          0.97 / 3.11  1.533 +- 0.085 m
+=============================================================  ===========  ======================
 
-Why (1) is missed (pilot seed 1, 20 executions a row unless stated).  The tracked ProMP samples,
-the controller with and without its injected noise and from the ProMP's start, and the plant-model
-spreads of the default controller are measured by
-``OMP_NUM_THREADS=1 python scripts/diagnose_hockey_repro.py --json out/diag.json --seed 1``; the
-controller variants (target, iterated), the unlimited torques and the commanded-trajectory fit
-were one-off experiments whose code was not kept (none improved the costs):
+The soft loop lets the arm yield a second time at the contact (the demonstrations already contain
+one yield) and shoots short; the regularised gains lose 30-40 % of the spread even on the exact
+model (the angle set's distances spread 0.021 m); from the measured start the controller acts on the
+start's deviation from the ProMP's 10-sample start covariance.  ``closed_loop_iterations`` stays
+at 3: the closed-loop standard deviations on the model (the ``model_analytic`` rows of
+``scripts/diagnose_hockey_repro.py --seed 1 --covariance-target C --closed-loop-iterations I``;
+distance / angle set, steps 300 and 500) are 0.88-1.00 / 0.79-0.89 after 3 iterations
+and 0.95-1.02 / 0.82-0.95 after 30 (regularized: 0.63-0.92 / 0.56-0.72), but the gains grow with
+the iterations (largest 11,000 -> 44,000 -> 78,000 s^-2 at 3 / 30 / 100), and at regularisation
+(1e-6, 1e-4) 30 iterations blow the spread up after the impact (2-38 times the ProMP's at step
+700).  The full script on seed 1
+(50 executions): ratios 0.78 / 1.01, product combination cost 0.41, (f) 94 % success.
 
-* Sampling.  The demonstrations' own cost moves with their seed: over demonstration seeds 0-5 the
-  distance set's cost is 0.077, 0.077, 0.116, 0.100, 0.098, 0.113 and the angle set's 0.234,
-  0.269, 0.278, 0.206, 0.206, 0.298 (+-20 %); a mean of 50 squared shots moves by about
-  sqrt(2/50) = 20 % more.  The distance-set miss is inside the bootstrap interval, the angle-set
-  miss only just outside it.  With the demonstrations of seed 0 fixed, the controller's noise
-  seeds 0, 1, 2 (50 executions each) give ratios 0.67, 0.70, 0.76 and 2.55, 2.32, 2.57: for given
-  demonstrations the misses are systematic, not execution noise.
-* (a) The fitted ProMP itself, its samples executed through a tracking path (acceleration plus
-  the demonstrator's PD) without the stochastic controller: cost ratio 1.21 on the distance set
-  (angles 0.03 +- 0.92 deg) and 3.5 on the angle set -- its distances spread like the
-  demonstrations' (0.064 m) but its mean shoots 8 cm short (1.427 m).  The outcome distance
-  hangs on the represented impact: the demonstrations are measured joint trajectories, which
-  record the arm's yield at contact; the 15-basis fit smooths it, the reconstructed commanded
-  trajectories (integrated from the demonstrator's accelerations) fitted instead shoot 10 cm
-  long (1.60 m, ratio 5.9).  The distance scale of the cost is 0.1 m, so such biases alone cost as
-  much as the demonstrations' whole spread.
-* (b) The controller under-reproduces the distribution: the executed joint angles' standard
-  deviation before the impact (step 500) is 0.59-0.92 of the ProMP's (distance set) and
-  0.71-0.86 (angle set), on the env as on its own plant model (0.60-0.92, 300 rollouts).  Cause:
-  the gains invert Sigma_t + R (the regularisation) and map it to Sigma_{t+1}, while the
-  closed loop carries the true Sigma_t, so each step loses about F R F^T and the loss accumulates
-  (F is near the identity over 1 ms).  Along the ProMP's smallest covariance directions (those only
-  the weight prior spans: 10 demonstrations give rank 9 in the 14-dimensional state) the executed
-  variance is instead 20-170 times the ProMP's.  On the distance set this under-reproduction is the
-  miss (angles 0.63 deg against 0.83).  Making the loop match exactly (target Sigma_{t+1} + R, or
-  three iterations of F (Sigma_t + R) F^T = Sigma_{t+1} - noise + F R F^T) brought the plant
-  model to about 0.85-1.15 but made the env's shots worse (iterated: ratios 2.0 and 9.0 at
-  R = (1e-5, 1e-3), 4.6 and 20 at (1e-6, 1e-4); target variant at (1e-6, 1e-4): 2.1 and 10.6),
-  see the next point; neither was kept.
-* The start.  The env starts the arm with independent uniform +-5 mrad joint noise; the ProMP's
-  start covariance is a 10-sample estimate of it, and its correlation with the strike is
-  spurious (the demonstrator's PD forgets the start).  The controller conditions the strike on the
-  start through these correlations: without its injected noise (``deterministic=True``) it still
-  spreads the angle set's shots over 5.0 deg; on the plant model a matching controller reproduces
-  the ProMP's spread from the ProMP's own start (0.85-1.0) but 1.2-2.4 times it from the env's
-  start (iterated variant, R = (1e-6, 1e-4)).  From the ProMP's start distribution that
-  controller shot the distance set at ratio 0.92 (angles 0.04 +- 0.80 deg) and the angle set
-  at -6.8 +- 10.1 deg (demonstrations -6.5 +- 9.0) but with distances spread 0.087 m (ratio 2.9).
-* (c) Torque saturation: the injected noise (10 rad/s^2 median, 30 max at 1 ms) saturates the wrist
-  motors on about 100 steps per execution (10-20 without it).  Removing the torque limits
-  changed the shots by less than the sampling noise (target variant at (1e-6, 1e-4): cost ratios
-  1.85 against 1.84 and 6.8 against 7.5, 15 executions); the injected noise itself doubles the
-  angle set's distance spread (0.030 m without, 0.069 m with).
-* (d) The plant model: with unlimited torques the measured acceleration follows the action to
-  0.02-0.09 rad/s^2 RMS before the impact (1-3 with the limits, from the clipped steps; same
-  variant); the double integrator is not what is wrong.
+Results (demonstration seed 0, 50 executions per primitive, 100 target angles, 100 teacher shots
+per set; 198 s on the 2-core machine shared with another job;
+``OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json out/bench_hockey.json``), mean +- std:
 
-Regularisation sweep (pilot seed 1, 20-30 executions; distance-set ratio, angle-set ratio):
-(1e-5, 1e-3) 0.68, 1.67; (1e-6, 1e-4) 2.11, 5.8; (3e-7, 3e-5) 3.6, 5.4; from (1e-7, 1e-5) down
-the closed loop diverges on the plant model (angle set).  No setting meets both; the default is kept.
+=======================  ==============  ==============  ================  ===================================
+                         distance cost   angle cost      combination cost  resting angle / distance
+=======================  ==============  ==============  ================  ===================================
+demos, distance set      0.077           --              --                0.00 +- 0.83 deg
+demos, angle set         --              0.234           --                1.503 +- 0.048 m
+teacher, distance set    0.108           --              --                -0.14 +- 0.98 deg
+teacher, angle set       --              0.224           --                1.505 +- 0.047 m
+(b) distance             0.065           7.68            7.74              -0.03 +- 0.77 deg
+(c) angle                15.2            0.718           15.9              -6.65 +- 9.61 deg, 1.508 +- 0.084 m
+(d) union                6.81            5.14            11.9
+(e) product (b)x(c)      0.026           0.387           **0.414**         -0.49 +- 0.02 deg, 1.562 +- 0.005 m
+(f) conditioned          --              0.386           --                93 / 100 succeed
+=======================  ==============  ==============  ================  ===================================
+
+Checks: (1) **not met** -- reproduction / demonstration cost 0.85 on the distance set (95 %
+interval 0.41-2.45) and 3.07 on the angle set (1.03-7.89); (2) met -- the product's combination
+cost 0.41 against 7.74 and 15.9 (thesis 2.52 against 6.21 and 25.97), its shots straight
+(-0.49 +- 0.02 degrees) at medium distance (1.56 m); (3) met -- 93 of 100 conditioned shots succeed.
+
+Why (1) is missed, from the reference rows (seed 0):
+
+* Sampling.  The teacher's own fresh shots score 1.40 and 0.96 times the ten demonstrations'
+  cost, and a perfect reproduction would land within 10 % with probability 0.17 (distance set),
+  0.16 (angle set) and 0.03 on both: with ten demonstrations a point estimate within 10 % is
+  mostly luck.  (The thesis' own demonstration costs carry standard deviations as large as their
+  means, 1.20 +- 1.18 and 2.21 +- 2.95.)
+* The representation, on the angle set.  Each demonstration's own fit played back scores 1.08 and
+  1.11 (the basis and the playback keep the shots), but samples of the angle ProMP score 6.1 (the
+  distance set's ProMP 1.50): the Gaussian over the 105 weights, spanned by ten demonstrations
+  at angles from -20 to +20 degrees, mixes strikes linearly in joint space, and mixed impact
+  postures do not hit the puck squarely (the samples' distances spread 0.104 m against 0.048 m).
+  The reproduction (3.07, 0.084 m) follows the ProMP, a little inside it.
+* The controller, on the distance set: 0.85 against its ProMP's 1.50 -- it still reproduces
+  only part of the spread (angles 0.77 against the samples' 1.01 degrees).
+
+Earlier execution (feedback on the measured arm state, regularized gains, the env's (400, 40)):
+ratios 0.67 and 2.55 on seed 0, product 1.44, (f) 95 %; run it with ``--feedback measured
+--covariance-target regularized --tracking-gains 400 40``.  Its diagnosis, measured by
+``OMP_NUM_THREADS=1 python scripts/diagnose_hockey_repro.py --json out/diag.json --seed 1`` (pilot
+seed 1, 20 executions a row unless stated; one-off controller variants whose code was not kept):
+
+* The controller under-reproduced the distribution: the executed joint angles' standard
+  deviation before the impact (step 500) was 0.59-0.92 of the ProMP's, on the env as on its own
+  plant model.  Cause: the gains invert Sigma_t + R and map it to Sigma_{t+1} while the loop
+  carries Sigma_t (now ``covariance_target="closed_loop"``).  Along the ProMP's smallest
+  covariance directions (10 demonstrations give rank 9 in the 14-dimensional state) the executed
+  variance was 20-170 times the ProMP's.
+* The start: the env starts the arm with independent uniform +-5 mrad joint noise, the ProMP's
+  start covariance is a 10-sample estimate of it with spurious start-strike correlations, and
+  the controller conditioned the strike on them: without its injected noise it still spread the
+  angle set's shots over 5.0 deg (now the reference starts in the ProMP's start distribution).
+* The injected noise (10 rad/s^2 median, 30 max at 1 ms) saturated the wrist motors on about 100
+  steps per execution; removing the torque limits changed the shots by less than the sampling
+  noise.  The double integrator was not what was wrong (measured acceleration within 0.02-0.09
+  rad/s^2 RMS of the action with unlimited torques).
+* Regularisation sweep (distance-set ratio, angle-set ratio): (1e-5, 1e-3) 0.68, 1.67;
+  (1e-6, 1e-4) 2.11, 5.8; (3e-7, 3e-5) 3.6, 5.4; from (1e-7, 1e-5) down the closed loop diverged.
 
 Usage::
 
     OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json bench_hockey.json [--figure fig.png]
-        [--episodes 50] [--conditioned-episodes 100] [--seed 0] [--regularization 1e-5 1e-3] [--quick]
+        [--episodes 50] [--conditioned-episodes 100] [--seed 0] [--regularization 1e-5 1e-3]
+        [--feedback reference] [--reference-start promp] [--covariance-target closed_loop] [--tracking-gains 10000 200]
+        [--teacher-episodes 100] [--no-diagnosis] [--quick]
 
 ``--quick`` runs 3 executions per primitive (smoke test).
 """
@@ -189,6 +217,8 @@ def main(argv=None) -> dict:
                          f"(default {REGULARIZATION[0]:g} {REGULARIZATION[1]:g})")
     ap.add_argument("--feedback", choices=FEEDBACK, default="reference",
                     help="the controller's loop: on the tracked reference (default) or the measured arm state")
+    ap.add_argument("--reference-start", choices=("promp", "measured"), default="promp",
+                    help="where the tracked reference starts: a ProMP start sample (default) or the arm's reset state")
     ap.add_argument("--covariance-target", choices=COVARIANCE_TARGETS, default="closed_loop",
                     help="what the controller's gains match (default closed_loop)")
     ap.add_argument("--tracking-gains", type=float, nargs=2, default=TRACKING_GAINS, metavar=("KP", "KD"),
@@ -216,6 +246,7 @@ def main(argv=None) -> dict:
     result = run_experiments(seed=args.seed, episodes=n_ep, conditioned_episodes=n_cond, n_basis=args.n_basis,
                              regularization=tuple(args.regularization), feedback=args.feedback,
                              covariance_target=args.covariance_target, tracking_gains=tuple(args.tracking_gains),
+                             reference_start=args.reference_start,
                              teacher_episodes=n_teacher, diagnose=not args.no_diagnosis)
     result["settings"]["quick"] = bool(args.quick)
     demo_rows, reps = result["demonstrations"], result["reproductions"]

@@ -13,6 +13,11 @@ executions scored against the combination goal (straight, 1.5 m) like ``scripts/
 ``controller_deterministic``  the same without the injected control noise (Eq. 2.28's eps_u);
 ``controller_promp_start``    the controller, but each execution's arm state set at t = 0 to a
                      sample of the ProMP's own start distribution instead of the env's reset noise;
+``model_analytic``   the controller's closed-loop covariance on its own plant model from the
+                     ProMP's start, propagated without sampling
+                     (:meth:`ModelBasedController.closed_loop_covariance`): executed / ProMP
+                     joint standard deviation (smallest, largest) at ``--analytic-steps``, and the
+                     largest gain;
 ``model_plant``      (b) the controller on its own plant model (``HockeyEnv.dynamics_model``, no
                      MuJoCo), ``--model-rollouts`` rollouts started from the ProMP's start
                      distribution and from the env's reset distribution: executed / ProMP standard
@@ -28,6 +33,7 @@ Usage::
 
     OMP_NUM_THREADS=1 python scripts/diagnose_hockey_repro.py --json OUT [--seed 1] [--n 20]
         [--model-rollouts 300] [--t-check 500] [--regularization 1e-5 1e-3]
+        [--covariance-target regularized] [--closed-loop-iterations 3] [--analytic-steps 300 500 550 700]
 """
 from __future__ import annotations
 
@@ -41,7 +47,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from promp_gym.control.model_based import ModelBasedController  # noqa: E402
+from promp_gym.control.model_based import COVARIANCE_TARGETS, ModelBasedController  # noqa: E402
 from promp_gym.core.promp import ProMP  # noqa: E402
 from promp_gym.demonstrations import collect_demonstration_sets  # noqa: E402
 from promp_gym.experiments.hockey import ANGLE_SET_DISTANCE, ENV_ID, N_BASIS, REGULARIZATION, costs  # noqa: E402
@@ -123,6 +129,12 @@ def main(argv=None) -> dict:
     ap.add_argument("--t-check", type=int, default=500, help="step at which the spreads are compared (default 500)")
     ap.add_argument("--regularization", type=float, nargs=2, default=REGULARIZATION, metavar=("POS", "VEL"),
                     help="the controller's state regularisation (default the benchmark's)")
+    ap.add_argument("--covariance-target", choices=COVARIANCE_TARGETS, default="regularized",
+                    help="what the controller's gains match (default regularized, the earlier execution's)")
+    ap.add_argument("--closed-loop-iterations", type=int, default=3,
+                    help="fixed-point iterations of --covariance-target closed_loop (default 3)")
+    ap.add_argument("--analytic-steps", type=int, nargs="+", default=[300, 500, 550, 700],
+                    help="steps of the analytic closed-loop spread row (default 300 500 550 700)")
     args = ap.parse_args(argv)
     for name in ("n", "model_rollouts"):
         if getattr(args, name) < 2:
@@ -132,11 +144,17 @@ def main(argv=None) -> dict:
         ap.error(f"--t-check must be a step in [1, {env.horizon - 1}], got {args.t_check}")
     if min(args.regularization) <= 0:
         ap.error(f"--regularization must be two positive variances, got {args.regularization}")
+    if args.closed_loop_iterations < 1:
+        ap.error(f"--closed-loop-iterations must be >= 1, got {args.closed_loop_iterations}")
+    if not all(1 <= t <= env.horizon for t in args.analytic_steps):
+        ap.error(f"--analytic-steps must be steps in [1, {env.horizon}], got {args.analytic_steps}")
     t_start = time.perf_counter()
     sets = collect_demonstration_sets(ENV_ID, seed=args.seed)
     z = np.linspace(0.0, 1.0, env.horizon + 1)
     out = {"settings": {"seed": args.seed, "n": args.n, "model_rollouts": args.model_rollouts,
                         "t_check": args.t_check, "regularization": list(args.regularization), "n_basis": N_BASIS,
+                        "covariance_target": args.covariance_target,
+                        "closed_loop_iterations": args.closed_loop_iterations,
                         "tracking_gains": [TRACK_KP, TRACK_KD]}, "sets": {}}
     for name, key in KEYS.items():
         ds = sets[name]
@@ -151,7 +169,16 @@ def main(argv=None) -> dict:
         w = promp.sample_weights(args.n, np.random.default_rng(args.seed + 100))
         rows["promp_tracked"] = outcome([run_tracked(env, psi @ wi, i) for i, wi in enumerate(w)], key, dc)
         ctrl = ModelBasedController(promp, env.dynamics_model(), horizon=env.horizon,
-                                    regularization=tuple(args.regularization))
+                                    regularization=tuple(args.regularization),
+                                    covariance_target=args.covariance_target,
+                                    closed_loop_iterations=args.closed_loop_iterations)
+        # the loop's covariance on its own model from the ProMP's start (no sampling): executed /
+        # ProMP standard deviation of the joint angles, smallest and largest over the joints
+        loop = np.sqrt(np.einsum("tii->ti", ctrl.closed_loop_covariance())[:, :N]) / sd[:, :N]
+        rows["model_analytic"] = {"q_std_ratio_min_max": {str(t): [round(float(loop[t].min()), 3),
+                                                                   round(float(loop[t].max()), 3)]
+                                                          for t in args.analytic_steps},
+                                  "largest_gain": float(np.abs(ctrl.gains["K"]).max())}
         for label, kw in (("controller", {}), ("controller_deterministic", {"deterministic": True}),
                           ("controller_promp_start", {"promp_start": (mean[0], cov[0])})):
             infos, states = run_controller(env, ctrl, args.n, np.random.default_rng(args.seed), **kw)

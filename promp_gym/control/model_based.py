@@ -331,6 +331,29 @@ class ModelBasedController:
         """Mean ``(n,)`` and covariance ``(n, n)`` of the state at step 0 under the distribution."""
         return self._moments["mean_t"][0].copy(), self._moments["cov_t"][0].copy()
 
+    def closed_loop_covariance(self, start_cov=None) -> np.ndarray:
+        """State covariances ``(horizon + 1, n, n)`` of the closed loop on the controller's own model.
+
+        ``P_{t+1} = F_t P_t F_t^T + B_d (Sigma'_u + Sigma_inj) B_d^T / dt`` (Eq. 2.29-2.30 with
+        ``F_t = A_d + B_d K_t``) from ``P_0 = start_cov`` (default: the distribution's start
+        covariance).  Comparing it with the distribution's ``Sigma_t`` shows what the gains
+        reproduce, without sampling.  Time-invariant plants only (precomputed gains).
+        """
+        if self.gains is None:
+            raise ValueError("closed_loop_covariance needs a time-invariant plant (precomputed gains)")
+        ad, bd, _ = self.dynamics.discrete()
+        n = self.dynamics.n_state
+        p = self.start_distribution()[1] if start_cov is None else np.asarray(start_cov, dtype=float)
+        if p.shape != (n, n):
+            raise ValueError(f"start_cov must be ({n}, {n}), got shape {p.shape}")
+        noise = bd @ (self.dynamics.system_noise + self.gains["noise"]) @ _t(bd) / self.dt
+        out = np.empty((self.horizon + 1, n, n))
+        out[0] = p
+        for t in range(self.horizon):
+            f = ad + bd @ self.gains["K"][t]
+            out[t + 1] = symmetrize(f @ out[t] @ f.T + noise[t])
+        return out
+
     def act(self, y, t: int, rng: np.random.Generator | None = None, deterministic: bool = False) -> np.ndarray:
         """Action for state ``y`` (``(n,)`` or batch ``(B, n)``) at step ``t`` (int or ``(B,)``).
 

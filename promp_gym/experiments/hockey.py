@@ -108,16 +108,19 @@ def cost_ratio_interval(demo_costs, rep_costs, n_boot: int = 2000, level: float 
 
 
 def execute(env, promp, n, seed, goals=None, promp_for=None, regularization=REGULARIZATION,
-            feedback: str = "reference", covariance_target: str = "closed_loop"):
+            feedback: str = "reference", covariance_target: str = "closed_loop", reference_start: str = "promp"):
     """``n`` executions; ``promp_for(goal)`` builds a per-episode ProMP (conditioning).
 
     ``feedback`` (module docstring): ``"reference"`` -- the controller acts on the reference the
     env's computed-torque loop tracks, started at a sample of the ProMP's start distribution;
-    ``"measured"`` -- on the measured arm state.  Episode ``i`` is reset with seed ``10000 + i``;
+    ``"measured"`` -- on the measured arm state.  ``reference_start="measured"`` leaves the
+    reference at the arm's reset state instead (a pilot row).  Episode ``i`` is reset with seed ``10000 + i``;
     the controller's noise and the reference starts come from ``default_rng(seed)``.
     """
     if feedback not in FEEDBACK:
         raise ValueError(f"feedback must be one of {FEEDBACK}, got {feedback!r}")
+    if reference_start not in ("promp", "measured"):
+        raise ValueError(f"reference_start must be 'promp' or 'measured', got {reference_start!r}")
     rng = np.random.default_rng(seed)
 
     def controller(p):
@@ -130,7 +133,7 @@ def execute(env, promp, n, seed, goals=None, promp_for=None, regularization=REGU
         goal = None if goals is None else goals[i]
         obs, _ = env.reset(seed=10000 + i, options=None if goal is None else {"goal": goal})
         c = ctrl if promp_for is None else controller(promp_for(goal))
-        if feedback == "reference":
+        if feedback == "reference" and reference_start == "promp":
             env.set_reference_state(rng.multivariate_normal(*c.start_distribution()))
         for t in range(env.horizon):
             y = env.reference_state() if feedback == "reference" else env.state_from_observation(obs)
@@ -220,7 +223,7 @@ def plot_resting_positions(result: dict, path: str) -> None:
 def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int = 100,
                     n_basis: int = N_BASIS, regularization=REGULARIZATION, feedback: str = "reference",
                     covariance_target: str = "closed_loop", tracking_gains=TRACKING_GAINS,
-                    teacher_episodes: int = 50, diagnose: bool = True) -> dict:
+                    teacher_episodes: int = 50, diagnose: bool = True, reference_start: str = "promp") -> dict:
     """Demonstrations, the five primitives and their executions (module docstring).
 
     Demonstration sets recorded with ``collect_demonstration_sets(..., seed=seed)``; execution
@@ -228,7 +231,7 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
     ``default_rng(seed)``; the target angles of (f) uniform in the demonstrated range from
     ``default_rng(seed + 1)``.  (b)-(e) are scored against the combination goal (straight, 1.5 m).
     ``regularization`` is the controller's (:class:`ModelBasedController`), (position, velocity);
-    ``covariance_target`` too; ``feedback`` see :func:`execute`; ``tracking_gains`` the
+    ``covariance_target`` too; ``feedback`` and ``reference_start`` see :func:`execute`; ``tracking_gains`` the
     ``(kp, kd)`` of the reproducing env's computed-torque loop (the demonstrations are recorded
     with the env's defaults).  ``teacher_episodes`` fresh shots of the demonstrator per set
     (reset seeds ``TEACHER_SEED + seed + 1000 k + i``, disjoint from the demonstrations'): what a
@@ -239,6 +242,8 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
     """
     if feedback not in FEEDBACK:
         raise ValueError(f"feedback must be one of {FEEDBACK}, got {feedback!r}")
+    if reference_start not in ("promp", "measured"):
+        raise ValueError(f"reference_start must be 'promp' or 'measured', got {reference_start!r}")
     try:
         gains = tuple(float(v) for v in tracking_gains)
     except (TypeError, ValueError):
@@ -278,7 +283,8 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
 
     env = HockeyEnv(kp=gains[0], kd=gains[1])
     reps = {}
-    run = {"regularization": reg, "feedback": feedback, "covariance_target": covariance_target}
+    run = {"regularization": reg, "feedback": feedback, "covariance_target": covariance_target,
+           "reference_start": reference_start}
     combination_goal = [(0.0, ANGLE_SET_DISTANCE)] * int(episodes)
     for key in ("distance", "angle", "union", "product"):
         reps[key] = stats(execute(env, promps[key], int(episodes), seed, goals=combination_goal, **run))
@@ -305,7 +311,7 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
     env.close()
     settings = {"episodes": int(episodes), "conditioned_episodes": int(conditioned_episodes), "seed": int(seed),
                 "fit": fit, "controller": "model_based", "regularization": list(reg), "feedback": feedback,
-                "covariance_target": covariance_target, "tracking_gains": list(gains),
+                "reference_start": reference_start, "covariance_target": covariance_target, "tracking_gains": list(gains),
                 "teacher_episodes": int(teacher_episodes), "diagnose": bool(diagnose),
                 "cost_scales": {"angle_deg": ANGLE_SCALE, "distance_m": DISTANCE_SCALE},
                 "angle_set_distance": ANGLE_SET_DISTANCE, "conditioned_context_range": [lo, hi]}

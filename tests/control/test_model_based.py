@@ -199,6 +199,9 @@ def test_closed_loop_target_hands_back_the_variance_the_regularisation_swallows(
             if t + 1 >= 5 and t + 1 < env.horizon:
                 ratios.append(y.std(0) / sd[t + 1])
         medians[target] = float(np.median(ratios))
+        # the analytic closed-loop covariance says the same as the 4000 rollouts
+        analytic = np.sqrt(np.einsum("tii->ti", ctl.closed_loop_covariance())) / sd
+        assert abs(float(np.median(analytic[5:-1])) - medians[target]) < 0.02, target
     print(medians)
     assert medians["regularized"] < 0.88, medians
     assert abs(medians["closed_loop"] - 1) < 0.04, medians
