@@ -91,7 +91,7 @@ at 3: the closed-loop standard deviations on the model (the ``model_analytic`` r
 ``scripts/diagnose_hockey_repro.py --seed 1 --covariance-target C --closed-loop-iterations I``;
 distance / angle set, steps 300 and 500) are 0.88-1.00 / 0.79-0.89 after 3 iterations
 and 0.95-1.02 / 0.82-0.95 after 30 (regularized: 0.63-0.92 / 0.56-0.72), but the gains grow with
-the iterations (largest 11,000 -> 44,000 -> 78,000 s^-2 at 3 / 30 / 100), and at regularisation
+the iterations (largest 11,000 -> 44,000 s^-2 at 3 / 30, regularized 3,600), and at regularisation
 (1e-6, 1e-4) 30 iterations blow the spread up after the impact (2-38 times the ProMP's at step
 700).  The full script on seed 1
 (50 executions): ratios 0.78 / 1.01, product combination cost 0.41, (f) 94 % success.
