@@ -39,6 +39,15 @@ def test_quick_run_writes_every_part(tmp_path):
     assert all(lo <= a <= hi for a in data["reproductions"]["conditioned"]["target_angles"])
     checks = data["checks"]
     assert isinstance(checks["2_product_below_both"], bool) and 0 <= checks["3_conditioned_success_rate"] <= 1
+    # the references of acceptance point 1: the teacher's fresh shots and the playback diagnosis
+    assert set(data["teacher"]) == {"distance", "angle"} and data["teacher"]["angle"]["episodes"] == 3
+    assert set(checks["1_perfect_reproduction_pass_probability"]) == {"distance", "angle", "both"}
+    assert all(0 <= p <= 1 for p in checks["1_perfect_reproduction_pass_probability"].values())
+    for name in ("distance", "angle"):
+        assert data["diagnosis"][name]["demo_fits"]["episodes"] == 10
+        assert data["diagnosis"][name]["promp_samples"]["episodes"] == 3
+        assert set(checks["1_diagnosis_over_demo_cost"][name]) == {"demo_fits", "promp_samples"}
+    assert (data["settings"]["feedback"], data["settings"]["covariance_target"]) == ("reference", "closed_loop")
     assert fig.stat().st_size > 10_000
 
 
@@ -46,3 +55,6 @@ def test_rejects_bad_arguments(tmp_path):
     proc = subprocess.run([sys.executable, SCRIPT, "--json", str(tmp_path / "x.json"), "--episodes", "0"],
                           capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert proc.returncode != 0 and "--episodes" in proc.stderr
+    proc = subprocess.run([sys.executable, SCRIPT, "--json", str(tmp_path / "x.json"), "--tracking-gains", "-1", "2"],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert proc.returncode != 0 and "--tracking-gains" in proc.stderr
