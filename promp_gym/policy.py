@@ -19,8 +19,22 @@ model-based controller makes a *contextual* policy for goal-conditioned tasks (g
 ``GoalEnv`` dict observations): at the first step of every episode the context ``s`` is read
 from the observation's ``desired_goal`` (the components ``context_dims``), the primitive is
 conditioned on the context features ``phi(s)`` (``context_features``: ``"linear"``,
-``phi(s) = s``, or ``"quadratic"``, ``phi(s) = [s, s_j s_k (j <= k)]``) and that episode's
-controller is built from ``N(O phi(s) + o, Sigma_w)``.  ``predict`` accepts the dict
+``phi(s) = s``, ``"quadratic"``, ``phi(s) = [s, s_j s_k (j <= k)]``, or ``"rbf"``,
+``phi(s) = [s, b(s)]``, below) and that episode's controller is built from
+``N(O phi(s) + o, Sigma_w)``.
+
+``"rbf"`` features are *localised*: ``b(s)`` are normalised Gaussian radial bases
+(:func:`~promp_gym.core.basis.normalised_gaussians`) with ``n_centres`` centres spread evenly over
+a declared context range ``[low, high]`` per dimension (a tensor-product grid of
+``n_centres**n`` functions for an ``n``-D context, normalised over the grid) and standard
+deviation ``width`` centre spacings (``context_feature_params = {"low": ..., "high": ...,
+"n_centres": 7, "width": 1.0}``; ``low``/``high`` required, scalars or one number per
+dimension).  Why: a global map such as ``[s, s^2]`` couples all contexts, so a correction that
+the edges of the range need also moves the centre (issue 5, ``scripts/bench_hockey_rl.py``); a
+gain column of ``b_k`` changes the primitive only near centre ``k``.  Outside ``[low, high]`` the
+nearest edge function tends to 1, so corrections extrapolate as constants.  The ``s`` column
+carries the fitted linear map of Eq. 2.23; with zero ``b`` columns the policy is exactly the
+linearly conditioned ProMP.  ``predict`` accepts the dict
 observation (single or batched: each entry with a leading ``n_envs`` axis), which is what SB3
 passes for ``Dict`` observation spaces.  Their policy files (format version 3) hold the context
 map ``O``, ``o`` and ``Sigma_w`` and the context settings.
@@ -41,31 +55,92 @@ import numpy as np
 from .control.mixture import PrimitiveMixture
 from .control.model_based import ModelBasedController
 from .control.model_free import ModelFreeController, ModelFreeProMP
-from .core.basis import basis_from_config
+from .core.basis import basis_from_config, normalised_gaussians
 from .core.promp import ContextualProMP, ProMP
 from .demonstrations import atomic_save_npz
 
-__all__ = ["ProMPPolicy", "context_feature_vector", "CONTEXT_FEATURES"]
+__all__ = ["ProMPPolicy", "context_feature_vector", "context_feature_params", "n_context_features", "CONTEXT_FEATURES",
+           "RBF_CENTRES", "RBF_WIDTH"]
 
 #: context feature maps of a contextual policy (see the module docstring).
-CONTEXT_FEATURES = ("linear", "quadratic")
+CONTEXT_FEATURES = ("linear", "quadratic", "rbf")
+#: default number of ``"rbf"`` centres per context dimension
+RBF_CENTRES = 7
+#: default ``"rbf"`` standard deviation in centre spacings (neighbours one standard deviation apart,
+#: the default of the phase basis, :class:`~promp_gym.core.basis.GaussianBasis`)
+RBF_WIDTH = 1.0
+_RBF_KEYS = ("low", "high", "n_centres", "width")
 
 
-def n_context_features(n_context: int, kind: str) -> int:
-    """Length of ``phi(s)`` for an ``n_context``-dimensional context."""
-    return n_context if kind == "linear" else n_context + n_context * (n_context + 1) // 2
-
-
-def context_feature_vector(context, kind: str = "linear") -> np.ndarray:
-    """``phi(s)`` of a context ``(n,)`` or a batch ``(m, n)``: ``s`` (``"linear"``) or
-    ``[s, s_j s_k (j <= k)]`` (``"quadratic"``)."""
+def _check_kind(kind) -> str:
     if kind not in CONTEXT_FEATURES:
         raise ValueError(f"context_features must be one of {CONTEXT_FEATURES}, got {kind!r}")
+    return kind
+
+
+def context_feature_params(kind: str, n_context: int, params=None) -> dict | None:
+    """Validated settings of the feature map ``kind``: ``None`` for ``"linear"``/``"quadratic"``,
+    ``{"low": [...], "high": [...], "n_centres": K, "width": w}`` for ``"rbf"`` (module docstring)."""
+    _check_kind(kind)
+    if kind != "rbf":
+        if params:
+            raise ValueError(f"context_feature_params apply to context_features='rbf' only, got {params!r} "
+                             f"with context_features={kind!r}")
+        return None
+    if not isinstance(params, dict):
+        raise ValueError("context_feature_params must be a dict with the declared context range 'low' and 'high' "
+                         f"for context_features='rbf', got {params!r}")
+    unknown = sorted(set(params) - set(_RBF_KEYS))
+    if unknown or "low" not in params or "high" not in params:
+        raise ValueError(f"context_feature_params must have the keys 'low', 'high' and optionally 'n_centres', "
+                         f"'width', got {sorted(params)}")
+    n = int(n_context)
+    try:
+        low = np.broadcast_to(np.asarray(params["low"], dtype=float), (n,)).tolist()
+        high = np.broadcast_to(np.asarray(params["high"], dtype=float), (n,)).tolist()
+    except (TypeError, ValueError):
+        raise ValueError(f"context_feature_params 'low' and 'high' must be a number or {n} numbers, got "
+                         f"{params['low']!r}, {params['high']!r}") from None
+    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(np.array(low) < np.array(high))):
+        raise ValueError(f"context_feature_params needs finite low < high in every dimension, got low={low}, "
+                         f"high={high}")
+    k = params.get("n_centres", RBF_CENTRES)
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 2:
+        raise ValueError(f"context_feature_params 'n_centres' must be an integer >= 2, got {k!r}")
+    w = params.get("width", RBF_WIDTH)
+    if isinstance(w, bool) or not isinstance(w, (int, float, np.number)) or not np.isfinite(w) or w <= 0:
+        raise ValueError(f"context_feature_params 'width' must be a positive number (centre spacings), got {w!r}")
+    return {"low": low, "high": high, "n_centres": int(k), "width": float(w)}
+
+
+def n_context_features(n_context: int, kind: str, params=None) -> int:
+    """Length of ``phi(s)`` for an ``n_context``-dimensional context (``params``: ``"rbf"`` only)."""
+    _check_kind(kind)
+    if kind == "linear":
+        return n_context
+    if kind == "quadratic":
+        return n_context + n_context * (n_context + 1) // 2
+    return n_context + context_feature_params(kind, n_context, params)["n_centres"] ** n_context
+
+
+def context_feature_vector(context, kind: str = "linear", params=None) -> np.ndarray:
+    """``phi(s)`` of a context ``(n,)`` or a batch ``(m, n)``: ``s`` (``"linear"``),
+    ``[s, s_j s_k (j <= k)]`` (``"quadratic"``) or ``[s, b(s)]`` (``"rbf"``, ``params`` as in
+    :func:`context_feature_params`; module docstring)."""
     s = np.asarray(context, dtype=float)
+    p = context_feature_params(kind, s.shape[-1], params)
     if kind == "linear":
         return s.copy()
-    j, k = np.triu_indices(s.shape[-1])
-    return np.concatenate([s, s[..., j] * s[..., k]], axis=-1)
+    if kind == "quadratic":
+        j, k = np.triu_indices(s.shape[-1])
+        return np.concatenate([s, s[..., j] * s[..., k]], axis=-1)
+    n = s.shape[-1]
+    grid = None
+    for d in range(n):
+        centres = np.linspace(p["low"][d], p["high"][d], p["n_centres"])
+        b = normalised_gaussians(s[..., d], centres, p["width"] * (centres[1] - centres[0]))
+        grid = b if grid is None else (grid[..., :, None] * b[..., None, :]).reshape(*s.shape[:-1], -1)
+    return np.concatenate([s, grid], axis=-1)
 
 _FORMAT = "promp-gym-policy"
 # version 1: model-based files (one weight distribution); version 2 adds the model-free
@@ -114,8 +189,10 @@ class ProMPPolicy:
     :param context_dims: contextual policies only (``promp`` a
         :class:`~promp_gym.core.promp.ContextualProMP`): which components of the observation's
         ``desired_goal`` are the context ``s`` (default: all of them).
-    :param context_features: contextual policies only: ``"linear"`` or ``"quadratic"`` (module
-        docstring); ``promp.n_context`` must equal the length of ``phi(s)``.
+    :param context_features: contextual policies only: ``"linear"``, ``"quadratic"`` or ``"rbf"``
+        (module docstring); ``promp.n_context`` must equal the length of ``phi(s)``.
+    :param context_feature_params: ``"rbf"`` only: ``{"low", "high", "n_centres", "width"}``
+        (module docstring; :func:`context_feature_params`).
 
     The model-free controllers count the steps at which their correction controller
     dominated (Eq. 3.23-3.25): :attr:`correction_fraction` (None for the model-based
@@ -124,7 +201,8 @@ class ProMPPolicy:
 
     def __init__(self, promp, env, controller: str = "model_based", seed: int | None = None,
                  metadata: dict | None = None, env_kwargs: dict | None = None, *, context_dims=None,
-                 context_features: str = "linear", **controller_kwargs):
+                 context_features: str = "linear", context_feature_params: dict | None = None,
+                 **controller_kwargs):
         if controller not in _CONTROLLERS:
             raise ValueError(f"controller must be one of {_CONTROLLERS}, got {controller!r}")
         self.contextual = isinstance(promp, ContextualProMP)
@@ -173,13 +251,15 @@ class ProMPPolicy:
         self.controller_kwargs = dict(controller_kwargs)
         self.context_dims = None
         self.context_features = None
+        self.context_feature_params = None
         if self.contextual:
-            self._init_context(base, context_dims, context_features)
+            self._init_context(base, context_dims, context_features, context_feature_params)
             self._dynamics, self._horizon = base.dynamics_model(), base.horizon
             self.controller = None
             self._controllers: list = []
-        elif context_dims is not None or context_features != "linear":
-            raise ValueError("context_dims and context_features are for a ContextualProMP only; promp is a "
+        elif context_dims is not None or context_features != "linear" or context_feature_params is not None:
+            raise ValueError("context_dims, context_features and context_feature_params are for a ContextualProMP "
+                             "only; promp is a "
                              f"{type(promp).__name__}")
         if self.contextual:
             pass  # per-episode controllers, built in predict from the episode's context
@@ -208,7 +288,7 @@ class ProMPPolicy:
         self.metadata = dict(metadata or {})
         self.rng = np.random.default_rng(seed)
 
-    def _init_context(self, base, context_dims, context_features) -> None:
+    def _init_context(self, base, context_dims, context_features, params) -> None:
         space = self.observation_space
         goal_dim = int(np.prod(space["desired_goal"].shape))
         if context_dims is None:
@@ -222,14 +302,14 @@ class ProMPPolicy:
                     or any(float(d) != float(e) for d, e in zip(dims, np.atleast_1d(context_dims)))):
                 raise ValueError(f"context_dims must be distinct indices into desired_goal (length {goal_dim}), "
                                  f"got {context_dims!r}")
-        if context_features not in CONTEXT_FEATURES:
-            raise ValueError(f"context_features must be one of {CONTEXT_FEATURES}, got {context_features!r}")
-        need = n_context_features(len(dims), context_features)
+        params = context_feature_params(context_features, len(dims), params)
+        need = n_context_features(len(dims), context_features, params)
         if self.promp.n_context != need:
             raise ValueError(f"the ContextualProMP has {self.promp.n_context} context inputs, but {len(dims)} context "
                              f"dims with context_features={context_features!r} give {need}")
         self.context_dims = dims
         self.context_features = context_features
+        self.context_feature_params = params
 
     def context_from_observation(self, observation) -> np.ndarray:
         """The context ``s``: ``desired_goal[..., context_dims]`` of a (batched) dict observation."""
@@ -247,7 +327,7 @@ class ProMPPolicy:
         s = np.asarray(context, dtype=float).reshape(-1)
         if s.shape != (len(self.context_dims),) or not np.all(np.isfinite(s)):
             raise ValueError(f"context must be {len(self.context_dims)} finite numbers, got {context!r}")
-        return self.promp.promp(context_feature_vector(s, self.context_features))
+        return self.promp.promp(context_feature_vector(s, self.context_features, self.context_feature_params))
 
     def seed(self, seed: int | None) -> None:
         """Reseed the controller's noise."""
@@ -356,6 +436,13 @@ class ProMPPolicy:
         return np.stack(out)
 
     # --------------------------------------------------------------- save/load
+    def _context_metadata(self) -> dict:
+        """The ``"context"`` metadata entry (``"params"`` only for features that have them)."""
+        out = {"dims": list(self.context_dims), "features": self.context_features}
+        if self.context_feature_params is not None:
+            out["params"] = dict(self.context_feature_params)
+        return out
+
     def save(self, path: str, metadata: dict | None = None) -> None:
         """Write the policy atomically (temporary file, then rename)."""
         meta = {**self.metadata, **(metadata or {})}
@@ -363,7 +450,7 @@ class ProMPPolicy:
             body = {"format": _FORMAT, "format_version": _CONTEXT_FORMAT_VERSION, "task": self.env_id,
                     "env_version": (self.env_id or "-v?").rsplit("-", 1)[-1], "env_kwargs": _jsonable(self.env_kwargs),
                     "n_dof": self.promp.n_dof, "duration": self.promp.duration, "basis": self.promp.basis.config(),
-                    "context": {"dims": list(self.context_dims), "features": self.context_features},
+                    "context": self._context_metadata(),
                     "controller": {"name": self.controller_name, **_jsonable(self.controller_kwargs)}, **meta}
             atomic_save_npz(path, {"context_gain": self.promp.gain, "context_offset": self.promp.offset,
                                    "weight_cov": self.promp.weight_cov, "metadata": np.array(json.dumps(body))})
@@ -456,7 +543,8 @@ def _contextual_promp(path, meta, arrays):
         basis = basis_from_config(meta["basis"])
         dim = int(meta["n_dof"]) * basis.n_basis
         ctx = meta["context"]
-        context = {"context_dims": tuple(int(d) for d in ctx["dims"]), "context_features": str(ctx["features"])}
+        context = {"context_dims": tuple(int(d) for d in ctx["dims"]), "context_features": str(ctx["features"]),
+                   "context_feature_params": ctx.get("params")}
         if gain.ndim != 2 or gain.shape[0] != dim or offset.shape != (dim,) or cov.shape != (dim, dim):
             raise ValueError(f"policy file {path} has context map / covariance of shapes {gain.shape}, {offset.shape}, "
                              f"{cov.shape}, expected ({dim}, n), ({dim},), ({dim}, {dim}) for {meta['n_dof']} DoFs x "

@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-__all__ = ["Basis", "GaussianBasis", "VonMisesBasis", "basis_from_config", "phase"]
+__all__ = ["Basis", "GaussianBasis", "VonMisesBasis", "basis_from_config", "normalised_gaussians", "phase"]
 
 _DOMAIN_TOL = 1e-9
 
@@ -230,3 +230,18 @@ def basis_from_config(config: dict) -> Basis:
     if config["kind"] not in kinds:
         raise ValueError(f"basis kind must be one of {sorted(kinds)}, got {config['kind']!r}")
     return kinds[config["kind"]](int(config["n_basis"]), width=float(config["width"]))
+
+
+def normalised_gaussians(x, centres, std) -> np.ndarray:
+    """Normalised Gaussian activations of scalar inputs (Eq. 2.7 over any real variable).
+
+    ``b_k(x) = exp(-(x - c_k)^2 / (2 std^2)) / sum_j exp(-(x - c_j)^2 / (2 std^2))`` for inputs
+    ``x`` of any shape and ``K`` centres; returns ``x.shape + (K,)``, rows summing to 1.  Unlike
+    :class:`GaussianBasis` the input is not a phase (no domain check): outside the centres the
+    nearest edge function tends to 1, so a map linear in ``b(x)`` extrapolates as a constant.
+    The exponent is shifted by its maximum before exponentiation (no underflow far outside).
+    """
+    c = np.asarray(centres, dtype=float).reshape(-1)
+    u = -0.5 * ((np.asarray(x, dtype=float)[..., None] - c) / float(std)) ** 2
+    e = np.exp(u - u.max(axis=-1, keepdims=True))
+    return e / e.sum(axis=-1, keepdims=True)

@@ -12,7 +12,11 @@ angles the conditioned primitive still aims well (angle errors below 1 degree at
 pilot with demonstration seed 1) but shoots too far (1.6-2.2 m instead of 1.5 m): its linear context
 map extrapolates the strike speed wrongly.  The distance error depends on the angle roughly
 quadratically and asymmetrically, so the upper-level policy gets the features ``phi(s) = [s, s^2]``
-(``context_features="quadratic"``; a correction linear in ``s`` cannot fix both ends).
+(``context_features="quadratic"``; a correction linear in ``s`` cannot fix both ends), or the
+localised features ``phi(s) = [s, b(s)]`` (``context_features="rbf"``: normalised Gaussian radial
+bases with ``rbf_centres`` centres evenly over ``angle_range``, :mod:`promp_gym.policy`), so that a
+correction at the edges of the table leaves the centre alone (the default of
+``scripts/bench_hockey_rl.py``; the global quadratic map traded the centre against the edges).
 
 Used by ``scripts/bench_hockey_rl.py`` (its docstring has the settings and the measured numbers) and
 the tests.
@@ -25,7 +29,7 @@ import numpy as np
 
 from ..core.promp import ContextualProMP
 from ..demonstrations import collect_demonstration_sets
-from ..policy import ProMPPolicy, n_context_features
+from ..policy import RBF_CENTRES, RBF_WIDTH, ProMPPolicy, n_context_features
 from .hockey import ANGLE_SET_DISTANCE, ENV_ID, N_BASIS
 
 __all__ = ["TABLE_ANGLE_RANGE", "conditioned_policy", "rl_env_kwargs"]
@@ -44,7 +48,8 @@ def rl_env_kwargs(angle_range=TABLE_ANGLE_RANGE, distance: float = ANGLE_SET_DIS
 
 def conditioned_policy(seed: int = 0, angle_range=TABLE_ANGLE_RANGE, distance: float = ANGLE_SET_DISTANCE,
                        context_features: str = "quadratic", n_basis: int = N_BASIS, n_demos: int | None = None,
-                       env_kwargs: dict | None = None) -> tuple[ProMPPolicy, dict]:
+                       env_kwargs: dict | None = None, rbf_centres: int = RBF_CENTRES,
+                       rbf_width: float = RBF_WIDTH) -> tuple[ProMPPolicy, dict]:
     """The angle-conditioned ProMP (f) as a contextual :class:`~promp_gym.policy.ProMPPolicy`.
 
     Demonstrations: the task's ``"angle"`` set recorded with
@@ -52,7 +57,9 @@ def conditioned_policy(seed: int = 0, angle_range=TABLE_ANGLE_RANGE, distance: f
     ``scripts/bench_hockey.py`` for that seed), the first ``n_demos`` of them if given.  The
     context is the desired goal's angle (``context_dims=(0,)``); with ``"quadratic"`` features the
     fitted linear map (Eq. 2.23) gets a zero column for ``s^2``, so the policy is exactly the
-    conditioned ProMP of ``bench_hockey.py`` until the refinement changes it.
+    conditioned ProMP of ``bench_hockey.py`` until the refinement changes it; likewise ``"rbf"``
+    gets zero columns for its ``rbf_centres`` radial bases (centres evenly over ``angle_range``,
+    standard deviation ``rbf_width`` centre spacings).
 
     :return: ``(policy, info)``; ``info`` has the demonstrations' resting angles and distances.
     """
@@ -62,11 +69,15 @@ def conditioned_policy(seed: int = 0, angle_range=TABLE_ANGLE_RANGE, distance: f
     positions = ds.positions() if n_demos is None else ds.positions()[: int(n_demos)]
     contexts = np.array([[ep["infos"]["rest_angle"]] for ep in episodes])
     fitted = ContextualProMP.fit(positions, contexts, n_basis=int(n_basis), dt=ds.dt)
-    extra = n_context_features(1, context_features) - 1
+    lo, hi = (float(v) for v in angle_range)
+    params = ({"low": [lo], "high": [hi], "n_centres": rbf_centres, "width": rbf_width}
+              if context_features == "rbf" else None)
+    extra = n_context_features(1, context_features, params) - 1
     gain = np.hstack([fitted.gain, np.zeros((fitted.gain.shape[0], extra))])
     promp = ContextualProMP(fitted.basis, fitted.n_dof, gain, fitted.offset, fitted.weight_cov, fitted.duration)
     kwargs = rl_env_kwargs(angle_range, distance, **(env_kwargs or {}))
     policy = ProMPPolicy(promp, ENV_ID, env_kwargs=kwargs, context_dims=(0,), context_features=context_features,
+                         context_feature_params=params,
                          metadata={"demonstrations": {"set": "angle", "seed": int(seed), "n": len(episodes)}})
     info = {"demo_angles": contexts[:, 0].tolist(),
             "demo_distances": [float(ep["infos"]["rest_distance"]) for ep in episodes]}

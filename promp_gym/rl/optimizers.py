@@ -65,6 +65,7 @@ from typing import Any
 import numpy as np
 from scipy import linalg, optimize
 
+from promp_gym.core.basis import normalised_gaussians
 from promp_gym.core.learning import nearest_spd, symmetrize
 
 __all__ = ["Optimizer", "PoWER", "EpisodicREPS", "ContextualREPS", "CMAES", "OPTIMIZERS",
@@ -660,6 +661,22 @@ def _blend_cov(old: np.ndarray, new: np.ndarray, n_eff: float, prior_count: floa
     return _floor_cov((1.0 - lam) * old + lam * new, min_std)
 
 
+def _entropy_bounded(new: np.ndarray, old: np.ndarray, gamma: float, min_std: float) -> np.ndarray:
+    """Scale ``new`` up, if needed, to the entropy bound of MORE (Abdolmaleki et al. 2015).
+
+    ``H(new) >= beta = gamma (H(old) - H0) + H0``, ``H0`` the entropy of ``N(., min_std^2 I)``: the
+    entropy may fall by at most the fraction ``1 - gamma`` of its distance to that floor per update.
+    MORE solves for the bound inside its dual; REPS's weighted ML fit has no entropy term, so here the
+    fitted covariance is multiplied by the scalar that meets the bound (its shape is kept).
+    """
+    dim = new.shape[0]
+    h = lambda c: 0.5 * float(np.linalg.slogdet(c)[1])  # noqa: E731  (entropy up to a constant)
+    h0 = dim * math.log(min_std)
+    beta = gamma * (h(old) - h0) + h0
+    deficit = beta - h(new)
+    return new * math.exp(2.0 * deficit / dim) if deficit > 0 else new
+
+
 def _default_prior_count(value, dim: int, target: str) -> float:
     if value is None:
         return float(4 * dim if target == "scaled_previous" else dim)
@@ -858,7 +875,19 @@ class ContextualREPS(Optimizer):
     * ``"linear"`` (default): ``phi(s) = [1, s]``;
     * ``"quadratic"``: ``phi(s) = [1, s, s_j s_k (j <= k)]``, a better baseline when the return
       depends quadratically on the context, at the price of ``1 + n + n(n+1)/2`` baseline
-      parameters to fit per update (so more samples per update).
+      parameters to fit per update (so more samples per update);
+    * ``"rbf"``: ``phi(s) = [1, s, b(s)]``, ``b`` the normalised Gaussian radial bases
+      (:func:`~promp_gym.core.basis.normalised_gaussians`) of each standardised context dimension,
+      ``rbf_centres`` centres spread over that dimension's range in the update's samples, standard
+      deviation ``rbf_width`` centre spacings: a *localised* baseline for returns whose dependence on
+      the context is not one global polynomial (``n rbf_centres`` non-constant features; additive over
+      the dimensions, no tensor grid; each dimension's last function is left out, since the
+      functions sum to 1 and the constant cancels out of the dual).
+
+    The policy mean stays linear in the context given to :meth:`ask`; to make the *mean* local in a
+    raw context ``s``, pass localised features as the context (``context_feature_vector(s, "rbf",
+    ...)`` of :mod:`promp_gym.policy`, as :func:`promp_gym.rl.refine` does for a policy with
+    ``context_features="rbf"``); the ``"linear"`` baseline over those features is then local too.
 
     The constant feature cancels out of the dual, and contexts are standardised (batch mean and
     standard deviation) before building ``phi`` (an affine reparametrisation of the same feature
@@ -875,7 +904,9 @@ class ContextualREPS(Optimizer):
     :param gain: ``(dim, n_context)`` initial ``A``; default zeros (the policy starts at ``mean``
         for every context).  Use it to start from a context-conditioned imitation policy.
     :param epsilon: KL bound (default 0.5).
-    :param features: ``"linear"`` or ``"quadratic"`` context features of the baseline.
+    :param features: ``"linear"``, ``"quadratic"`` or ``"rbf"`` context features of the baseline.
+    :param rbf_centres: ``"rbf"`` only: centres per context dimension (integer >= 2, default 7).
+    :param rbf_width: ``"rbf"`` only: standard deviation in centre spacings (> 0, default 1).
     :param n_reuse: number of most recent batches used in each update.
     :param cov_prior_count: pseudo-count of the covariance prior; ``None`` means ``4 dim``
         (``"scaled_previous"``) or ``dim`` (``"previous"``).
@@ -884,8 +915,23 @@ class ContextualREPS(Optimizer):
     :param ridge: ridge on the gain in standardised context units (> 0 keeps the regression
         well-posed when ``N_eff < n_context + 1``).
     :param min_std: floor of the search standard deviation.
-
-    ``mean`` is the offset ``a`` (the policy at ``s = 0``); :meth:`mean_for` gives ``a + A s``;
+    :param residual_dof: with ``unbiased_cov``, also count the regression's fitted coefficients
+        in the correction: divide the weighted residual second moment by
+        ``1 - sum_i p_i^2 d_i^T G^-1 d_i`` (``d_i = [1, s_i]`` the design row, ``G = sum_i p_i d_i
+        d_i^T`` (+ ridge) the weighted Gram matrix), its expectation factor under the weighted
+        least-squares fit; it reduces to ``1 - sum p_i^2`` for a constant design and to
+        ``(N - k) / N`` for uniform weights and ``k`` coefficients (the textbook residual degrees of
+        freedom).  Without it (the default, as before) the residuals of a fit with many context
+        features are too small by about ``k / N_eff`` at *every* update, which compounds into a
+        premature collapse of the search covariance (e.g. ``k = 9`` coefficients from ``N_eff ~ 37``:
+        a factor 0.76 per update).
+    :param entropy_gamma: ``None`` (default, as before) or ``gamma`` in (0, 1]: bound the entropy
+        of the new search distribution from below as MORE does (Abdolmaleki, Lioutikov, Peters,
+        Lau, Reis & Neumann, "Model-based relative entropy stochastic search", NIPS 2015):
+        ``H(pi_new) >= gamma (H(pi_old) - H0) + H0``, ``H0`` the entropy at ``min_std``.  REPS alone
+        lets the KL-bounded weighted fit shrink the covariance at every update (above); with the bound
+        the entropy decays at most geometrically, so the search keeps exploring while the mean still
+        has far to go.  ``gamma = 1`` keeps the entropy (the covariance's determinant) fixed. ``a`` (the policy at ``s = 0``); :meth:`mean_for` gives ``a + A s``;
     ``gain`` is ``A``.
     """
 
@@ -894,13 +940,24 @@ class ContextualREPS(Optimizer):
 
     def __init__(self, dim, mean=None, sigma=1.0, seed=None, *, n_context: int,
                  gain=None, epsilon: float = 0.5, features: str = "linear", n_reuse: int = 1,
+                 rbf_centres: int = 7, rbf_width: float = 1.0,
                  cov_prior_count: float | None = None,
                  cov_shrink_target: str = "scaled_previous", unbiased_cov: bool = True,
-                 ridge: float = 1e-3, min_std: float = 1e-3):
+                 ridge: float = 1e-3, min_std: float = 1e-3, residual_dof: bool = False,
+                 entropy_gamma: float | None = None):
         super().__init__(dim, mean=mean, sigma=sigma, seed=seed)
         self.n_context = _check_int(n_context, "n_context", 0)
+        if not isinstance(residual_dof, bool):
+            raise TypeError(f"residual_dof must be a bool, got {residual_dof!r}")
+        self.residual_dof = residual_dof
+        self.entropy_gamma = (None if entropy_gamma is None
+                              else _check_float(entropy_gamma, "entropy_gamma", positive=True))
+        if self.entropy_gamma is not None and self.entropy_gamma > 1:
+            raise ValueError(f"entropy_gamma must be None or in (0, 1], got {entropy_gamma!r}")
         _set_reps_settings(self, epsilon, n_reuse, cov_prior_count, cov_shrink_target, unbiased_cov, min_std)
-        self.features = _check_choice(features, "features", ("linear", "quadratic"))
+        self.features = _check_choice(features, "features", ("linear", "quadratic", "rbf"))
+        self.rbf_centres = _check_int(rbf_centres, "rbf_centres", 2)
+        self.rbf_width = _check_float(rbf_width, "rbf_width", positive=True)
         self.ridge = _check_float(ridge, "ridge", nonnegative=True)
         if gain is None:
             self._initial_gain = np.zeros((self.dim, self.n_context))
@@ -914,10 +971,12 @@ class ContextualREPS(Optimizer):
             self._initial_gain = g.copy()
         self._settings = {"n_context": self.n_context, "epsilon": self.epsilon,
                           "features": self.features, "n_reuse": self.n_reuse,
+                          "rbf_centres": self.rbf_centres, "rbf_width": self.rbf_width,
                           "cov_prior_count": self.cov_prior_count,
                           "cov_shrink_target": self.cov_shrink_target,
                           "unbiased_cov": unbiased_cov, "ridge": self.ridge,
-                          "min_std": self.min_std}
+                          "min_std": self.min_std, "residual_dof": self.residual_dof,
+                          "entropy_gamma": self.entropy_gamma}
         self._a = self._initial_mean.copy()
         self._A = self._initial_gain.copy()
         self._cov = np.eye(self.dim) * self._sigma0 ** 2
@@ -968,6 +1027,16 @@ class ContextualREPS(Optimizer):
     def _features(self, cz: np.ndarray) -> np.ndarray:
         if self.features == "linear" or self.n_context == 0:
             return cz
+        if self.features == "rbf":
+            cols = [cz]
+            for d in range(self.n_context):
+                lo, hi = float(cz[:, d].min()), float(cz[:, d].max())
+                if hi - lo <= 1e-12:   # one context value in the samples: nothing to localise
+                    continue
+                centres = np.linspace(lo, hi, self.rbf_centres)
+                b = normalised_gaussians(cz[:, d], centres, self.rbf_width * (centres[1] - centres[0]))
+                cols.append(b[:, :-1])   # the functions sum to 1: the last one adds only the constant
+            return np.concatenate(cols, axis=1)
         j, k = np.triu_indices(self.n_context)
         return np.concatenate([cz, cz[:, j] * cz[:, k]], axis=1)
 
@@ -1003,9 +1072,17 @@ class ContextualREPS(Optimizer):
         except (linalg.LinAlgError, ValueError):
             coef = linalg.lstsq(gram, rhs)[0]
         resid = xs - design @ coef
-        sw = _weighted_cov(resid, p, self.unbiased_cov)
-        self._cov = _blend_cov(self._cov, sw, info["n_eff"], self.cov_prior_count,
-                               self.min_std, self.cov_shrink_target)
+        if self.residual_dof and self.unbiased_cov:
+            # E[sum p_i r_i r_i^T] = (1 - sum_i p_i^2 d_i^T G^-1 d_i) Sigma for the weighted fit
+            lev = float(np.sum(p ** 2 * np.einsum("ij,ji->i", design, linalg.solve(gram, design.T, assume_a="pos"))))
+            sw = _weighted_cov(resid, p, False) / max(1.0 - lev, 1e-12)
+        else:
+            sw = _weighted_cov(resid, p, self.unbiased_cov)
+        new_cov = _blend_cov(self._cov, sw, info["n_eff"], self.cov_prior_count,
+                             self.min_std, self.cov_shrink_target)
+        if self.entropy_gamma is not None:
+            new_cov = _entropy_bounded(new_cov, self._cov, self.entropy_gamma, self.min_std)
+        self._cov = new_cov
         gain = (coef[1:].T / c_std) if n_ctx else np.zeros((self.dim, 0))
         self._A = gain
         self._a = coef[0] - gain @ c_mean

@@ -21,7 +21,9 @@ Contextual tasks (``algorithm="contextual_reps"``, a contextual policy: its prim
 :class:`~promp_gym.core.promp.ContextualProMP`, the task goal-conditioned).  Every rollout draws
 its own context: rollout ``j`` of iteration ``i`` resets the task with its own seed (so
 ``common_random_numbers`` does not apply), the episode's desired goal gives the context ``s`` and
-the features ``phi(s)`` of the policy; the upper-level policy of
+the features ``phi(s)`` of the policy (``context_features``, e.g. the localised ``"rbf"``
+features of :mod:`promp_gym.policy`, whose settings travel with the policy to the workers and into
+the refined policy); the upper-level policy of
 :class:`~promp_gym.rl.optimizers.ContextualREPS` (Kupcsik et al. 2013) samples the whitened offset
 ``a ~ N(b + A phi(s), Sigma)`` around the conditioned ProMP's mean for ``s``
 (:class:`~promp_gym.rl.wrapper.EpisodicWeightSpace`), the policy's model-based controller runs the
@@ -106,7 +108,8 @@ def _contextual_policy(spec: dict, promp_dict: dict):
     promp = ContextualProMP(basis_from_config(promp_dict["basis"]), int(promp_dict["n_dof"]), promp_dict["gain"],
                             promp_dict["offset"], promp_dict["weight_cov"], float(promp_dict["duration"]))
     return ProMPPolicy(promp, spec["env_id"], env_kwargs=spec["env_kwargs"], context_dims=spec["context"]["dims"],
-                       context_features=spec["context"]["features"], **spec["controller_kwargs"])
+                       context_features=spec["context"]["features"],
+                       context_feature_params=spec["context"].get("params"), **spec["controller_kwargs"])
 
 
 def _contextual_env(spec: dict):
@@ -541,10 +544,10 @@ def _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_
             "controller_kwargs": dict(policy.controller_kwargs), "action_scale": scale,
             "unstable_return": float(unstable_return),
             "context": {"dims": list(policy.context_dims), "features": policy.context_features,
-                        "n_components": n_components}}
+                        "params": policy.context_feature_params, "n_components": n_components}}
     local = _contextual_env(spec)   # validates n_components; reads the contexts of the rollouts' seeds
     dim = local.action_space.shape[0]
-    features = policy.context_features
+    features, feature_params = policy.context_features, policy.context_feature_params
 
     def contexts_of(seeds):
         rows = []
@@ -552,7 +555,7 @@ def _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_
             local.reset(seed=int(sd))
             rows.append(local.context)
         s = np.array(rows, dtype=float)
-        return s, context_feature_vector(s, features)
+        return s, context_feature_vector(s, features, feature_params)
 
     settings = {"algorithm": "contextual_reps", "episodes": int(episodes), "seed": int(seed), "batch_size": batch,
                 "eval_every": eval_every, "eval_episodes": eval_episodes, "action_scale": scale,
@@ -560,9 +563,11 @@ def _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_
                 "env_id": env_id, "common_random_numbers": False, "n_components": n_components,
                 "initial_std": std0, "context_dims": list(policy.context_dims), "context_features": features,
                 "popsize": batch}
+    if feature_params is not None:   # (absent for linear/quadratic: their checkpoints stay resumable)
+        settings["context_feature_params"] = feature_params
     start_mean = (np.zeros(dim) if start == "imitation"
                   else std0 * np.random.default_rng(episode_seed(seed, 7_000_001)).standard_normal(dim))
-    n_feat = context_feature_vector(np.zeros(len(policy.context_dims)), features).shape[0]
+    n_feat = context_feature_vector(np.zeros(len(policy.context_dims)), features, feature_params).shape[0]
     opt = make_optimizer("contextual_reps", dim, mean=start_mean, sigma=std0, seed=int(seed), n_context=n_feat,
                          **okw)
     ckpt_path = os.path.join(out_dir, "checkpoint.npz") if out_dir else None
@@ -652,4 +657,5 @@ def _refined_contextual_policy(policy, env_id, factor, opt, metadata):
                             p.weight_cov, p.duration)
     return ProMPPolicy(promp, env_id, env_kwargs=policy.env_kwargs, metadata=metadata,
                        context_dims=policy.context_dims, context_features=policy.context_features,
+                       context_feature_params=policy.context_feature_params,
                        **policy.controller_kwargs)
