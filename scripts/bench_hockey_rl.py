@@ -22,57 +22,110 @@ before refinement and every ``--eval-every`` iterations on ``--eval-episodes`` f
 (seeds ``SeedSequence([seed, 1000003, k])``, a stream disjoint from the training rollouts; the
 script checks that no evaluation seed is a training seed).
 
-Settings and why (all options):
+Settings and why (all options; the defaults are the measured run's):
 
-* ``--context-features quadratic`` (``phi(s) = [s, s^2]``): outside the demonstrated angles the
-  conditioned primitive aims well but shoots too far, by an amount that grows with ``|s|`` and is
-  larger on the positive side (pilot, demonstration seed 1: +0.08 m at -21 deg, +0.23 m at -30,
-  +0.50 m at +21, +0.63 m at +30); a linear correction cannot fix both ends.
+* ``--context-features rbf`` (default; ``phi(s) = [s, b_1(s), ..., b_7(s)]``, :mod:`promp_gym.policy`):
+  normalised Gaussian radial bases over the angle, ``--rbf-centres 7`` centres evenly over the
+  table range [-30, 30] degrees (one every 10 degrees, so that two or three centres lie inside a
+  seed's demonstrated angles, [-19.3, 11.2] for seed 0 and [-19.3, 3.3] for seed 1) with standard
+  deviation ``--rbf-width 1`` centre spacing (10 degrees; neighbours one standard deviation apart,
+  the default of the phase basis).  Why: the earlier ``quadratic`` features (``[s, s^2]``, the
+  first row of the table below) trade the centre against the edges, since one global map carries
+  every correction (diagnosis below); a gain column of ``b_k`` moves the primitive only near centre
+  ``k`` (the +30 degree function is below 0.005 at 0 degrees).  The ``s`` column holds the fitted
+  Eq. 2.23 map and the ``b`` columns start at zero, so the start is exactly the conditioned ProMP
+  (the measured "before" row is shot for shot that of the quadratic run).  The REPS baseline is
+  linear in ``phi``, so it is localised too.
+* ``--entropy-gamma 0.99``: MORE's entropy bound (Abdolmaleki et al., NIPS 2015;
+  ``ContextualREPS(entropy_gamma=...)``): the entropy of the search distribution may fall per
+  update by at most 1 % of its distance to that of ``N(., min_std^2 I)``, ``--min-std 1e-3``; over
+  the 50 updates the geometric mean of the search standard deviations can fall from 1.5 to no less
+  than 0.083.  Why: without it the search collapsed (quadratic run: 1.5 -> 0.013-0.38; rbf pilot
+  p1 below: 0.03-0.2 after 25 updates) while the mean still had several standard deviations to go.
+  On the edge bandit of ``tests/rl/test_contextual_rbf.py`` (the optimum departs from the centre's
+  by 3.2 near +30 only; 50 updates) the worst error of the mean was 0.37-2.5 without the bound and
+  0.06-0.23 with gamma 0.99 (seeds 0-4).  ``0`` switches the bound off.
 * ``--n-components 8``: search the 8 leading principal directions of the conditioned weight
   covariance, its rank (10 demonstrations minus the 2 fitted coefficients of the context map); the
   other 97 of the 105 directions carry only the fit's prior (eigenvalue 1e-7 against 1e-4 to
   4e-3).
 * ``--batch-size 40``, ``--epsilon 0.5``, ``--n-reuse 2``, ``--initial-std 1.5``: 50 REPS updates in
-  2,000 episodes, each with the last two batches (80 samples) for 8 weights and a 3-feature
-  baseline.  The first pilot (demonstration seed 1, seed 1) used epsilon 1 with one batch per
-  update: the search standard deviation fell from 1.5 to 0.57 in 5 updates (premature collapse);
-  on the quadratic contextual bandit of ``tests/rl/test_contextual.py`` epsilon 0.5 with two reused
-  batches reached the optimum for all of seeds 0-4 (worst error 0.001) where epsilon 1 with one batch
-  stalled at 0.09-0.42.  1.5 whitened standard deviations because the needed correction is several
-  demonstration standard deviations (see the diagnosis below).
+  2,000 episodes, each with the last two batches (80 samples).  The first quadratic pilot
+  (demonstration seed 1, seed 1) used epsilon 1 with one batch per update: the search standard
+  deviation fell from 1.5 to 0.57 in 5 updates; on the quadratic contextual bandit of
+  ``tests/rl/test_contextual.py`` epsilon 0.5 with two reused batches reached the optimum for all of
+  seeds 0-4.  1.5 whitened standard deviations because the needed correction is several
+  demonstration standard deviations (diagnosis).  Kept unchanged for the rbf run.
+* ``--residual-dof`` (off): counts the regression's coefficients in the unbiased residual
+  covariance (``ContextualREPS(residual_dof=...)``).  On the edge bandit of
+  ``tests/rl/test_contextual_rbf.py`` it slowed the collapse only a little, and it has no effect
+  while the entropy bound binds (a scalar factor either way); not piloted on hockey.
 
-Results (measurement: demonstration seed 0, refinement seed 0, 100 evaluation targets; the
-settings were piloted on demonstration seed 1 / seed 1; 2,000 episodes, 21 min wall time with
-``--n-envs 2`` on the 2-core machine shared with other jobs; stored in
-``scripts/results/bench_hockey_rl.json`` and ``.png``; reproduce with
-``OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/bench_hockey_rl.py --json OUT.json --png OUT.png``):
+Pilot for the rbf run (demonstration seed 1, refinement seed 1, 60 evaluation targets, of which 18
+inside that seed's demonstrated angles [-19.3, 3.3] degrees; rbf features as above; one worker
+each, two pilots at a time; curves in ``scripts/results/bench_hockey_rl_rbf_pilot.json``).  Success
+of the upper-level mean (inside / outside the demonstrated angles) at 0, 200, 400, 600 episodes:
 
-==================  =============  ===================  ==============================  ============
-                    success        Wilson 95 % CI       demonstrated angles / outside   mean return
-==================  =============  ===================  ==============================  ============
-before (0 ep.)      53 / 100       43-62 %              52 / 56, 1 / 44                 -4.45
-after (2,000 ep.)   58 / 100       48-67 %              47 / 56, 11 / 44                -7.39
-==================  =============  ===================  ==============================  ============
+===================================  ============================================  ===============
+pilot                                success at 0, 200, 400, 600 (800, 1000) ep.   return at 600
+===================================  ============================================  ===============
+quadratic, no bound (earlier pilot)  31, -, 34, - (33) / 60                        -
+p1 rbf, no bound                     31, 40, 40, 43 (41, 41); 600: 17 / 26         -6.95
+p2 rbf, min_std 0.3 (0.2 x initial)  31, 40, 40, 43 (41, 39); 600: 17 / 26         -10.5
+p3 rbf, entropy_gamma 0.99           31, 40, 45, 49; 600: 18 / 31                  -1.20
+p4 rbf, entropy_gamma 0.98           31, 44, 43, 43; 600: 17 / 26                  -4.67
+===================================  ============================================  ===============
 
-Learning curve (success of the upper-level mean at 0, 400, ..., 2,000 episodes): 53, 56, 56, 56,
-59, 58 %.  The demonstrated angles of seed 0 span [-19.3, 11.2] degrees; outside them the success
-rose from 1/44 to 11/44 (angles below -19.3: 1/11 -> 7/11; above 11.2: 0/33 -> 4/33), inside it
-fell from 52/56 to 47/56.  So: +5 percentage points within 2,000 episodes, not significant at this
-sample size (the intervals overlap); no unstable rollouts.  Pilot (demonstration seed 1, seed 1,
-60 targets, stopped after 840 episodes to free the cores for the measurement):
-31/60 -> 34/60 (400 episodes) -> 33/60 (800 episodes).
+The rule, written down before p3 and p4 ended: the highest success at 600 episodes (the budget
+all four reached; p3 and p4 were stopped there to free the cores for the measurement), ties within
+two shots going to the one whose search is still widest.  p3 won by six shots and with the best
+return (search standard deviations at 600 episodes: p3 0.24-1.5, p4 0.15-0.77, p1 0.03-0.2 at
+1,000), so the measurement ran rbf + ``entropy_gamma 0.99``; nothing else was changed.
+
+Results (measurement: demonstration seed 0, refinement seed 0, 100 evaluation targets, 2,000
+episodes, ``--n-envs 2`` on the 2-core machine shared with another job; stored in
+``scripts/results/bench_hockey_rl.json`` and ``.png``, the earlier quadratic run in
+``scripts/results/bench_hockey_rl_quadratic.json`` and ``.png``).  Reproduce the rbf row with
+``OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/bench_hockey_rl.py --json OUT.json --png OUT.png``
+(12 min) and the quadratic row with ``... --context-features quadratic --entropy-gamma 0`` (21 min;
+its first three updates checked bit-identical with the earlier code):
+
+==============================  =============  ===================  ==============================  ============
+                                success        Wilson 95 % CI       demonstrated angles / outside   mean return
+==============================  =============  ===================  ==============================  ============
+before (0 ep.)                  53 / 100       43-62 %              52 / 56, 1 / 44                 -4.45
+quadratic, after 2,000 ep.      58 / 100       48-67 %              47 / 56, 11 / 44                -7.39
+rbf + entropy bound, 2,000 ep.  65 / 100       55-74 %              51 / 56, 14 / 44                -5.01
+==============================  =============  ===================  ==============================  ============
+
+Learning curve of the rbf run (success of the upper-level mean at 0, 400, ..., 2,000 episodes):
+53, 63, 66, 67, 71, 65 %; inside / outside the demonstrated angles [-19.3, 11.2] degrees: 52/1,
+52/11, 51/15, 52/15, 51/20, 51/14; mean return -4.45, -5.18, -9.53, -7.72, -5.31, -5.01.  732 s wall
+time, no unstable rollouts.  So: +12 percentage points in 2,000 episodes (quadratic: +5).  The
+Wilson intervals of before and after still overlap (43-62 % and 55-74 %); on the same 100 targets
+the change is 17 shots gained and 5 lost, an exact two-sided McNemar p = 0.017.  By angle (before
+-> after, of n): [-30, -20) 1 -> 6 of 11, [-20, -10) 21 -> 24 of 24, [-10, 0) 12 -> 10 of 12,
+[0, 10) 17 -> 14 of 17, [10, 20) 2 -> 10 of 20, [20, 30] 0 -> 1 of 16.
 
 Diagnosis.  (1) The needed correction is far: the demonstrator's noise-free strike at +30 degrees
 differs from the conditioned mean by 9.3 whitened standard deviations within the 8-D subspace
-(87 % of the difference lies in it; +25 deg: 6.7, -30 deg: 3.3, 0 deg: 0.7; in the full Cholesky
-coordinates 541, which is why the subspace is searched).  The refined mean did move that far
-(norm 9.8 at +30 and 8.7 at -30 degrees), but (2) the search covariance collapsed before it got
-there: its standard deviations fell from 1.5 to 0.013-0.38 in 50 updates (REPS has no step-size
-control; ``ContextualREPS`` docstring), and (3) the one global quadratic map ``b + A [s, s^2]``
-trades the inside against the outside: it moved the mean 3.1 units at 0 degrees, where no
-correction was needed, and five inside shots were lost.  Next steps, not tried here: localised
-context features (e.g. radial bases over the angle) so that corrections at the edges leave the
-centre alone, a larger budget or a step-size-controlled optimiser for the remaining distance.
+(87 % of the difference lies in it; +25 deg: 6.7, -30 deg: 3.3, 0 deg: 0.7).  (2) Quadratic run:
+the search covariance collapsed (1.5 -> 0.013-0.38 in 50 updates) and the one global map
+``b + A [s, s^2]`` traded the inside against the outside (it moved the mean 3.1 units at 0
+degrees; five inside shots lost).  (3) rbf run: the inside held (52 -> 51 of 56) while the outside
+gained more (1 -> 14 of 44), with the largest gains where the correction is moderate (-30 to -20 and
++10 to +20 degrees).  The far positive edge, [20, 30] degrees, still fails (1 of 16) although its
+returns improved (median of those 16 shots -17.2 -> -10.5; three shots worse than -45): the mean moved
+6.2 and 10.6 units at +25 and +30 degrees, about the needed distance, but not precisely enough for
+the 3 degree / 0.1 m test.  The entropy bound was binding at the end: the final search standard
+deviations are 0.014-0.68 (geometric mean 0.084, the bound's floor after 50 updates), so by then
+the search was narrow again.  Locality did not stop the centre from drifting: the mean moved 4.0 units at 0
+degrees, the sampling noise of the local weighted fits (about 11 of the 80 samples fall near each
+centre) rather than a systematic trade-off, which cost five shots in [-10, 10) (29 -> 24 of 29;
+[-20, -10) gained three).  The dip from 71 % (1,600 episodes) to 65 % (2,000) is probably of that
+kind (not examined).  Next steps, not tried here: a slower entropy
+decay or a larger budget for the far edge, more samples per update (or a ridge towards the previous
+gain in the rbf columns) against the drift, and a step-size-controlled optimiser.
 
 Usage::
 
@@ -95,6 +148,7 @@ import numpy as np  # noqa: E402
 
 from promp_gym.evaluation import wilson_interval  # noqa: E402
 from promp_gym.experiments.hockey_rl import TABLE_ANGLE_RANGE, conditioned_policy  # noqa: E402
+from promp_gym.policy import RBF_CENTRES, RBF_WIDTH  # noqa: E402
 from promp_gym.rl import refine  # noqa: E402
 from promp_gym.rl.refine import episode_seed  # noqa: E402
 
@@ -151,7 +205,9 @@ def plot(result, path):
     axes[2].set_xlabel("target angle [deg]")
     axes[2].legend(fontsize=8)
     fig.suptitle(f"contextual REPS on Hockey-v0, targets in [{TABLE_ANGLE_RANGE[0]:g}, {TABLE_ANGLE_RANGE[1]:g}] deg "
-                 f"at 1.5 m (demo seed {result['settings']['demo_seed']}, seed {result['settings']['seed']})")
+                 f"at 1.5 m (demo seed {result['settings']['demo_seed']}, seed {result['settings']['seed']}; "
+                 f"{result['settings'].get('context_features', 'quadratic')} features, entropy bound "
+                 f"{result['settings'].get('entropy_gamma') or 'none'})")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -171,20 +227,42 @@ def main(argv=None) -> dict:
     ap.add_argument("--n-reuse", type=int, default=2, help="batches reused per REPS update (default 2)")
     ap.add_argument("--initial-std", type=float, default=1.5, help="initial search std, whitened (default 1.5)")
     ap.add_argument("--n-components", type=int, default=8, help="principal directions searched (default 8)")
-    ap.add_argument("--context-features", default="quadratic", choices=("linear", "quadratic"))
+    ap.add_argument("--context-features", default="rbf", choices=("linear", "quadratic", "rbf"),
+                    help="features phi(s) of the upper-level mean (default rbf)")
+    ap.add_argument("--rbf-centres", type=int, default=RBF_CENTRES,
+                    help=f"rbf features: centres evenly over the table range (default {RBF_CENTRES})")
+    ap.add_argument("--rbf-width", type=float, default=RBF_WIDTH,
+                    help=f"rbf features: standard deviation in centre spacings (default {RBF_WIDTH:g})")
+    ap.add_argument("--min-std", type=float, default=1e-3,
+                    help="floor of the search standard deviation, whitened (default 1e-3, the optimiser's)")
+    ap.add_argument("--entropy-gamma", type=float, default=0.99,
+                    help="MORE's entropy bound H_new >= gamma (H_old - H0) + H0 per update (default 0.99; "
+                         "0 switches it off)")
+    ap.add_argument("--residual-dof", action="store_true",
+                    help="count the regression's coefficients in the unbiased residual covariance")
     ap.add_argument("--n-envs", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--out-dir", help="checkpoints and curve.json/png of the run (resumable with --resume)")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out-dir")
     ap.add_argument("--save-policy", metavar="NPZ", help="write the refined contextual policy here")
     ap.add_argument("--quick", action="store_true", help="2 updates of 4 episodes, 4 evaluation targets (smoke test)")
     args = ap.parse_args(argv)
-    for name in ("episodes", "batch_size", "eval_episodes", "eval_every", "n_components", "n_envs", "n_reuse"):
+    for name in ("episodes", "batch_size", "eval_episodes", "eval_every", "n_components", "n_envs", "n_reuse",
+                 "rbf_centres"):
         if getattr(args, name) < 1:
             ap.error(f"--{name.replace('_', '-')} must be a positive integer, got {getattr(args, name)}")
+    if not 0 <= args.entropy_gamma <= 1:
+        ap.error(f"--entropy-gamma must be in [0, 1] (0: no bound), got {args.entropy_gamma}")
+    entropy_gamma = args.entropy_gamma or None
+    for name in ("rbf_width", "min_std"):
+        if not (np.isfinite(getattr(args, name)) and getattr(args, name) > 0):
+            ap.error(f"--{name.replace('_', '-')} must be a positive number, got {getattr(args, name)}")
+    if args.rbf_centres < 2:
+        ap.error(f"--rbf-centres must be >= 2, got {args.rbf_centres}")
     if args.quick:
         args.episodes, args.batch_size, args.eval_episodes, args.eval_every = 8, 4, 4, 1
     t0 = time.perf_counter()
-    policy, demo_info = conditioned_policy(seed=args.demo_seed, context_features=args.context_features)
+    policy, demo_info = conditioned_policy(seed=args.demo_seed, context_features=args.context_features,
+                                           rbf_centres=args.rbf_centres, rbf_width=args.rbf_width)
     demonstrated = [float(min(demo_info["demo_angles"])), float(max(demo_info["demo_angles"]))]
     n_iter = -(-args.episodes // args.batch_size)
     train_seeds = {episode_seed(args.seed, i, j) for i in range(n_iter) for j in range(args.batch_size)}
@@ -195,14 +273,17 @@ def main(argv=None) -> dict:
                  batch_size=args.batch_size, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
                  out_dir=args.out_dir, resume=args.resume, progress=False, n_components=args.n_components,
                  initial_std=args.initial_std,
-                 optimizer_kwargs={"epsilon": args.epsilon, "n_reuse": args.n_reuse})
+                 optimizer_kwargs={"epsilon": args.epsilon, "n_reuse": args.n_reuse, "min_std": args.min_std,
+                                   "entropy_gamma": entropy_gamma, "residual_dof": args.residual_dof})
     evals = [c for c in res.curve if c.get("eval_success") is not None]
     contexts = res.provenance["eval_contexts"]
     before, after = _summary(evals[0], contexts, demonstrated), _summary(evals[-1], contexts, demonstrated)
     settings = {"demo_seed": args.demo_seed, "seed": args.seed, "episodes": args.episodes,
                 "batch_size": args.batch_size, "eval_episodes": args.eval_episodes, "eval_every": args.eval_every,
                 "epsilon": args.epsilon, "n_reuse": args.n_reuse, "initial_std": args.initial_std, "n_components": args.n_components,
-                "context_features": args.context_features, "n_envs": args.n_envs, "quick": bool(args.quick),
+                "context_features": args.context_features, "context_feature_params": policy.context_feature_params,
+                "min_std": args.min_std, "entropy_gamma": entropy_gamma, "residual_dof": args.residual_dof,
+                "n_envs": args.n_envs, "quick": bool(args.quick),
                 "table_angle_range": list(TABLE_ANGLE_RANGE), "target_distance": 1.5,
                 "demonstrated_range": demonstrated, "demo_angles": demo_info["demo_angles"],
                 "env_kwargs": {k: list(v) if isinstance(v, tuple) else v for k, v in policy.env_kwargs.items()}}

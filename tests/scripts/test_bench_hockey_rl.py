@@ -17,9 +17,11 @@ def _run(args, timeout):
                           cwd=ROOT, env=ENV)
 
 
-@pytest.mark.parametrize("flag", ["--episodes", "--n-components", "--n-reuse"])
-def test_non_positive_counts_are_rejected_naming_the_option(tmp_path, flag):
-    proc = _run(["--json", str(tmp_path / "x.json"), flag, "0"], timeout=120)
+@pytest.mark.parametrize("flag, value", [("--episodes", "0"), ("--n-components", "0"), ("--n-reuse", "0"),
+                                         ("--rbf-centres", "1"), ("--rbf-width", "0"), ("--min-std", "-1"),
+                                         ("--entropy-gamma", "1.5")])
+def test_bad_settings_are_rejected_naming_the_option(tmp_path, flag, value):
+    proc = _run(["--json", str(tmp_path / "x.json"), flag, value], timeout=120)
     assert proc.returncode == 2 and flag in proc.stderr
     assert not (tmp_path / "x.json").exists()
 
@@ -43,14 +45,17 @@ def test_quick_run_writes_the_curve_and_before_after(tmp_path):
 
 @pytest.mark.slow
 def test_full_measurement_reproduces_the_documented_numbers(tmp_path):
-    """The documented measurement (demonstration seed 0, seed 0, 2,000 episodes, 100 targets over
-    [-30, 30] degrees; about 21 min with 2 workers): before 53/100, after 58/100 (script docstring).
-    The run is seeded, so on this machine it reproduces exactly; the tolerance of 2 / 3 shots allows
-    for floating-point differences of other BLAS builds flipping marginal shots."""
+    """The documented measurement with the script's defaults (rbf context features, entropy bound
+    0.99; demonstration seed 0, seed 0, 2,000 episodes, 100 targets over [-30, 30] degrees; about
+    12 min with 2 workers): before 53/100, after 65/100 (script docstring; the earlier quadratic
+    row, 58/100, is ``--context-features quadratic --entropy-gamma 0``).  The run is seeded, so on
+    this machine it reproduces exactly; the tolerance of 2 / 3 shots allows for floating-point
+    differences of other BLAS builds flipping marginal shots."""
     out = tmp_path / "rl.json"
     proc = _run(["--json", str(out), "--n-envs", "2"], timeout=3 * 3600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = json.loads(out.read_text())
     assert data["episodes_used"] == 2000 and len(data["learning_curve"]) == 6
     assert abs(data["before"]["successes"] - 53) <= 2
-    assert abs(data["after"]["successes"] - 58) <= 3
+    assert data["settings"]["context_features"] == "rbf" and data["settings"]["entropy_gamma"] == 0.99
+    assert abs(data["after"]["successes"] - 65) <= 3
