@@ -163,7 +163,7 @@ Usage::
     OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json bench_hockey.json [--figure fig.png]
         [--episodes 50] [--conditioned-episodes 100] [--seed 0] [--regularization 1e-5 1e-3]
         [--feedback reference] [--reference-start promp] [--covariance-target closed_loop] [--tracking-gains 10000 200]
-        [--teacher-episodes 100] [--no-diagnosis] [--quick]
+        [--teacher-episodes 100] [--diagnosis-episodes 200] [--no-diagnosis] [--quick]
 
 ``--quick`` runs 3 executions per primitive (smoke test).
 """
@@ -225,12 +225,15 @@ def main(argv=None) -> dict:
                     help=f"the reproducing env's PD (default {TRACKING_GAINS[0]:g} {TRACKING_GAINS[1]:g})")
     ap.add_argument("--teacher-episodes", type=int, default=100,
                     help="fresh demonstrator shots per set, the perfect-reproduction reference (default 100)")
+    ap.add_argument("--diagnosis-episodes", type=int, default=200,
+                    help="ProMP samples, demonstration midpoints and empirical-Gaussian samples played back per set "
+                         "(default 200)")
     ap.add_argument("--no-diagnosis", action="store_true",
                     help="skip playing back the demonstrations' own fits and the ProMPs' samples")
     ap.add_argument("--seed", type=int, default=0, help="demonstration and controller seed (default 0)")
     ap.add_argument("--quick", action="store_true", help="3 executions per primitive (smoke test)")
     args = ap.parse_args(argv)
-    for name in ("episodes", "conditioned_episodes", "n_basis"):
+    for name in ("episodes", "conditioned_episodes", "n_basis", "diagnosis_episodes"):
         if getattr(args, name) < 1:
             ap.error(f"--{name.replace('_', '-')} must be a positive integer, got {getattr(args, name)}")
     if args.teacher_episodes < 0:
@@ -247,7 +250,8 @@ def main(argv=None) -> dict:
                              regularization=tuple(args.regularization), feedback=args.feedback,
                              covariance_target=args.covariance_target, tracking_gains=tuple(args.tracking_gains),
                              reference_start=args.reference_start,
-                             teacher_episodes=n_teacher, diagnose=not args.no_diagnosis)
+                             teacher_episodes=n_teacher, diagnose=not args.no_diagnosis,
+                             diagnosis_episodes=3 if args.quick else args.diagnosis_episodes)
     result["settings"]["quick"] = bool(args.quick)
     demo_rows, reps = result["demonstrations"], result["reproductions"]
 
@@ -288,7 +292,8 @@ def main(argv=None) -> dict:
     if diag:
         keys = {"distance": "distance_cost", "angle": "angle_cost"}
         result["checks"]["1_diagnosis_over_demo_cost"] = {
-            n: {row: diag[n][row][k]["mean"] / demo_rows[n][k]["mean"] for row in ("demo_fits", "promp_samples")}
+            n: {row: diag[n][row][k]["mean"] / demo_rows[n][k]["mean"]
+                for row in ("demo_fits", "demo_midpoints", "empirical_samples", "promp_samples")}
             for n, k in keys.items()}
     result["seconds"] = time.perf_counter() - t_start
     with open(args.json, "w") as f:

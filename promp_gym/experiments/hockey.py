@@ -223,7 +223,8 @@ def plot_resting_positions(result: dict, path: str) -> None:
 def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int = 100,
                     n_basis: int = N_BASIS, regularization=REGULARIZATION, feedback: str = "reference",
                     covariance_target: str = "closed_loop", tracking_gains=TRACKING_GAINS,
-                    teacher_episodes: int = 50, diagnose: bool = True, reference_start: str = "promp") -> dict:
+                    teacher_episodes: int = 50, diagnose: bool = True, reference_start: str = "promp",
+                    diagnosis_episodes: int = 200) -> dict:
     """Demonstrations, the five primitives and their executions (module docstring).
 
     Demonstration sets recorded with ``collect_demonstration_sets(..., seed=seed)``; execution
@@ -237,8 +238,10 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
     (reset seeds ``TEACHER_SEED + seed + 1000 k + i``, disjoint from the demonstrations'): what a
     perfect reproduction of the teacher would score (0 leaves them out).  ``diagnose``: also
     :func:`playback` each demonstration's own basis fit (``ProMP.fit`` of the demonstration
-    twice: its least-squares weights) and ``episodes`` samples of the set's ProMP (weights from
-    ``default_rng(seed + 2)``), as ``result["diagnosis"][set]``.
+    twice: its least-squares weights), ``diagnosis_episodes`` samples of the set's ProMP, as many
+    midpoints of random pairs of those fits and as many samples of a Gaussian with the fits'
+    sample mean and covariance only (no prior; drawn in this order from
+    ``default_rng([seed, 2, k])`` for set ``k``), as ``result["diagnosis"][set]``.
     """
     if feedback not in FEEDBACK:
         raise ValueError(f"feedback must be one of {FEEDBACK}, got {feedback!r}")
@@ -252,7 +255,8 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
         raise ValueError(f"tracking_gains must be (kp, kd) >= 0, got {tracking_gains!r}")
     if isinstance(teacher_episodes, bool) or not isinstance(teacher_episodes, (int, np.integer)) or teacher_episodes < 0:
         raise ValueError(f"teacher_episodes must be a non-negative integer, got {teacher_episodes!r}")
-    for name, val in (("episodes", episodes), ("conditioned_episodes", conditioned_episodes), ("n_basis", n_basis)):
+    for name, val in (("episodes", episodes), ("conditioned_episodes", conditioned_episodes), ("n_basis", n_basis),
+                      ("diagnosis_episodes", diagnosis_episodes)):
         if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < 1:
             raise ValueError(f"{name} must be a positive integer, got {val!r}")
     try:
@@ -301,18 +305,26 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
     if diagnose:
         # what the representation itself shoots (no controller): (i) each demonstration's own
         # basis fit played back, (ii) samples of the set's ProMP played back
-        rng = np.random.default_rng(seed + 2)
-        for name in ("distance", "angle"):
+        for k, name in enumerate(("distance", "angle")):
+            rng = np.random.default_rng([int(seed), 2, k])
             positions = sets[name].positions()
             own = [ProMP.fit([x, x], **fit).weight_mean for x in positions]
-            samples = rng.multivariate_normal(promps[name].weight_mean, promps[name].weight_cov, int(episodes))
+            m = int(diagnosis_episodes)
+            samples = rng.multivariate_normal(promps[name].weight_mean, promps[name].weight_cov, m)
+            own = np.array(own)
+            pairs = [rng.choice(len(own), 2, replace=False) for _ in range(m)]
+            empirical = rng.multivariate_normal(own.mean(axis=0), np.cov(own.T), m)
             diagnosis[name] = {"demo_fits": stats(playback(env, promps[name], own)),
-                               "promp_samples": stats(playback(env, promps[name], samples))}
+                               "promp_samples": stats(playback(env, promps[name], samples)),
+                               "demo_midpoints": stats(playback(env, promps[name],
+                                                                [(own[i] + own[j]) / 2 for i, j in pairs])),
+                               "empirical_samples": stats(playback(env, promps[name], empirical))}
     env.close()
     settings = {"episodes": int(episodes), "conditioned_episodes": int(conditioned_episodes), "seed": int(seed),
                 "fit": fit, "controller": "model_based", "regularization": list(reg), "feedback": feedback,
                 "reference_start": reference_start, "covariance_target": covariance_target, "tracking_gains": list(gains),
                 "teacher_episodes": int(teacher_episodes), "diagnose": bool(diagnose),
+                "diagnosis_episodes": int(diagnosis_episodes),
                 "cost_scales": {"angle_deg": ANGLE_SCALE, "distance_m": DISTANCE_SCALE},
                 "angle_set_distance": ANGLE_SET_DISTANCE, "conditioned_context_range": [lo, hi]}
     return {"env_id": ENV_ID, "settings": settings, "demonstrations": demo_rows, "teacher": teacher_rows,

@@ -18,7 +18,8 @@ COSTS = ("distance_cost", "angle_cost", "combination_cost")
 
 @pytest.fixture(scope="module")
 def result():
-    return hx.run_experiments(seed=0, episodes=2, conditioned_episodes=2, teacher_episodes=2)
+    return hx.run_experiments(seed=0, episodes=2, conditioned_episodes=2, teacher_episodes=2,
+                              diagnosis_episodes=2)
 
 
 def test_costs_of_table_2_4():
@@ -69,7 +70,8 @@ def test_playing_back_a_demonstrations_own_fit_repeats_its_shot(result):
         own = np.array(result["diagnosis"][name]["demo_fits"]["rest_positions"])
         assert own.shape == demo.shape == (10, 2)
         assert np.max(np.abs(own[:, 0] - demo[:, 0])) < 1.0 and np.max(np.abs(own[:, 1] - demo[:, 1])) < 0.1, name
-        assert result["diagnosis"][name]["promp_samples"]["episodes"] == 2
+        for row in ("promp_samples", "demo_midpoints", "empirical_samples"):
+            assert result["diagnosis"][name][row]["episodes"] == 2, row
 
 
 def test_reference_feedback_starts_the_reference_in_the_promp_and_tracks_it():

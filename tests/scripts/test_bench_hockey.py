@@ -46,7 +46,8 @@ def test_quick_run_writes_every_part(tmp_path):
     for name in ("distance", "angle"):
         assert data["diagnosis"][name]["demo_fits"]["episodes"] == 10
         assert data["diagnosis"][name]["promp_samples"]["episodes"] == 3
-        assert set(checks["1_diagnosis_over_demo_cost"][name]) == {"demo_fits", "promp_samples"}
+        assert set(checks["1_diagnosis_over_demo_cost"][name]) == {"demo_fits", "demo_midpoints", "empirical_samples",
+                                                                   "promp_samples"}
     assert (data["settings"]["feedback"], data["settings"]["covariance_target"]) == ("reference", "closed_loop")
     assert fig.stat().st_size > 10_000
 
