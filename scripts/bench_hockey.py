@@ -59,10 +59,12 @@ References for acceptance point 1, also in the JSON:
   (``1_perfect_reproduction_pass_probability``: 20,000 draws of 10 "demonstrations" and
   ``--episodes`` "reproductions" from the teacher's pooled shots);
 * ``diagnosis`` (skip with ``--no-diagnosis``): (i) each demonstration's own 15-basis fit and (ii)
-  ``--episodes`` samples of the set's ProMP, played back open loop through the same stiff
-  reference loop without the stochastic controller (:func:`promp_gym.experiments.hockey.playback`):
-  (i) is what the basis and the playback lose, (ii) what the Gaussian over the weights shoots,
-  and the reproduction against (ii) is what the controller adds.
+  ``--diagnosis-episodes`` samples of the set's ProMP, (iii) as many midpoints of random pairs
+  of demonstrations and (iv) samples of a Gaussian with the demonstrations' own mean and
+  covariance (no prior), all played back open loop through the same stiff reference loop without
+  the stochastic controller (:func:`promp_gym.experiments.hockey.playback`): (i) is what the basis
+  and the playback lose, (ii) what the Gaussian over the weights shoots, (iii) whether
+  interpolating strikes works, and the reproduction against (ii) is what the controller adds.
 
 Execution decisions (:mod:`promp_gym.experiments.hockey`; each a parameter and an option here),
 chosen on a pilot with the demonstration sets of seed 1, 100 executions per row ([20]: 20)
@@ -97,7 +99,7 @@ the iterations (largest 11,000 -> 44,000 s^-2 at 3 / 30, regularized 3,600), and
 (50 executions): ratios 0.78 / 1.01, product combination cost 0.41, (f) 94 % success.
 
 Results (demonstration seed 0, 50 executions per primitive, 100 target angles, 100 teacher shots
-per set; 198 s on the 2-core machine shared with another job;
+and 200 playbacks per diagnosis row per set; 311 s on the 2-core machine;
 ``OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json out/bench_hockey.json``), mean +- std:
 
 =======================  ==============  ==============  ================  ===================================
@@ -126,14 +128,20 @@ Why (1) is missed, from the reference rows (seed 0):
   0.16 (angle set) and 0.03 on both: with ten demonstrations a point estimate within 10 % is
   mostly luck.  (The thesis' own demonstration costs carry standard deviations as large as their
   means, 1.20 +- 1.18 and 2.21 +- 2.95.)
-* The representation, on the angle set.  Each demonstration's own fit played back scores 1.08 and
-  1.11 (the basis and the playback keep the shots), but samples of the angle ProMP score 6.1 (the
-  distance set's ProMP 1.50): the Gaussian over the 105 weights, spanned by ten demonstrations
-  at angles from -20 to +20 degrees, mixes strikes linearly in joint space, and mixed impact
-  postures do not hit the puck squarely (the samples' distances spread 0.104 m against 0.048 m).
-  The reproduction (3.07, 0.084 m) follows the ProMP, a little inside it.
-* The controller, on the distance set: 0.85 against its ProMP's 1.50 -- it still reproduces
-  only part of the spread (angles 0.77 against the samples' 1.01 degrees).
+* The representation, on the angle set (playback rows, 200 each): each demonstration's own fit
+  played back scores 1.11 (the basis and the playback keep the shots), and midpoints of random
+  pairs of demonstrations score 0.59 (distances 1.505 +- 0.037 m: interpolating two strikes
+  works), but samples of the angle ProMP score 3.56 (1.527 +- 0.087 m), and samples of a Gaussian
+  with the demonstrations' own mean and covariance alone 4.64.  A Gaussian sample combines the
+  full-size deviations of several demonstrations independently, and such combinations do not
+  hit the puck squarely; probably because each strike's posture noise lies in the null space of
+  its own impact posture (the demonstrator's noise model), which is not the null space at the
+  other angles.  The reproduction (3.07, 1.508 +- 0.084 m) follows its ProMP.
+* The controller, on the distance set: 0.85 against its ProMP samples' 1.24 (angles 0.77 against
+  0.93 degrees): it still reproduces only part of the spread; midpoints 0.52, the empirical
+  Gaussian 1.14, the demonstrations' own fits 1.08.
+* 50 draws are not enough for these rows: with 50 ProMP samples the angle set's ratio came out
+  2.8 and 6.1 for two streams.
 
 Earlier execution (feedback on the measured arm state, regularized gains, the env's (400, 40)):
 ratios 0.67 and 2.55 on seed 0, product 1.44, (f) 95 %; run it with ``--feedback measured
