@@ -48,12 +48,18 @@ above): ``F (Sigma_t + R) F^T + noise = Sigma_{t+1}``.  The closed loop, though,
 ``Sigma_t``, so each step loses ``F R F^T`` and the loss accumulates: on the hockey arm
 (``scripts/bench_hockey.py``) the executed joint spread before the impact is 0.6-0.9 of the
 ProMP's.  ``"closed_loop"`` asks instead for ``F (Sigma_t + R) F^T + noise = Sigma_{t+1} + F R F^T``,
-i.e. ``F Sigma_t F^T + noise = Sigma_{t+1}``: a fixed point in ``F``, found by
+i.e. ``F Sigma_t F^T + noise = Sigma_{t+1}``: a fixed point in ``F``, approached by
 ``closed_loop_iterations`` (default 3) iterations started from the regularised gains.  The
 regularisation still conditions the inversion (so the gains stay bounded in the directions
 the ProMP does not span); only the variance it would swallow is handed back.  The thesis
 does not regularise (its Eq. 2.38 inverts ``Sigma_t``); this restores its covariance
-constraint (Eq. 2.32) for the covariance the loop really has.
+constraint (Eq. 2.32) for the covariance the loop really has.  Limits, measured on the hockey
+sets (``scripts/bench_hockey.py`` docstring): 3 iterations are not converged (the loop keeps
+0.8-1.0 of the ProMP's spread there, against 0.6-0.9 regularised); more iterations come closer
+but grow the gains (4x at 30), and the enlarged target usually cannot be met exactly in the
+rows the plant fixes, so ``unmatched`` is set on most steps and the positive part of the
+remainder is used.  :meth:`ModelBasedController.closed_loop_covariance` shows what a setting
+reproduces.
 
 Time-invariant plants get all gains for the horizon in one vectorised pass
 (:attr:`gains`).  A plant with ``dynamics.linearize`` is linearised at the measured
