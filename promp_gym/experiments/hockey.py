@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control.model_based import ModelBasedController
+from ..control.model_based import COVARIANCE_TARGETS, ModelBasedController
 from ..core.promp import ContextualProMP, ProMP
 from ..demonstrations import SET_SEED_STRIDE, collect_demonstration_sets, collect_demonstrations
 from ..tasks.hockey.env import HockeyEnv
@@ -247,6 +247,8 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
         raise ValueError(f"feedback must be one of {FEEDBACK}, got {feedback!r}")
     if reference_start not in ("promp", "measured"):
         raise ValueError(f"reference_start must be 'promp' or 'measured', got {reference_start!r}")
+    if covariance_target not in COVARIANCE_TARGETS:
+        raise ValueError(f"covariance_target must be one of {COVARIANCE_TARGETS}, got {covariance_target!r}")
     try:
         gains = tuple(float(v) for v in tracking_gains)
     except (TypeError, ValueError):
