@@ -6,6 +6,10 @@ Start: the angle-conditioned ProMP (f) of Fig. 2.12 (thesis Sec. 2.5.5, Eq. 2.23
 [-20, 20] degrees at 1.5 m, ``collect_demonstration_sets(..., names=["angle"], seed=--demo-seed)``)
 with the demonstrations' resting angles as the context, 15 Gaussian bases per joint (as in
 ``scripts/bench_hockey.py``), run by the model-based stochastic feedback controller (Sec. 2.4.4).
+The policy (:class:`promp_gym.policy.ProMPPolicy`, what SB3 and ``refine`` drive through the
+observations) closes the controller's loop on the measured arm state with the regularised gains,
+the earlier execution of ``scripts/bench_hockey.py``; that script now runs the primitives on the
+env's tracked reference (its docstring), which the observation does not carry.
 
 Task: ``promp_gym/Hockey-v0`` with target angles uniform over the whole table range,
 [-30, 30] degrees (the scene's marked shooting lines; the demonstrations cover [-20, 20]), at the
