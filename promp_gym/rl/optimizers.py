@@ -931,7 +931,9 @@ class ContextualREPS(Optimizer):
         ``H(pi_new) >= gamma (H(pi_old) - H0) + H0``, ``H0`` the entropy at ``min_std``.  REPS alone
         lets the KL-bounded weighted fit shrink the covariance at every update (above); with the bound
         the entropy decays at most geometrically, so the search keeps exploring while the mean still
-        has far to go.  ``gamma = 1`` keeps the entropy (the covariance's determinant) fixed. ``a`` (the policy at ``s = 0``); :meth:`mean_for` gives ``a + A s``;
+        has far to go.  ``gamma = 1`` keeps the entropy (the covariance's determinant) fixed.
+
+    ``mean`` is the offset ``a`` (the policy at ``s = 0``); :meth:`mean_for` gives ``a + A s``;
     ``gain`` is ``A``.
     """
 
