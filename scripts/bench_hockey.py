@@ -134,9 +134,8 @@ Why (1) is missed, from the reference rows (seed 0):
   works), but samples of the angle ProMP score 3.56 (1.527 +- 0.087 m), and samples of a Gaussian
   with the demonstrations' own mean and covariance alone 4.64.  A Gaussian sample combines the
   full-size deviations of several demonstrations independently, and such combinations do not
-  hit the puck squarely; probably because each strike's posture noise lies in the null space of
-  its own impact posture (the demonstrator's noise model), which is not the null space at the
-  other angles.  The reproduction (3.07, 1.508 +- 0.084 m) follows its ProMP.
+  hit the puck squarely (which joint-space feature of the strikes makes them miss was not
+  identified).  The reproduction (3.07, 1.508 +- 0.084 m) follows its ProMP.
 * The controller, on the distance set: 0.85 against its ProMP samples' 1.24 (angles 0.77 against
   0.93 degrees): it still reproduces only part of the spread; midpoints 0.52, the empirical
   Gaussian 1.14, the demonstrations' own fits 1.08.
