@@ -118,6 +118,17 @@ def state_regularization(reg, n: int, n_sensor: int = 0) -> np.ndarray:
     return symmetrize(out)
 
 
+def _check_covariance_target(covariance_target, discretization, closed_loop_iterations) -> None:
+    if covariance_target not in COVARIANCE_TARGETS:
+        raise ValueError(f"covariance_target must be one of {COVARIANCE_TARGETS}, got {covariance_target!r}")
+    if covariance_target != "regularized" and discretization != "exact":
+        raise ValueError(f"covariance_target={covariance_target!r} needs discretization='exact', got "
+                         f"{discretization!r}")
+    if isinstance(closed_loop_iterations, bool) or not isinstance(closed_loop_iterations, (int, np.integer)) \
+            or closed_loop_iterations < 1:
+        raise ValueError(f"closed_loop_iterations must be a positive integer, got {closed_loop_iterations!r}")
+
+
 def _exact_gain(ad, bd, chol, g0_full, target, m):
     """Gain ``K`` with ``F (L L^T) F^T + noise = target`` (``F = ad + bd K``) closest to the regression
     (the ``"exact"`` discretisation of the module docstring); also the per-step ``unmatched`` flags."""
@@ -174,14 +185,7 @@ def compute_gains(ad, bd, cd, mean_t, cov_t, mean_n, cov_n, cross, system_noise,
         intensity), ``required_noise`` (Eq. 2.44), ``unmatched`` (per step: the plant's
         noise exceeds what the distribution allows, so the covariance cannot be matched).
     """
-    if covariance_target not in COVARIANCE_TARGETS:
-        raise ValueError(f"covariance_target must be one of {COVARIANCE_TARGETS}, got {covariance_target!r}")
-    if covariance_target != "regularized" and discretization != "exact":
-        raise ValueError(f"covariance_target={covariance_target!r} needs discretization='exact', got "
-                         f"{discretization!r}")
-    if isinstance(closed_loop_iterations, bool) or int(closed_loop_iterations) != closed_loop_iterations \
-            or closed_loop_iterations < 1:
-        raise ValueError(f"closed_loop_iterations must be a positive integer, got {closed_loop_iterations!r}")
+    _check_covariance_target(covariance_target, discretization, closed_loop_iterations)
     n = cov_t.shape[-1]
     m = bd.shape[-1]
     cov_r = symmetrize(cov_t) + regularization
@@ -250,14 +254,7 @@ class ModelBasedController:
                             f"(with joint_moments), got {type(distribution).__name__}")
         if discretization not in ("exact", "continuous"):
             raise ValueError(f"discretization must be 'exact' or 'continuous', got {discretization!r}")
-        if covariance_target not in COVARIANCE_TARGETS:
-            raise ValueError(f"covariance_target must be one of {COVARIANCE_TARGETS}, got {covariance_target!r}")
-        if covariance_target != "regularized" and discretization != "exact":
-            raise ValueError(f"covariance_target={covariance_target!r} needs discretization='exact', got "
-                             f"{discretization!r}")
-        if isinstance(closed_loop_iterations, bool) or not isinstance(closed_loop_iterations, (int, np.integer)) \
-                or closed_loop_iterations < 1:
-            raise ValueError(f"closed_loop_iterations must be a positive integer, got {closed_loop_iterations!r}")
+        _check_covariance_target(covariance_target, discretization, closed_loop_iterations)
         if discretization == "continuous" and not hasattr(distribution, "basis_matrix"):
             raise ValueError("discretization='continuous' needs a ProMP (it uses the analytic basis derivatives)")
         n = dynamics.n_state

@@ -140,9 +140,7 @@ def execute(env, promp, n, seed, goals=None, promp_for=None, regularization=REGU
             obs, _, term, _, info = env.step(c.act(y, t, rng))
             if term:
                 break
-        rows.append({"angle": info["rest_angle"], "distance": info["rest_distance"],
-                     "is_success": bool(info["is_success"]), "n_torque_clipped": info["n_torque_clipped"],
-                     "sim_unstable": bool(info.get("sim_unstable", False))})
+        rows.append(_shot_row(info))
     return rows
 
 
@@ -168,16 +166,18 @@ def playback(env, promp, weights, seed_offset: int = 10000):
             _, _, term, _, info = env.step((qd[t + 1] - qd[t]) / env.dt)
             if term:
                 break
-        rows.append({"angle": info["rest_angle"], "distance": info["rest_distance"],
-                     "is_success": bool(info["is_success"]), "n_torque_clipped": info["n_torque_clipped"],
-                     "sim_unstable": bool(info.get("sim_unstable", False))})
+        rows.append(_shot_row(info))
     return rows
 
 
+def _shot_row(info) -> dict:
+    """One shot's outcome from its final-step ``info``."""
+    return {"angle": info["rest_angle"], "distance": info["rest_distance"], "is_success": bool(info["is_success"]),
+            "n_torque_clipped": info["n_torque_clipped"], "sim_unstable": bool(info.get("sim_unstable", False))}
+
+
 def _episode_rows(ds):
-    return [{"angle": ep["infos"]["rest_angle"], "distance": ep["infos"]["rest_distance"],
-             "is_success": bool(ep["infos"]["is_success"]), "n_torque_clipped": ep["infos"]["n_torque_clipped"],
-             "sim_unstable": bool(ep["infos"].get("sim_unstable", False))} for ep in ds.episodes]
+    return [_shot_row(ep["infos"]) for ep in ds.episodes]
 
 
 def stats(rows) -> dict:

@@ -100,6 +100,17 @@ def _env_factory(spec: dict):
     return make
 
 
+def _resume(ckpt_path: str, settings: dict):
+    """``(optimizer, curve, iteration, episodes_used)`` of a checkpoint written with ``settings``."""
+    from .optimizers import optimizer_from_state
+
+    state = load_state(ckpt_path)
+    if state["settings"] != json.loads(json.dumps(settings)):
+        raise ValueError(f"checkpoint {ckpt_path} was written with other settings: {state['settings']}")
+    return (optimizer_from_state(state["optimizer"]), state["curve"], int(state["iteration"]),
+            int(state["episodes_used"]))
+
+
 def _contextual_policy(spec: dict, promp_dict: dict):
     from ..core.basis import basis_from_config
     from ..core.promp import ContextualProMP
@@ -357,13 +368,7 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     popsize = int(batch_size or getattr(opt, "required_batch_size", None) or DEFAULT_BATCH)
     settings["popsize"] = popsize
     if resume and ckpt_path and os.path.exists(ckpt_path):
-        state = load_state(ckpt_path)
-        if state["settings"] != json.loads(json.dumps(settings)):
-            raise ValueError(f"checkpoint {ckpt_path} was written with other settings: {state['settings']}")
-        from .optimizers import optimizer_from_state
-
-        opt = optimizer_from_state(state["optimizer"])
-        curve, iteration, used = state["curve"], int(state["iteration"]), int(state["episodes_used"])
+        opt, curve, iteration, used = _resume(ckpt_path, settings)
     n_iter = math.ceil(episodes / popsize)
     eval_seeds = [episode_seed(seed, EVAL_STREAM, k) for k in range(eval_episodes)]
     runner = _Runner(spec, n_envs)
@@ -510,7 +515,7 @@ def _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_
                        stop_iteration, target_success, common_random_numbers, n_components, initial_std):
     """Contextual episodic REPS on a contextual policy (module docstring)."""
     from ..policy import context_feature_vector
-    from .optimizers import make_optimizer, optimizer_from_state
+    from .optimizers import make_optimizer
 
     if not getattr(policy, "contextual", False):
         raise ValueError("algorithm='contextual_reps' needs a contextual policy: a ProMPPolicy of a ContextualProMP "
@@ -575,11 +580,7 @@ def _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_
     eval_ctx, eval_phi = contexts_of(eval_seeds)
     curve, iteration, used = [], 0, 0
     if resume and ckpt_path and os.path.exists(ckpt_path):
-        state = load_state(ckpt_path)
-        if state["settings"] != json.loads(json.dumps(settings)):
-            raise ValueError(f"checkpoint {ckpt_path} was written with other settings: {state['settings']}")
-        opt = optimizer_from_state(state["optimizer"])
-        curve, iteration, used = state["curve"], int(state["iteration"]), int(state["episodes_used"])
+        opt, curve, iteration, used = _resume(ckpt_path, settings)
     n_iter = math.ceil(episodes / batch)
     runner = _Runner(spec, n_envs)
     bar = None
