@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import sys
@@ -25,6 +26,28 @@ import promp_gym  # noqa: F401  (registers the environments)
 from .tasks import TASKS
 
 __all__ = ["main", "fit_task", "train_task", "fit_primitive", "merge_demonstrations", "build_model_free_policy"]
+
+
+def _one_blas_thread(fn):
+    """Run ``fn`` with the BLAS and LAPACK libraries on one thread (``threadpoolctl``).
+
+    A multi-threaded BLAS splits matrix products and eigendecompositions differently for each
+    thread count, and the last bits of a fit follow it: measured, ``promp-gym fit BoxPushing-v0``
+    moved its covariances by up to 6.5e-11 and its mean return by 2.3e-9 between
+    ``OMP_NUM_THREADS=1`` and 2 (default on a 2-core machine).  On one thread ``fit`` and ``train``
+    write the same file on any number of cores, so the shipped policies regenerate byte for byte
+    on any machine of the same CPU kind (OpenBLAS chooses its kernels by CPU, so other CPUs can
+    still differ in the last bits; the tests compare regenerated files to 1e-9).  The fits are small
+    (a few hundred weights), so one thread costs no measurable time.
+    """
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        import scipy.linalg  # noqa: F401  (loads scipy's own BLAS, so that the limit covers it too)
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+    return wrapper
 
 
 def _task(name: str) -> str:
@@ -49,6 +72,7 @@ def _check_fittable(env_id: str, spec: dict) -> None:
                          "promp-gym plot promp_gym/Hockey-v0)")
 
 
+@_one_blas_thread
 def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int = 100, seed: int | None = None,
              n_demos: int | None = None, **overrides):
     """Demonstrations -> ProMP -> policy, evaluated and saved with its provenance.
@@ -219,6 +243,7 @@ def _fit_model_free(env_id, kind, demos, out, eval_episodes, seed, n_demos, **ov
     return policy, row
 
 
+@_one_blas_thread
 def train_task(env_id: str, algorithm: str | None = None, episodes: int | None = None, seed: int = 0,
                n_envs: int = 1, out: str | None = None, out_dir: str | None = None, resume: bool = False,
                eval_episodes: int = 100, progress: bool = True, demonstrator_kwargs: dict | None = None):

@@ -5,11 +5,52 @@ import os
 import numpy as np
 import pytest
 
-from promp_gym.cli import main
+from promp_gym.cli import fit_task, main, train_task
 from promp_gym.demonstrations import DemonstrationSet
 from promp_gym.policy import ProMPPolicy
 
 SHIPPED = os.path.join(os.path.dirname(__file__), os.pardir, "policies", "ViaPoint-v0.npz")
+#: relative tolerance of a regenerated policy file against the shipped one (see assert_regenerates)
+REGEN_RTOL = 1e-9
+
+
+def _close(new, old, path=""):
+    """Metadata equal, floats to REGEN_RTOL relative (integers, strings and structure exactly)."""
+    if isinstance(old, dict):
+        assert isinstance(new, dict) and sorted(new) == sorted(old), f"{path}: keys {sorted(new)} != {sorted(old)}"
+        for k in old:
+            _close(new[k], old[k], f"{path}/{k}")
+    elif isinstance(old, list):
+        assert isinstance(new, list) and len(new) == len(old), f"{path}: {new!r} != {old!r}"
+        for i, (a, b) in enumerate(zip(new, old)):
+            _close(a, b, f"{path}[{i}]")
+    elif isinstance(old, float) and not isinstance(new, bool):
+        assert new == pytest.approx(old, rel=REGEN_RTOL, abs=1e-12), f"{path}: {new!r} != {old!r}"
+    else:
+        assert type(new) is type(old) and new == old, f"{path}: {new!r} != {old!r}"
+
+
+def assert_regenerates(new_path, shipped_path):
+    """A regenerated policy file is the shipped one: the same arrays (shapes, dtypes; values to
+    ``REGEN_RTOL`` of each array's largest entry) and the same metadata (floats to ``REGEN_RTOL``).
+
+    On this machine ``fit`` and ``train`` rewrite the shipped files byte for byte on any number of
+    cores (``promp_gym.cli._one_blas_thread``), but OpenBLAS chooses its kernels by CPU, so on another
+    CPU the last bits can differ (the thread count alone moved BoxPushing's covariances by 6.5e-11 and
+    its mean return by 2.3e-9); the tolerance is far below anything that changes a policy.
+    """
+    with np.load(new_path, allow_pickle=False) as new, np.load(shipped_path, allow_pickle=False) as old:
+        assert sorted(new.files) == sorted(old.files)
+        for key in old.files:
+            a, b = new[key], old[key]
+            assert a.shape == b.shape and a.dtype == b.dtype, key
+            if key == "metadata":
+                _close(json.loads(str(a)), json.loads(str(b)), key)
+            elif b.dtype.kind in "fc":
+                scale = max(1.0, float(np.abs(b).max())) if b.size else 1.0
+                np.testing.assert_allclose(a, b, rtol=0, atol=REGEN_RTOL * scale, err_msg=key)
+            else:
+                np.testing.assert_array_equal(a, b, err_msg=key)
 
 
 def test_fit_regenerates_the_shipped_policy(tmp_path, capsys):
@@ -17,15 +58,10 @@ def test_fit_regenerates_the_shipped_policy(tmp_path, capsys):
     assert main(["fit", "promp_gym/ViaPoint-v0", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "promp_gym/ViaPoint-v0" in printed and "success" in printed
-    new, old = np.load(out, allow_pickle=False), np.load(SHIPPED, allow_pickle=False)
-    np.testing.assert_allclose(new["weight_mean"], old["weight_mean"], rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(new["weight_cov"], old["weight_cov"], rtol=1e-9, atol=1e-6)
-    meta_new, meta_old = ProMPPolicy.read_metadata(str(out)), ProMPPolicy.read_metadata(SHIPPED)
-    assert meta_new["training"] == meta_old["training"]
-    assert meta_new["training"]["command"] == "promp-gym fit promp_gym/ViaPoint-v0"
-    assert meta_new["success_rate"] == meta_old["success_rate"] >= 0.95
-    for key in ("basis", "controller", "task", "env_kwargs"):
-        assert meta_new[key] == meta_old[key]
+    assert_regenerates(out, SHIPPED)
+    meta = ProMPPolicy.read_metadata(str(out))
+    assert meta["training"]["command"] == "promp-gym fit promp_gym/ViaPoint-v0"
+    assert meta["success_rate"] >= 0.95
 
 
 def test_demos_then_fit_from_file_then_evaluate(tmp_path, capsys):
@@ -84,8 +120,7 @@ def test_train_regenerates_the_shipped_refined_policy(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "imitation + power" in printed and "imitation " in printed
     shipped = os.path.join(os.path.dirname(SHIPPED), "ViaPoint-v0.refined.npz")
-    with open(out, "rb") as new, open(shipped, "rb") as old:
-        assert new.read() == old.read()
+    assert_regenerates(out, shipped)
     meta = ProMPPolicy.read_metadata(str(out))
     assert meta["training"]["method"] == "imitation+rl"
     assert meta["training"]["imitation_success_rate"] <= 0.6 < 0.95 <= meta["success_rate"]
@@ -106,19 +141,32 @@ def test_train_with_another_algorithm_and_resume(tmp_path):
 
 @pytest.mark.parametrize("task", ["QuadLinkViaPoint-v0", "BoxPushing-v0"])
 def test_fit_regenerates_the_shipped_model_free_policies(task, tmp_path, capsys):
-    """``promp-gym fit`` of the model-free tasks (issue 4) rewrites the shipped file byte for byte."""
+    """``promp-gym fit`` of the model-free tasks (issue 4) regenerates the shipped file."""
     out = tmp_path / f"{task}.npz"
     assert main(["fit", task, "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert f"promp_gym/{task}" in printed and "correction" in printed
     shipped = os.path.join(os.path.dirname(SHIPPED), f"{task}.npz")
-    with open(out, "rb") as new, open(shipped, "rb") as old:
-        assert new.read() == old.read()
+    assert_regenerates(out, shipped)
     meta = ProMPPolicy.read_metadata(str(out))
     kind = "mixture" if task == "BoxPushing-v0" else "model_free"
     assert meta["controller"]["name"] == kind and meta["training"]["command"] == f"promp-gym fit promp_gym/{task}"
     assert len(meta["primitives"]) == (3 if kind == "mixture" else 1)
     assert meta["success_rate"] >= 0.9 and 0 <= meta["correction_fraction"] <= 1
+
+
+def test_fit_and_train_run_blas_on_one_thread():
+    """What makes the regenerated files independent of the number of cores: inside ``fit_task`` and
+    ``train_task`` every BLAS library (numpy's and scipy's OpenBLAS) runs on one thread."""
+    from threadpoolctl import threadpool_info
+
+    from promp_gym.cli import _one_blas_thread
+
+    seen = _one_blas_thread(lambda: [(i["prefix"], i["num_threads"]) for i in threadpool_info()
+                                     if i["user_api"] == "blas"])()
+    assert {p for p, _ in seen} >= {"libscipy_openblas"} and all(n == 1 for _, n in seen), seen
+    for fn in (fit_task, train_task):
+        assert fn.__wrapped__.__name__ == fn.__name__   # both go through _one_blas_thread
 
 
 def test_fit_model_free_rejects_model_based_options(tmp_path):
