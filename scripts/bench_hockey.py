@@ -302,6 +302,16 @@ def main(argv=None) -> dict:
             n: {row: diag[n][row][k]["mean"] / demo_rows[n][k]["mean"]
                 for row in ("demo_fits", "demo_midpoints", "empirical_samples", "promp_samples")}
             for n, k in keys.items()}
+        # the blade's speed at the planned impact (kinematics; impact_speed_diagnosis): the spread
+        # of the speed, of its first-order part and of the remainder, and how the two go together
+        result["checks"]["1_impact_speed_std"] = {
+            n: {row: {"speed": diag[n]["impact_speed"][row]["speed"]["std"],
+                      "linear": diag[n]["impact_speed"][row]["linear"]["std"],
+                      "remainder": diag[n]["impact_speed"][row]["remainder"]["std"],
+                      "corr_linear_remainder": diag[n]["impact_speed"][row]["corr_linear_remainder"],
+                      "corr_speed_distance": diag[n]["impact_speed"][row].get("corr_speed_distance")}
+                for row in ("demo_fits", "promp_samples")}
+            for n in keys}
     result["seconds"] = time.perf_counter() - t_start
     with open(args.json, "w") as f:
         json.dump(result, f, indent=2)

@@ -37,15 +37,19 @@ tolerances); the combination cost is their sum.
 """
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 
 from ..control.model_based import COVARIANCE_TARGETS, ModelBasedController
 from ..core.promp import ContextualProMP, ProMP
 from ..demonstrations import SET_SEED_STRIDE, collect_demonstration_sets, collect_demonstrations
+from ..tasks.hockey import scene
+from ..tasks.hockey.demonstrator import IMPACT_TIME
 from ..tasks.hockey.env import HockeyEnv
 
 __all__ = ["run_experiments", "plot_resting_positions", "costs", "cost_ratio_interval", "execute", "PRIMITIVES",
-           "N_BASIS", "REGULARIZATION", "FEEDBACK", "TRACKING_GAINS", "playback"]
+           "N_BASIS", "REGULARIZATION", "FEEDBACK", "TRACKING_GAINS", "playback", "impact_speeds",
+           "impact_speed_diagnosis"]
 
 #: the primitives of Fig. 2.12 (b)-(f), in the figure's order.
 PRIMITIVES = ("distance", "angle", "union", "product", "conditioned")
@@ -170,6 +174,62 @@ def playback(env, promp, weights, seed_offset: int = 10000):
     return rows
 
 
+def impact_speeds(model, promp, weights, t_impact: float = IMPACT_TIME) -> np.ndarray:
+    """Horizontal blade speed (m/s) at ``t_impact`` (s) of each weight vector's trajectory, by kinematics.
+
+    ``v = J(q) q_dot`` of the site ``blade`` at the trajectory's posture and velocity
+    ``Psi(z) w`` (``z = t_impact / duration``, the analytic velocity rows); no contact, no arm
+    dynamics: what the joint trajectory itself says about the swing at the planned impact.
+    """
+    psi = promp.basis_matrix(np.array([float(t_impact) / promp.duration]))[0]
+    n = promp.n_dof
+    data = mujoco.MjData(model)
+    out = []
+    for w in np.atleast_2d(np.asarray(weights, dtype=float)):
+        y = psi @ w
+        v = scene.blade_jacobian(model, y[:n], data)[:3] @ y[n:]
+        out.append(float(np.hypot(v[0], v[1])))
+    return np.array(out)
+
+
+def impact_speed_diagnosis(model, promp, fits, samples, t_impact: float = IMPACT_TIME, eps: float = 1e-6,
+                           distances: dict | None = None) -> dict:
+    """How much of the blade's impact speed a Gaussian over the weights can reproduce.
+
+    The resting distance follows the puck's launch speed, which follows the blade's speed at
+    contact (``distances``, the played-back resting distances of ``"demo_fits"`` and
+    ``"promp_samples"``, give the correlation of ``s`` with them).  That speed is a nonlinear function of the weights, ``s(w) = |J(q) q_dot|``; split it
+    into its first-order part at the ProMP mean, ``l(w) = s(mu) + g^T (w - mu)`` (``g`` by central
+    differences of step ``eps``), and the remainder ``r = s - l``.  A Gaussian with the
+    demonstrations' mean and covariance reproduces the spread of ``l`` (``sqrt(g^T Sigma g)``)
+    but not the way ``r`` goes with it: the demonstrations lie on the curved family of swings
+    their teacher makes, on which ``r`` cancels part of ``l`` (the teacher turns the swing without
+    changing its speed), while the Gaussian's samples combine several swings' deviations and
+    leave that family, so their ``r`` adds to ``l`` instead.  Rows for the demonstrations' own fits
+    and for ``samples``: mean and std (ddof 1 for the fits) of ``s``, of ``l`` and of ``r``, and
+    the correlation of ``l`` and ``r`` (nan for two or fewer rows); and ``s(mu)``.
+
+    The measured rows are in ``scripts/bench_hockey.py``'s docstring.
+    """
+    mu = np.asarray(promp.weight_mean, dtype=float)
+    s0 = float(impact_speeds(model, promp, mu, t_impact)[0])
+    steps = np.eye(mu.size) * float(eps)
+    grad = (impact_speeds(model, promp, mu + steps, t_impact) - impact_speeds(model, promp, mu - steps, t_impact)) / (2 * eps)
+    out = {"t_impact": float(t_impact), "speed_at_mean": s0,
+           "linear_std_of_promp": float(np.sqrt(grad @ promp.weight_cov @ grad))}
+    for name, w, ddof in (("demo_fits", fits, 1), ("promp_samples", samples, 0)):
+        w = np.atleast_2d(np.asarray(w, dtype=float))
+        s = impact_speeds(model, promp, w, t_impact)
+        lin = s0 + (w - mu) @ grad
+        out[name] = {part: {"mean": float(np.mean(x)), "std": float(np.std(x, ddof=ddof))}
+                     for part, x in (("speed", s), ("linear", lin), ("remainder", s - lin))}
+        out[name]["corr_linear_remainder"] = float(np.corrcoef(lin, s - lin)[0, 1]) if len(w) > 2 else float("nan")
+        if distances is not None and name in distances and len(w) > 2:
+            out[name]["corr_speed_distance"] = float(np.corrcoef(s, np.asarray(distances[name], dtype=float))[0, 1])
+        out[name]["n"] = int(len(w))
+    return out
+
+
 def _shot_row(info) -> dict:
     """One shot's outcome from its final-step ``info``."""
     return {"angle": info["rest_angle"], "distance": info["rest_distance"], "is_success": bool(info["is_success"]),
@@ -241,7 +301,8 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
     twice: its least-squares weights), ``diagnosis_episodes`` samples of the set's ProMP, as many
     midpoints of random pairs of those fits and as many samples of a Gaussian with the fits'
     sample mean and covariance only (no prior; drawn in this order from
-    ``default_rng([seed, 2, k])`` for set ``k``), as ``result["diagnosis"][set]``.
+    ``default_rng([seed, 2, k])`` for set ``k``), as ``result["diagnosis"][set]``, with
+    :func:`impact_speed_diagnosis` of the fits and the ProMP samples as its ``"impact_speed"``.
     """
     if feedback not in FEEDBACK:
         raise ValueError(f"feedback must be one of {FEEDBACK}, got {feedback!r}")
@@ -316,8 +377,11 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
             own = np.array(own)
             pairs = [rng.choice(len(own), 2, replace=False) for _ in range(m)]
             empirical = rng.multivariate_normal(own.mean(axis=0), np.cov(own.T), m)
-            diagnosis[name] = {"demo_fits": stats(playback(env, promps[name], own)),
-                               "promp_samples": stats(playback(env, promps[name], samples)),
+            rows = {"demo_fits": stats(playback(env, promps[name], own)),
+                    "promp_samples": stats(playback(env, promps[name], samples))}
+            dist = {key: [d for _, d in r["rest_positions"]] for key, r in rows.items()}
+            diagnosis[name] = {**rows, "impact_speed": impact_speed_diagnosis(env.model, promps[name], own, samples,
+                                                                              distances=dist),
                                "demo_midpoints": stats(playback(env, promps[name],
                                                                 [(own[i] + own[j]) / 2 for i, j in pairs])),
                                "empirical_samples": stats(playback(env, promps[name], empirical))}

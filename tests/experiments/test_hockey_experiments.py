@@ -165,3 +165,54 @@ def test_fit_and_train_refuse_the_goal_task_clearly(capsys):
     for cmd in ("fit", "train"):
         assert main([cmd, "promp_gym/Hockey-v0"]) == 2
         assert "no 'fit' settings" in capsys.readouterr().err
+
+
+def test_impact_speed_is_the_strikes_planned_speed():
+    """``impact_speeds``: the kinematic blade speed of a ProMP fitted to one noise-free strike, at the
+    planned impact instant, is the strike's planned speed (the fit's 15 bases smooth the swing: 2 %)."""
+    from promp_gym.core.promp import ProMP
+    from promp_gym.tasks.hockey.demonstrator import IMPACT_TIME, StrikePlan
+    from promp_gym.tasks.hockey.env import HockeyEnv, start_posture
+
+    env = HockeyEnv()
+    for aim, speed in ((0.0, 1.5), (15.0, 2.0)):
+        plan = StrikePlan(env.model, start_posture(), aim, speed)
+        q = np.array([plan(t)[0] for t in np.arange(env.horizon + 1) * env.dt])
+        promp = ProMP.fit([q, q], n_basis=hx.N_BASIS, dt=env.dt)
+        got = hx.impact_speeds(env.model, promp, promp.weight_mean, IMPACT_TIME)[0]
+        assert got == pytest.approx(speed, rel=0.02), (aim, got)
+        # half-way down the hit the blade is slower: the time scaling is the ProMP's
+        assert hx.impact_speeds(env.model, promp, promp.weight_mean, IMPACT_TIME - 0.1)[0] < 0.8 * speed
+
+
+def test_impact_speed_diagnosis_separates_the_curved_part():
+    """Seed-0 demonstration sets, 1000 ProMP samples (default_rng(0)): the sampled spread of the
+    first-order part matches its analytic ``sqrt(g^T Sigma g)`` within 10 %; the straight-shot set is a
+    nearly linear family (remainder < 1 % of the speed spread), while on the angle set the ProMP's
+    samples spread their impact speed more than the demonstrations do (measured 0.062 vs 0.038 m/s)
+    because the remainder no longer cancels part of the linear term (fits' correlation -0.47)."""
+    from promp_gym.core.promp import ProMP
+    from promp_gym.demonstrations import collect_demonstration_sets
+    from promp_gym.tasks.hockey.env import HockeyEnv
+
+    sets = collect_demonstration_sets(hx.ENV_ID, seed=0)
+    model = HockeyEnv().model
+    out = {}
+    for name, ds in sets.items():
+        promp = ProMP.fit(ds.positions(), n_basis=hx.N_BASIS, dt=ds.dt)
+        fits = np.array([ProMP.fit([x, x], n_basis=hx.N_BASIS, dt=ds.dt).weight_mean for x in ds.positions()])
+        samples = np.random.default_rng(0).multivariate_normal(promp.weight_mean, promp.weight_cov, 1000)
+        out[name] = d = hx.impact_speed_diagnosis(model, promp, fits, samples)
+        assert d["promp_samples"]["linear"]["std"] == pytest.approx(d["linear_std_of_promp"], rel=0.1), name
+        assert d["demo_fits"]["n"] == 10 and d["promp_samples"]["n"] == 1000
+    dist, ang = out["distance"], out["angle"]
+    assert dist["promp_samples"]["remainder"]["std"] < 0.01 * dist["promp_samples"]["speed"]["std"]
+    assert ang["promp_samples"]["speed"]["std"] > 1.3 * ang["demo_fits"]["speed"]["std"]
+    assert ang["demo_fits"]["corr_linear_remainder"] < -0.2 < ang["promp_samples"]["corr_linear_remainder"]
+
+
+def test_diagnosis_rows_carry_the_impact_speed(result):
+    for name in ("distance", "angle"):
+        d = result["diagnosis"][name]["impact_speed"]
+        assert d["t_impact"] == pytest.approx(0.55) and d["demo_fits"]["n"] == 10 and d["promp_samples"]["n"] == 2
+        assert -1 <= d["demo_fits"]["corr_speed_distance"] <= 1

@@ -48,6 +48,8 @@ def test_quick_run_writes_every_part(tmp_path):
         assert data["diagnosis"][name]["promp_samples"]["episodes"] == 3
         assert set(checks["1_diagnosis_over_demo_cost"][name]) == {"demo_fits", "demo_midpoints", "empirical_samples",
                                                                    "promp_samples"}
+        speed = checks["1_impact_speed_std"][name]
+        assert set(speed) == {"demo_fits", "promp_samples"} and all(v["speed"] > 0 for v in speed.values())
     assert (data["settings"]["feedback"], data["settings"]["covariance_target"]) == ("reference", "closed_loop")
     assert fig.stat().st_size > 10_000
 

@@ -45,10 +45,15 @@ import numpy as np
 from ...robots import panda
 from . import scene
 
-__all__ = ["HockeyDemonstrator", "StrikePlan", "make_demonstrator", "calibrate", "SPEED_TABLE", "ANGLE_TABLE"]
+__all__ = ["HockeyDemonstrator", "StrikePlan", "make_demonstrator", "calibrate", "SPEED_TABLE", "ANGLE_TABLE",
+           "IMPACT_TIME"]
 
 N = panda.N_DOF
 PIVOT_RADIUS = 0.55
+#: default durations (s) of the strike's approach and hit segments (:class:`StrikePlan`)
+T_BACK, T_DOWN = 0.35, 0.2
+#: the planned impact instant (s): the blade's face is on the puck's back, moving at the impact speed
+IMPACT_TIME = T_BACK + T_DOWN
 
 #: calibration (blade speed at impact in m/s, resting distance in m) of straight shots without noise,
 #: from :func:`calibrate` (see its docstring for the command).
@@ -94,7 +99,7 @@ class StrikePlan:
     """
 
     def __init__(self, model, q_start, aim_deg: float, speed: float, puck_position=scene.PUCK_START,
-                 t_back: float = 0.35, t_down: float = 0.2, t_follow: float = 0.25, posture_noise=None):
+                 t_back: float = T_BACK, t_down: float = T_DOWN, t_follow: float = 0.25, posture_noise=None):
         self.times = (0.0, t_back, t_back + t_down, t_back + t_down + t_follow)
         a = np.radians(aim_deg)
         n = np.array([np.cos(a), np.sin(a), 0.0])
