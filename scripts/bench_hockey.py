@@ -99,7 +99,7 @@ the iterations (largest 11,000 -> 44,000 s^-2 at 3 / 30, regularized 3,600), and
 (50 executions): ratios 0.78 / 1.01, product combination cost 0.41, (f) 94 % success.
 
 Results (demonstration seed 0, 50 executions per primitive, 100 target angles, 100 teacher shots
-and 200 playbacks per diagnosis row per set; 311 s on the 2-core machine;
+and 200 playbacks per diagnosis row per set; 261-311 s on the 2-core machine;
 ``OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json out/bench_hockey.json``), mean +- std:
 
 =======================  ==============  ==============  ================  ===================================
@@ -132,10 +132,22 @@ Why (1) is missed, from the reference rows (seed 0):
   played back scores 1.11 (the basis and the playback keep the shots), and midpoints of random
   pairs of demonstrations score 0.59 (distances 1.505 +- 0.037 m: interpolating two strikes
   works), but samples of the angle ProMP score 3.56 (1.527 +- 0.087 m), and samples of a Gaussian
-  with the demonstrations' own mean and covariance alone 4.64.  A Gaussian sample combines the
-  full-size deviations of several demonstrations independently, and such combinations do not
-  hit the puck squarely (which joint-space feature of the strikes makes them miss was not
-  identified).  The reproduction (3.07, 1.508 +- 0.084 m) follows its ProMP.
+  with the demonstrations' own mean and covariance alone 4.64.  The reproduction (3.07,
+  1.508 +- 0.084 m) follows its ProMP.
+* Why the Gaussian's samples miss (``1_impact_speed_std``, kinematics of the same 200 samples,
+  :func:`promp_gym.experiments.hockey.impact_speed_diagnosis`): the distance follows the blade's
+  speed at the planned impact (correlation 0.95 over the fits, 0.97 over the samples), and that
+  speed is a nonlinear function of the weights.  Its first-order part at the ProMP mean spreads
+  0.043 m/s over the fits and 0.038 over the samples (the Gaussian reproduces it), the
+  second-order remainder 0.026 and 0.045.  On the demonstrations the two cancel in part
+  (correlation -0.47: the teacher turns the swing without changing its speed), so their speed
+  spreads 0.038 m/s; the samples combine several swings' deviations and leave that curved family,
+  the remainder no longer cancels (correlation +0.02) and the speed spreads 0.060 m/s, which is
+  the distance spread of 0.087 against 0.048 m.  On the distance set (straight swings at several
+  speeds, a nearly linear family) the remainder is 0.0005 m/s against a 0.25 m/s spread, which is
+  why that set's samples keep their shots (1.24).  A Gaussian over joint-space weights cannot
+  represent this curved family; the conditioned primitive (f) sidesteps it by removing the angle
+  from the spread (93 % success).
 * The controller, on the distance set: 0.85 against its ProMP samples' 1.24 (angles 0.77 against
   0.93 degrees): it still reproduces only part of the spread; midpoints 0.52, the empirical
   Gaussian 1.14, the demonstrations' own fits 1.08.
