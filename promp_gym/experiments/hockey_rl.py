@@ -15,8 +15,10 @@ quadratically and asymmetrically, so the upper-level policy gets the features ``
 (``context_features="quadratic"``; a correction linear in ``s`` cannot fix both ends), or the
 localised features ``phi(s) = [s, b(s)]`` (``context_features="rbf"``: normalised Gaussian radial
 bases with ``rbf_centres`` centres evenly over ``angle_range``, :mod:`promp_gym.policy`), so that a
-correction at the edges of the table leaves the centre alone (the default of
-``scripts/bench_hockey_rl.py``; the global quadratic map traded the centre against the edges).
+correction at the edges of the table leaves the centre alone (the default here and in
+``scripts/bench_hockey_rl.py``: 65 of 100 after 2000 episodes with rbf features and the entropy
+bound, 58 with quadratic features and none; the global quadratic map traded the centre against
+the edges).
 
 Used by ``scripts/bench_hockey_rl.py`` (its docstring has the settings and the measured numbers) and
 the tests.
@@ -47,7 +49,7 @@ def rl_env_kwargs(angle_range=TABLE_ANGLE_RANGE, distance: float = ANGLE_SET_DIS
 
 
 def conditioned_policy(seed: int = 0, angle_range=TABLE_ANGLE_RANGE, distance: float = ANGLE_SET_DISTANCE,
-                       context_features: str = "quadratic", n_basis: int = N_BASIS, n_demos: int | None = None,
+                       context_features: str = "rbf", n_basis: int = N_BASIS, n_demos: int | None = None,
                        env_kwargs: dict | None = None, rbf_centres: int = RBF_CENTRES,
                        rbf_width: float = RBF_WIDTH) -> tuple[ProMPPolicy, dict]:
     """The angle-conditioned ProMP (f) as a contextual :class:`~promp_gym.policy.ProMPPolicy`.

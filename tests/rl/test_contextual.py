@@ -19,7 +19,7 @@ FAST = {"max_settle_time": 0.3, "timestep": 0.002}
 @pytest.fixture(scope="module")
 def contextual():
     """The angle-conditioned hockey ProMP (demonstration seed 0), quadratic context features."""
-    policy, info = conditioned_policy(seed=0, env_kwargs=FAST)
+    policy, info = conditioned_policy(seed=0, context_features="quadratic", env_kwargs=FAST)
     return policy, info
 
 
