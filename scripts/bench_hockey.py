@@ -143,7 +143,11 @@ Why (1) is missed, from the reference rows (seed 0):
   (correlation -0.47: the teacher turns the swing without changing its speed), so their speed
   spreads 0.038 m/s; the samples combine several swings' deviations and leave that curved family,
   the remainder no longer cancels (correlation +0.02) and the speed spreads 0.060 m/s, which is
-  the distance spread of 0.087 against 0.048 m.  On the distance set (straight swings at several
+  the distance spread of 0.087 against 0.048 m.  Plain geometry predicts the size: velocity
+  vectors of one length ``v`` turned by Gaussian angles of spread ``s`` have a chord deficit of
+  mean ``v s^2 / 2`` and std ``v s^2 / sqrt(2)``, 0.028 and 0.040 m/s for ``v`` = 1.80 m/s and the
+  resting angles' ``s`` = 10.2 degrees, against the remainder's measured 0.033 and 0.045 over the
+  samples.  On the distance set (straight swings at several
   speeds, a nearly linear family) the remainder is 0.0005 m/s against a 0.25 m/s spread, which is
   why that set's samples keep their shots (1.24).  A Gaussian over joint-space weights cannot
   represent this curved family; the conditioned primitive (f) sidesteps it by removing the angle
