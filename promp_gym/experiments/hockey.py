@@ -181,11 +181,18 @@ def impact_speeds(model, promp, weights, t_impact: float = IMPACT_TIME) -> np.nd
     ``Psi(z) w`` (``z = t_impact / duration``, the analytic velocity rows); no contact, no arm
     dynamics: what the joint trajectory itself says about the swing at the planned impact.
     """
-    psi = promp.basis_matrix(np.array([float(t_impact) / promp.duration]))[0]
+    t_impact = float(t_impact)
+    if not 0.0 <= t_impact <= promp.duration:
+        raise ValueError(f"t_impact must lie in the movement, [0, {promp.duration}] s, got {t_impact!r}")
+    w_all = np.atleast_2d(np.asarray(weights, dtype=float))
+    if w_all.ndim != 2 or w_all.shape[1] != promp.weight_mean.size:
+        raise ValueError(f"weights must be ({promp.weight_mean.size},) or (n, {promp.weight_mean.size}), "
+                         f"got shape {np.shape(weights)}")
+    psi = promp.basis_matrix(np.array([t_impact / promp.duration]))[0]
     n = promp.n_dof
     data = mujoco.MjData(model)
     out = []
-    for w in np.atleast_2d(np.asarray(weights, dtype=float)):
+    for w in w_all:
         y = psi @ w
         v = scene.blade_jacobian(model, y[:n], data)[:3] @ y[n:]
         out.append(float(np.hypot(v[0], v[1])))
@@ -198,8 +205,9 @@ def impact_speed_diagnosis(model, promp, fits, samples, t_impact: float = IMPACT
 
     The resting distance follows the puck's launch speed, which follows the blade's speed at
     contact (``distances``, the played-back resting distances of ``"demo_fits"`` and
-    ``"promp_samples"``, give the correlation of ``s`` with them).  That speed is a nonlinear function of the weights, ``s(w) = |J(q) q_dot|``; split it
-    into its first-order part at the ProMP mean, ``l(w) = s(mu) + g^T (w - mu)`` (``g`` by central
+    ``"promp_samples"``, give the correlation of ``s`` with them).  That speed is a nonlinear
+    function of the weights, ``s(w) = |J(q) q_dot|`` (:func:`impact_speeds`); split it into its
+    first-order part at the ProMP mean, ``l(w) = s(mu) + g^T (w - mu)`` (``g`` by central
     differences of step ``eps``), and the remainder ``r = s - l``.  A Gaussian with the
     demonstrations' mean and covariance reproduces the spread of ``l`` (``sqrt(g^T Sigma g)``)
     but not the way ``r`` goes with it: the demonstrations lie on the curved family of swings

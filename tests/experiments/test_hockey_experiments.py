@@ -183,6 +183,10 @@ def test_impact_speed_is_the_strikes_planned_speed():
         assert got == pytest.approx(speed, rel=0.02), (aim, got)
         # half-way down the hit the blade is slower: the time scaling is the ProMP's
         assert hx.impact_speeds(env.model, promp, promp.weight_mean, IMPACT_TIME - 0.1)[0] < 0.8 * speed
+    with pytest.raises(ValueError, match="t_impact"):
+        hx.impact_speeds(env.model, promp, promp.weight_mean, 1.5)
+    with pytest.raises(ValueError, match="weights"):
+        hx.impact_speeds(env.model, promp, promp.weight_mean[:-1])
 
 
 def test_impact_speed_diagnosis_separates_the_curved_part():
