@@ -38,7 +38,8 @@ def _one_blas_thread(fn):
     write the same file on any number of cores, so the shipped policies regenerate byte for byte
     on any machine of the same CPU kind (OpenBLAS chooses its kernels by CPU, so other CPUs can
     still differ in the last bits; the tests compare regenerated files to 1e-9).  The fits are small
-    (a few hundred weights), so one thread costs no measurable time.
+    (a few hundred weights): ``fit_task`` of BoxPushing-v0 took 7.4-8.5 s on one thread against
+    7.4-8.2 s on two, ViaPoint-v0 0.9-1.0 s against 0.9 s (two repeats each, 2-core machine).
     """
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
