@@ -152,6 +152,16 @@ Why (1) is missed, from the reference rows (seed 0):
   why that set's samples keep their shots (1.24).  A Gaussian over joint-space weights cannot
   represent this curved family; the conditioned primitive (f) sidesteps it by removing the angle
   from the spread (93 % success).
+* The miss grows with the demonstrated spread of angles, as the chord deficit says it should
+  (``OMP_NUM_THREADS=1 python scripts/diagnose_hockey_angle_spread.py --json OUT``, 88 s: the
+  task's angle-set seeds with targets in [-h, h] degrees, 200 ProMP samples played back per row,
+  no controller).  ProMP samples over demonstrations' cost: 0.92 at h = 5 (angle std 3.2 degrees),
+  1.06 at h = 10 (5.5 degrees), 3.20 at h = 20 (10.2 degrees, the benchmark's set); the samples'
+  distance spread 0.044, 0.045 and 0.084 m against the demonstrations' 0.048 m each time, the
+  impact-speed remainder 0.004, 0.014 and 0.043 m/s.  So with ten shots over +-10 degrees the
+  representation itself would keep the demonstrations' cost; the task keeps its +-20 degree set
+  (chosen before this was measured, and the range over which (f) and the refinement are judged),
+  and acceptance point 1 stays missed on it.
 * The controller, on the distance set: 0.85 against its ProMP samples' 1.24 (angles 0.77 against
   0.93 degrees): it still reproduces only part of the spread; midpoints 0.52, the empirical
   Gaussian 1.14, the demonstrations' own fits 1.08.
