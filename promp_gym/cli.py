@@ -10,7 +10,8 @@
 * ``promp-gym evaluate [TASK ...]``: one row per shipped policy.
 * ``promp-gym plot TASK --out FILE.png``: Fig. 2.2-style distributions (Hockey-v0: Fig. 2.12,
   the pucks' resting positions under the distance, angle, union, product and conditioned ProMPs).
-* ``promp-gym render TASK --out FILE.png``: the last frame of one episode.
+* ``promp-gym render TASK --out FILE.png``: the last frame of one episode of the shipped policy
+  (``--policy FILE`` for another; tasks without a shipped policy, Hockey-v0: of the demonstrator).
 """
 from __future__ import annotations
 
@@ -342,7 +343,8 @@ def main(argv=None) -> int:
                    help="episodes of each distribution (default 200; Hockey-v0: executions of each primitive, default 50)")
     p.add_argument("--seed", type=int, default=0)
 
-    p = sub.add_parser("render", help="save the last frame of one episode of the shipped policy")
+    p = sub.add_parser("render", help="save the last frame of one episode of the shipped policy "
+                                      "(tasks without one: of the task's demonstrator)")
     p.add_argument("task")
     p.add_argument("--out", required=True)
     p.add_argument("--policy")
@@ -433,17 +435,30 @@ def _run(args) -> int:
         from matplotlib.image import imsave
 
         env_id = _task(args.task)
-        policy = ProMPPolicy.load(args.policy or _policy_path(env_id), seed=args.seed)
-        env = gym.make(env_id, render_mode="rgb_array", **policy.env_kwargs)
+        if args.policy is None and "fit" not in TASKS[env_id]:
+            # no shipped policy (goal-conditioned Hockey-v0): show the task's demonstrator instead
+            from .demonstrations import make_demonstrator
+
+            env = gym.make(env_id, render_mode="rgb_array")
+            demo, who = make_demonstrator(env_id, env.unwrapped), "the task's demonstrator (no shipped policy)"
+            act_of = lambda obs, t, state: (demo.act(obs, t), None)  # noqa: E731
+        else:
+            path = args.policy or _policy_path(env_id)
+            if args.policy is None and not os.path.isfile(path):
+                raise FileNotFoundError(f"no shipped policy {path!r} here (run from the repository root or pass --policy)")
+            policy = ProMPPolicy.load(path, seed=args.seed)
+            env = gym.make(env_id, render_mode="rgb_array", **policy.env_kwargs)
+            who = path
+            act_of = lambda obs, t, state: policy.predict(obs, state=state)  # noqa: E731
         obs, _ = env.reset(seed=args.seed)
-        state, done = None, False
+        state, done, t = None, False, 0
         while not done:
-            act, state = policy.predict(obs, state=state)
+            act, state = act_of(obs, t, state)
             obs, _, term, trunc, _ = env.step(act)
-            done = term or trunc
+            done, t = term or trunc, t + 1
         imsave(args.out, env.render())
         env.close()
-        print(f"-> {args.out}")
+        print(f"{env_id}, last frame of one episode of {who} -> {args.out}")
         return 0
     raise AssertionError(args.cmd)
 

@@ -98,6 +98,20 @@ def test_plot_and_render_write_images(tmp_path):
     assert imread(str(frame)).ndim == 3
 
 
+def test_render_without_a_shipped_policy(tmp_path, capsys, monkeypatch):
+    """Hockey-v0 has no shipped policy: ``render`` shows its demonstrator's episode; a task whose
+    shipped file is not where the command runs says where to run it from."""
+    from matplotlib.image import imread
+    frame = tmp_path / "hockey.png"
+    assert main(["render", "Hockey-v0", "--out", str(frame)]) == 0
+    assert "demonstrator" in capsys.readouterr().out
+    img = imread(str(frame))
+    assert img.ndim == 3 and img.std() > 0.01
+    monkeypatch.chdir(tmp_path)
+    assert main(["render", "ViaPoint-v0", "--out", str(tmp_path / "v.png")]) == 2
+    assert "repository root or pass --policy" in capsys.readouterr().err
+
+
 def test_bad_input_is_reported_not_raised(tmp_path, capsys):
     with pytest.raises(SystemExit, match="unknown task"):
         main(["fit", "NoSuchTask-v0"])
