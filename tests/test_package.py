@@ -1,0 +1,31 @@
+"""promp_gym/__init__.py: importing the package registers the tasks and picks a headless GL back end."""
+import os
+import subprocess
+import sys
+
+import pytest
+
+CODE = "import os, promp_gym, gymnasium as gym; print(os.environ.get('MUJOCO_GL')); gym.spec('promp_gym/Hockey-v0')"
+
+
+def _env(**extra):
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
+    return {**env, **extra}
+
+
+@pytest.mark.parametrize("extra, expected", [({}, "egl"), ({"MUJOCO_GL": "osmesa"}, "osmesa"),
+                                             ({"DISPLAY": ":0"}, "None")])
+def test_headless_machines_get_egl_unless_the_user_chose(extra, expected):
+    """No display and no choice: ``MUJOCO_GL=egl``; a user's choice or a display is left alone."""
+    proc = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, timeout=120, env=_env(**extra))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == [expected]
+
+
+def test_a_mujoco_task_renders_headless_after_a_plain_import():
+    """What the default is for: rgb_array frames of a MuJoCo task with nothing set by the user."""
+    code = ("import numpy as np, gymnasium as gym, promp_gym; env = gym.make('promp_gym/Hockey-v0', "
+            "render_mode='rgb_array'); env.reset(seed=0); f = env.render(); print(f.shape, float(f.std()) > 1)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=_env())
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split()[-1] == "True"
