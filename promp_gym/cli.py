@@ -427,7 +427,8 @@ def _run(args) -> int:
         base = gym.make(env_id, **policy.env_kwargs).unwrapped
         via_t = getattr(base, "via_times", None)
         plot_distributions(np.array(demos.states()), repro, base.dt, args.out, via_t,
-                           getattr(base, "via_targets", None), title=env_id)
+                           getattr(base, "via_targets", None), title=env_id,
+                           units=getattr(base, "state_units", ("rad", "rad/s")))
         print(f"-> {args.out}")
         return 0
     if args.cmd == "render":

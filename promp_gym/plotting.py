@@ -34,8 +34,13 @@ def rollout_states(policy, env_id: str, n: int, seed: int = 0, env_kwargs: dict 
 
 
 def plot_distributions(demo_states: np.ndarray, repro_states: np.ndarray, dt: float, out: str,
-                       via_times=None, via_targets=None, title: str = "") -> None:
-    """Fig. 2.2-style figure of demonstrations (red) and reproductions (blue), saved to ``out``."""
+                       via_times=None, via_targets=None, title: str = "", units=("rad", "rad/s")) -> None:
+    """Fig. 2.2-style figure of demonstrations (red) and reproductions (blue), saved to ``out``.
+
+    ``via_targets`` ``(n_via, d)`` in joint space are marked on the position panels; via-points of
+    another dimension (the quad-link arm's end-effector targets) cannot be drawn there, and the
+    figure says so.  ``units``: of the positions and velocities (axis labels).
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -53,13 +58,17 @@ def plot_distributions(demo_states: np.ndarray, repro_states: np.ndarray, dt: fl
                 ax.fill_between(t, mean[:, col] - 2 * std[:, col], mean[:, col] + 2 * std[:, col],
                                 color=colour, alpha=0.25, lw=0)
                 ax.plot(t, mean[:, col], color=colour, lw=1.5, label=label if (row, j) == (0, 0) else None)
+    targets = None if via_times is None or via_targets is None else np.atleast_2d(np.asarray(via_targets, dtype=float))
+    joint_space = targets is not None and targets.shape[1] == d
     for j in range(d):
-        if via_times is not None:
-            axes[0, j].plot(via_times, np.asarray(via_targets)[:, j], "ks", ms=5, label="via-points" if j == 0 else None)
-        axes[0, j].set_ylabel(f"q{j + 1} [m]")
-        axes[1, j].set_ylabel(f"qdot{j + 1} [m/s]")
+        if joint_space:
+            axes[0, j].plot(via_times, targets[:, j], "ks", ms=5, label="via-points" if j == 0 else None)
+        axes[0, j].set_ylabel(f"q{j + 1} [{units[0]}]")
+        axes[1, j].set_ylabel(f"qdot{j + 1} [{units[1]}]")
         axes[1, j].set_xlabel("t [s]")
     axes[0, 0].legend(loc="best", fontsize=8)
+    if targets is not None and not joint_space:
+        title = (title + "  " if title else "") + f"(via-points: {targets.shape[1]}-D task-space targets, not drawn)"
     if title:
         fig.suptitle(title)
     fig.tight_layout()

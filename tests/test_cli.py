@@ -98,6 +98,16 @@ def test_plot_and_render_write_images(tmp_path):
     assert imread(str(frame)).ndim == 3
 
 
+def test_plot_of_the_quad_link_arm_whose_via_points_are_in_task_space(tmp_path):
+    """QuadLinkViaPoint-v0's via-points are end-effector positions (2-D) while the figure shows its
+    4 joints: the figure is drawn without them instead of failing on the shapes."""
+    from matplotlib.image import imread
+    fig = tmp_path / "quad.png"
+    assert main(["plot", "QuadLinkViaPoint-v0", "--out", str(fig), "--n", "5"]) == 0
+    img = imread(str(fig))
+    assert img.ndim == 3 and img.shape[1] > 1000 and img.std() > 0.01
+
+
 def test_render_without_a_shipped_policy(tmp_path, capsys, monkeypatch):
     """Hockey-v0 has no shipped policy: ``render`` shows its demonstrator's episode; a task whose
     shipped file is not where the command runs says where to run it from."""

@@ -105,6 +105,8 @@ class ViaPointEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    #: units of the state's positions and velocities (figures; the arm tasks' joints are in rad)
+    state_units = ("m", "m/s")
 
     def __init__(self, n_dof: int = 1, dt: float = 0.01, duration: float = 1.0, noise_std: float = 4.0,
                  via_points: Sequence = DEFAULT_VIA_POINTS, via_weight: float = 1e6,
