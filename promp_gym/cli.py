@@ -264,7 +264,11 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
                          "(weight-space refinement of model-free ProMPs is not implemented)")
     cfg = dict(spec.get("train", {}))
     algorithm = algorithm or cfg.get("algorithm", "power")
-    episodes = int(episodes or cfg.get("episodes", 1000))
+    if episodes is None:
+        episodes = cfg.get("episodes", 1000)
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer (or None for the task's budget), got {episodes!r}")
+    episodes = int(episodes)
     demo_kwargs = dict(cfg.get("demonstrator_kwargs", {}) if demonstrator_kwargs is None else demonstrator_kwargs)
     n_demos = int(spec.get("fit", {}).get("n_demos", 50))
     demos = collect_demonstrations(env_id, n=n_demos, seed=seed, demonstrator_kwargs=demo_kwargs)

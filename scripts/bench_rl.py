@@ -207,7 +207,8 @@ def run_ppo_weights(seed: int, episodes: int, eval_episodes: int, n_demos: int) 
             "final_success": final["success_rate"], "final_return": final["mean_return"],
             "episodes_used": int(result.provenance["episodes_used"]), "resolution_episodes": batch,
             "batch_size": batch, "eval_every": 1, "eval_episodes": eval_episodes,
-            "action_scale": PPO_ACTION_SCALE, "demonstration_success": demo_success,
+            "action_scale": PPO_ACTION_SCALE, "unstable_rollouts": int(result.provenance["unstable_rollouts"]),
+            "demonstration_success": demo_success,
             "wall_time_s": time.perf_counter() - t0, "curve": [[e, s, r] for e, s, r in points]}
 
 

@@ -152,6 +152,22 @@ def test_train_regenerates_the_shipped_refined_policy(tmp_path, capsys):
     assert (tmp_path / "run" / "curve.png").exists() and (tmp_path / "run" / "checkpoint.npz").exists()
 
 
+def test_train_with_ppo_on_weights(tmp_path, capsys):
+    assert main(["train", "ViaPoint-v0", "--algo", "ppo", "--episodes", "32", "--eval-episodes", "5",
+                 "--out", str(tmp_path / "p.npz"), "--out-dir", str(tmp_path / "run"), "--no-progress"]) == 0
+    assert "imitation + ppo" in capsys.readouterr().out
+    meta = ProMPPolicy.read_metadata(str(tmp_path / "p.npz"))
+    assert meta["training"]["refinement"]["algorithm"] == "ppo"
+    assert meta["training"]["refinement"]["unstable_rollouts"] == 0
+
+
+def test_train_rejects_a_non_positive_budget(tmp_path, capsys):
+    """``--episodes 0`` is an error, not the task's default budget."""
+    assert main(["train", "ViaPoint-v0", "--episodes", "0", "--out", str(tmp_path / "p.npz"), "--no-progress"]) == 2
+    assert "episodes" in capsys.readouterr().err
+    assert not (tmp_path / "p.npz").exists()
+
+
 def test_train_with_another_algorithm_and_resume(tmp_path):
     args = ["train", "ViaPoint-v0", "--algo", "reps", "--episodes", "40", "--eval-episodes", "10",
             "--out", str(tmp_path / "p.npz"), "--out-dir", str(tmp_path / "run"), "--no-progress"]

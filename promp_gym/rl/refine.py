@@ -446,19 +446,32 @@ def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, targe
         bar = tqdm(total=episodes, desc=f"ppo {settings['env_id']}", unit="ep")
 
     class Recorder(BaseCallback):
+        """Curve rows per PPO rollout; every training episode's ``unstable`` and ``is_success`` (from
+        the episodic env's ``info``) are counted, so blown-up rollouts are recorded as for the
+        other optimisers (they are scored ``unstable_return`` by the env and never stop training)."""
+
         def __init__(self):
             super().__init__()
             self.rollouts = 0
+            self.unstable, self.successes, self.returns = 0, 0, []
 
         def _on_step(self) -> bool:
+            for info in self.locals.get("infos", ()):
+                self.unstable += int(bool(info.get("unstable", False)))
+                self.successes += int(bool(info.get("is_success", False)))
+            # the episodic env's rewards before VecNormalize (the rollout buffer holds the normalised
+            # ones): what the other optimisers record as batch_return
+            self.returns.extend(np.asarray(self.training_env.get_original_reward(), dtype=float).ravel().tolist())
             return True
 
         def _on_rollout_end(self) -> None:
             self.rollouts += 1
-            buf = self.model.rollout_buffer
+            n = len(self.returns)
             row = {"iteration": self.rollouts, "episodes": int(self.num_timesteps),
-                   "batch_return": float(np.mean(buf.rewards)), "batch_success": None, "unstable": 0,
-                   "eval_success": None, "eval_return": None}
+                   "batch_return": float(np.mean(self.returns)) if n else None,
+                   "batch_success": self.successes / n if n else None,
+                   "unstable": self.unstable, "eval_success": None, "eval_return": None}
+            self.unstable, self.successes, self.returns = 0, 0, []
             if self.rollouts % max(1, settings["eval_every"]) == 0:
                 er, es, _ = eval_runner.run(np.tile(np.clip(mean_action(self.model), -1, 1),
                                                     (len(eval_seeds), 1)), eval_seeds)
@@ -498,7 +511,7 @@ def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, targe
         if bar is not None:
             bar.close()
     provenance = {**settings, "episodes_used": int(model.num_timesteps), "wall_time_s": time.perf_counter() - t0,
-                  "n_envs": int(n_envs)}
+                  "n_envs": int(n_envs), "unstable_rollouts": int(sum(c["unstable"] for c in curve))}
     refined = _refined_policy(policy, settings["env_id"], final, settings["action_scale"], {"refinement": provenance})
     return RefineResult(refined, curve, provenance)
 

@@ -87,6 +87,29 @@ def test_blown_up_rollouts_are_penalised_recorded_and_training_goes_on(imitation
     assert all(np.isfinite(c["batch_return"]) for c in result.curve)
 
 
+def test_ppo_on_weights_records_blown_up_rollouts_and_the_unnormalised_returns(imitation, monkeypatch):
+    """PPO on weights counts blown-up rollouts like the other optimisers (it did not: its curve had
+    ``unstable: 0`` whatever happened, and ``promp-gym train --algo ppo`` failed on the missing
+    ``unstable_rollouts``), and its ``batch_return`` is the episodic env's reward, not the
+    VecNormalize-scaled one: with about half the rollouts at -1e7 the batch mean is far below -1e6."""
+    real = wrapper_module.ModelBasedController
+    chol, _ = wrapper_module.whitening_factor(imitation.promp.weight_cov)
+
+    def fragile(distribution, *args, **kwargs):
+        a = np.linalg.solve(chol, distribution.weight_mean - imitation.promp.weight_mean)
+        if a[0] > 0:     # about half of PPO's exploratory actions
+            raise np.linalg.LinAlgError("simulated blow-up")
+        return real(distribution, *args, **kwargs)
+
+    monkeypatch.setattr(wrapper_module, "ModelBasedController", fragile)
+    result = refine(imitation, algorithm="ppo", episodes=64, batch_size=32, seed=5, eval_every=1, eval_episodes=3,
+                    progress=False, unstable_return=-1e7)
+    rows = [c for c in result.curve if c["batch_return"] is not None]
+    assert len(rows) == 2
+    assert result.provenance["unstable_rollouts"] == sum(c["unstable"] for c in rows) > 5
+    assert all(c["batch_return"] < -1e6 and 0 <= c["batch_success"] <= 1 for c in rows)
+
+
 def test_a_killed_training_run_leaves_a_loadable_checkpoint(tmp_path):
     out_dir = tmp_path / "run"
     cmd = [sys.executable, "-m", "promp_gym.cli", "train", "ViaPoint-v0", "--algo", "power", "--episodes", "100000",
