@@ -59,7 +59,7 @@ class PlanarArmEnv(MujocoEnv):
             raise ValueError(f"duration ({duration}) must be a multiple of the control step dt ({self.dt})")
         self.horizon = int(round(horizon))
         self._t = 0
-        self._ended = False
+        self._ended = True      # no episode before reset()
         self._site_ee = self.model.site("ee").id
         self._sensor_adr = int(self.model.sensor("ee_force").adr[0])
         self._warn_counts = np.zeros(len(_UNSTABLE_WARNINGS), dtype=int)
@@ -117,7 +117,7 @@ class PlanarArmEnv(MujocoEnv):
     def _apply_action(self, action):
         """Validate, clip and simulate one control step; returns ``(u, unstable)``."""
         if self._t >= self.horizon or self._ended:
-            raise RuntimeError("step() called after the episode ended; call reset()")
+            raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
         try:
             u = np.asarray(action, dtype=float).reshape(self.n_dof)
         except (TypeError, ValueError):

@@ -256,7 +256,7 @@ class HockeyEnv(MujocoEnv, GoalEnv):
         self.inverse_dynamics = panda.InverseDynamics(self.model, kp=self.kp, kd=self.kd)
         self._desired = np.zeros(GOAL_DIM)
         self._t = 0
-        self._ended = False
+        self._ended = True      # no episode before reset()
         self._n_clipped = 0
 
     # ------------------------------------------------------------------ MuJoCo plumbing
@@ -449,7 +449,7 @@ class HockeyEnv(MujocoEnv, GoalEnv):
 
     def step(self, action):
         if self._ended or self._t >= self.horizon:
-            raise RuntimeError("step() called after the episode ended; call reset()")
+            raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
         try:
             a = np.asarray(action, dtype=float).reshape(N)
         except (TypeError, ValueError):

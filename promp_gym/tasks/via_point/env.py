@@ -143,6 +143,7 @@ class ViaPointEnv(gym.Env):
         self.observation_space = spaces.Box(-np.inf, np.inf, (2 * self.n_dof + 1,), np.float64)
         self._y = np.zeros(2 * self.n_dof)
         self._t = 0
+        self._reset_done = False   # no episode before reset()
         self._trajectory: list[np.ndarray] = []
 
     def _parse_via_points(self, via_points):
@@ -186,6 +187,7 @@ class ViaPointEnv(gym.Env):
         super().reset(seed=seed)
         self._y = np.concatenate([self.start_position, np.zeros(self.n_dof)])
         self._t = 0
+        self._reset_done = True
         self._cost = 0.0
         self._action_cost_total = 0.0
         self._via_cost_total = 0.0
@@ -194,8 +196,8 @@ class ViaPointEnv(gym.Env):
         return self._obs(), {"phase": 0.0}
 
     def step(self, action):
-        if self._t >= self.horizon:
-            raise RuntimeError("step() called after the episode ended; call reset()")
+        if not self._reset_done or self._t >= self.horizon:
+            raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
         u = np.asarray(action, dtype=float).reshape(self.n_dof)
         if not np.all(np.isfinite(u)):
             u = np.where(np.isfinite(u), u, 0.0)
