@@ -30,5 +30,8 @@ def test_quick_start_runs(tmp_path, monkeypatch):
     shipped = os.path.abspath(os.path.join(ROOT, "policies", "ViaPoint-v0.npz"))
     code = code.replace('"policies/ViaPoint-v0.npz"', repr(shipped))
     monkeypatch.chdir(tmp_path)
-    exec(compile(code, "README.md", "exec"), {})
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")      # what a user copying it sees: no warning
+        exec(compile(code, "README.md", "exec"), {})
     assert (tmp_path / "my_policy.npz").exists()
