@@ -113,9 +113,17 @@ class DemonstrationSet:
                 for i in range(int(meta["n_episodes"])):
                     episodes.append({k: data[f"ep{i:05d}_{k}"] for k in ("observations", "actions", "rewards")})
                     episodes[-1]["infos"] = json.loads(str(data[f"ep{i:05d}_infos"]))
+        except FileNotFoundError:
+            raise
         except (zipfile.BadZipFile, EOFError, KeyError, OSError, json.JSONDecodeError) as exc:
             raise ValueError(f"cannot read demonstrations from {path}: truncated or not a promp-gym "
                              f"demonstration file ({type(exc).__name__}: {exc})") from None
+        except ValueError as exc:
+            if "promp-gym demonstration file" in str(exc):
+                raise
+            # numpy's own ValueErrors: object arrays (pickle), bad headers
+            raise ValueError(f"cannot read demonstrations from {path}: truncated or not a promp-gym "
+                             f"demonstration file ({exc})") from None
         extra = {k: v for k, v in meta.items() if k not in ("format", "version", "env_id", "dt", "n_dof", "n_episodes")}
         return cls(episodes, meta["env_id"], float(meta["dt"]), int(meta["n_dof"]), extra)
 

@@ -122,6 +122,28 @@ def test_render_without_a_shipped_policy(tmp_path, capsys, monkeypatch):
     assert "repository root or pass --policy" in capsys.readouterr().err
 
 
+def test_bad_demonstration_and_policy_files_are_named(tmp_path, capsys):
+    """A demonstration file that is not one (pickled data, a cut file) gets ValueError naming it, a
+    missing one FileNotFoundError; a policy of another task given to plot/render is refused by name."""
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, metadata=np.array([{"format": "x"}], dtype=object))     # object array: pickle inside
+    with pytest.raises(ValueError, match="cannot read demonstrations from .*bad.npz"):
+        DemonstrationSet.load(str(bad))
+    demos = tmp_path / "demos.npz"
+    assert main(["demos", "ViaPoint-v0", "--n", "3", "--out", str(demos)]) == 0
+    raw = demos.read_bytes()
+    (tmp_path / "cut.npz").write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(ValueError, match="cannot read demonstrations from .*cut.npz"):
+        DemonstrationSet.load(str(tmp_path / "cut.npz"))
+    with pytest.raises(FileNotFoundError):
+        DemonstrationSet.load(str(tmp_path / "missing.npz"))
+    capsys.readouterr()
+    other = os.path.join(os.path.dirname(SHIPPED), "QuadLinkViaPoint-v0.npz")
+    for cmd in ("render", "plot"):
+        assert main([cmd, "ViaPoint-v0", "--policy", other, "--out", str(tmp_path / "x.png")]) == 2
+        assert "is for task 'promp_gym/QuadLinkViaPoint-v0', not 'promp_gym/ViaPoint-v0'" in capsys.readouterr().err
+
+
 def test_bad_input_is_reported_not_raised(tmp_path, capsys):
     with pytest.raises(SystemExit, match="unknown task"):
         main(["fit", "NoSuchTask-v0"])
