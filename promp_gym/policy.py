@@ -231,8 +231,12 @@ class ProMPPolicy:
             ("state_from_observation", "horizon", "dt")
         for attr in needed:
             if not hasattr(base, attr):
+                hint = ""
+                if attr == "dynamics_model" and hasattr(base, "state_from_observation"):
+                    hint = ("; this task has no linear dynamics model for the model-based controller: use a "
+                            "ModelFreeProMP with controller='model_free' (promp-gym fit builds the task's policy)")
                 raise TypeError(f"env must be a promp_gym task environment (missing {attr!r}), "
-                                f"got {type(base).__name__}")
+                                f"got {type(base).__name__}{hint}")
         if self.contextual and not (isinstance(base.observation_space, gym.spaces.Dict)
                                     and "desired_goal" in base.observation_space.spaces):
             raise TypeError("a contextual policy (ContextualProMP) needs a goal-conditioned env whose observation "

@@ -345,6 +345,10 @@ def test_model_free_construction_errors(box_primitives, promp):
         ProMPPolicy(box_primitives[0], BOX_ID)
     with pytest.raises(ValueError, match="controller must be one of"):
         ProMPPolicy(box_primitives[0], BOX_ID, controller="psychic")
+    # a plain ProMP on a task without a linear model: the error says what to use instead
+    with pytest.raises(TypeError, match="no linear dynamics model.*controller='model_free'"):
+        ProMPPolicy(promp.__class__(promp.basis, 5, np.zeros(5 * promp.basis.n_basis),
+                                    np.eye(5 * promp.basis.n_basis), promp.duration), BOX_ID)
     with pytest.raises(ValueError, match="sensor channels"):          # the quad-link task has no force sensor
         ProMPPolicy(box_primitives[0], "promp_gym/QuadLinkViaPoint-v0", controller="model_free")
 
