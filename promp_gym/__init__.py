@@ -3,14 +3,18 @@
 Importing the package registers every task as ``promp_gym/<Task>-v0``.
 
 Headless rendering: MuJoCo picks its OpenGL back end from ``MUJOCO_GL`` when it is first
-imported.  On a machine without a display (no ``DISPLAY`` or ``WAYLAND_DISPLAY``) and without a
-choice of the user's, importing promp_gym first sets ``MUJOCO_GL=egl``, so that
+imported.  On a Linux machine without a display (no ``DISPLAY`` or ``WAYLAND_DISPLAY``) and
+without a choice of the user's, importing promp_gym first sets ``MUJOCO_GL=egl``, so that
 ``render_mode="rgb_array"`` and ``promp-gym render`` work there instead of failing with
-"an OpenGL platform library has not been loaded".  It has no effect if mujoco was imported before.
+"an OpenGL platform library has not been loaded".  Only on Linux: mujoco accepts ``egl`` there
+alone (on macOS it would refuse to import; its default, CGL, renders without a display).  It has
+no effect if mujoco was imported before.
 """
 import os as _os
+import platform as _platform
 
-if "MUJOCO_GL" not in _os.environ and not (_os.environ.get("DISPLAY") or _os.environ.get("WAYLAND_DISPLAY")):
+if (_platform.system() == "Linux" and "MUJOCO_GL" not in _os.environ
+        and not (_os.environ.get("DISPLAY") or _os.environ.get("WAYLAND_DISPLAY"))):
     _os.environ["MUJOCO_GL"] = "egl"
 
 from .core import ProMP, ContextualProMP, blend, GaussianBasis, VonMisesBasis, LinearDynamics  # noqa: E402

@@ -22,6 +22,16 @@ def test_headless_machines_get_egl_unless_the_user_chose(extra, expected):
     assert proc.stdout.split() == [expected]
 
 
+def test_only_linux_gets_the_default():
+    """mujoco accepts MUJOCO_GL=egl on Linux only (elsewhere ``import mujoco`` raises): on another
+    system the import leaves MUJOCO_GL unset."""
+    code = ("import platform; platform.system = lambda: 'Darwin'; import os, promp_gym; "
+            "print(os.environ.get('MUJOCO_GL'))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=_env())
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split()[-1] == "None"
+
+
 def test_a_mujoco_task_renders_headless_after_a_plain_import():
     """What the default is for: rgb_array frames of a MuJoCo task with nothing set by the user."""
     code = ("import numpy as np, gymnasium as gym, promp_gym; env = gym.make('promp_gym/Hockey-v0', "
