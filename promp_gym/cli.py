@@ -437,10 +437,14 @@ def _run(args) -> int:
         repro = rollout_states(policy, env_id, args.n, seed=args.seed + 6_000_000, env_kwargs=policy.env_kwargs)
         import gymnasium as gym
         base = gym.make(env_id, **policy.env_kwargs).unwrapped
-        via_t = getattr(base, "via_times", None)
-        plot_distributions(np.array(demos.states()), repro, base.dt, args.out, via_t,
-                           getattr(base, "via_targets", None), title=env_id,
-                           units=getattr(base, "state_units", ("rad", "rad/s")))
+        via_t, via_q = getattr(base, "via_times", None), getattr(base, "via_targets", None)
+        demo_states = np.array(demos.states())
+        task_space = None
+        if via_q is not None and np.shape(via_q)[-1] != demo_states.shape[-1] // 2 and hasattr(base, "ee_positions"):
+            # task-space via-points (the quad-link arm's end-effector targets): a row of end-effector paths
+            task_space = (base.ee_positions(demo_states), base.ee_positions(repro))
+        plot_distributions(demo_states, repro, base.dt, args.out, via_t, via_q, title=env_id,
+                           units=getattr(base, "state_units", ("rad", "rad/s")), task_space=task_space)
         print(f"-> {args.out}")
         return 0
     if args.cmd == "render":

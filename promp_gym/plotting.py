@@ -34,20 +34,53 @@ def rollout_states(policy, env_id: str, n: int, seed: int = 0, env_kwargs: dict 
 
 
 def plot_distributions(demo_states: np.ndarray, repro_states: np.ndarray, dt: float, out: str,
-                       via_times=None, via_targets=None, title: str = "", units=("rad", "rad/s")) -> None:
+                       via_times=None, via_targets=None, title: str = "", units=("rad", "rad/s"),
+                       task_space=None) -> None:
     """Fig. 2.2-style figure of demonstrations (red) and reproductions (blue), saved to ``out``.
 
-    ``via_targets`` ``(n_via, d)`` in joint space are marked on the position panels; via-points of
-    another dimension (the quad-link arm's end-effector targets) cannot be drawn there, and the
-    figure says so.  ``units``: of the positions and velocities (axis labels).
+    ``via_targets`` ``(n_via, d)`` in joint space are marked on the position panels.  Via-points
+    of another dimension (the quad-link arm's end-effector targets) are marked on a third row
+    when ``task_space = (demo_paths, repro_paths)`` gives the end-effector paths ``(n, T+1, k)``
+    (k = the targets' dimension), and are otherwise left out with a note in the title.
+    ``units``: of the positions and velocities (axis labels).
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     d = demo_states.shape[-1] // 2
-    fig = Figure(figsize=(4.5 * d, 6), dpi=110)
+    targets = None if via_times is None or via_targets is None else np.atleast_2d(np.asarray(via_targets, dtype=float))
+    joint_space = targets is not None and targets.shape[1] == d
+    k = 0
+    if task_space is not None:
+        task_space = [np.asarray(p, dtype=float) for p in task_space]
+        k = task_space[0].shape[-1]
+        if len(task_space) != 2 or task_space[1].shape[-1] != k or (targets is not None and targets.shape[1] != k):
+            raise ValueError("task_space must be (demo_paths, repro_paths) of shape (n, T+1, k), k = the via-points' "
+                             f"dimension, got shapes {[p.shape for p in task_space]}")
+    n_cols = max(d, k)
+    fig = Figure(figsize=(4.5 * n_cols, 9 if k else 6), dpi=110)
     FigureCanvasAgg(fig)
-    axes = fig.subplots(2, d, squeeze=False, sharex=True)
+    axes = fig.subplots(3 if k else 2, n_cols, squeeze=False, sharex=True)
+    for j in range(d, n_cols):
+        axes[0, j].set_visible(False)
+        axes[1, j].set_visible(False)
+    if k:
+        for j in range(k, n_cols):
+            axes[2, j].set_visible(False)
+        for paths, colour in zip(task_space, ("tab:red", "tab:blue")):
+            t = np.arange(paths.shape[1]) * dt
+            mean, std = paths.mean(0), paths.std(0)
+            for j in range(k):
+                axes[2, j].fill_between(t, mean[:, j] - 2 * std[:, j], mean[:, j] + 2 * std[:, j], color=colour,
+                                        alpha=0.25, lw=0)
+                axes[2, j].plot(t, mean[:, j], color=colour, lw=1.5)
+        for j in range(k):
+            if targets is not None:
+                axes[2, j].plot(via_times, targets[:, j], "ks", ms=5, label="via-points" if j == 0 else None)
+            axes[2, j].set_ylabel(f"end-effector {'xz'[j] if k == 2 else j + 1} [m]")
+            axes[2, j].set_xlabel("t [s]")
+        if targets is not None:
+            axes[2, 0].legend(loc="best", fontsize=8)
     for states, colour, label in ((demo_states, "tab:red", f"demonstrations ({len(demo_states)})"),
                                   (repro_states, "tab:blue", f"ProMP reproduction ({len(repro_states)})")):
         t = np.arange(states.shape[1]) * dt
@@ -58,8 +91,6 @@ def plot_distributions(demo_states: np.ndarray, repro_states: np.ndarray, dt: fl
                 ax.fill_between(t, mean[:, col] - 2 * std[:, col], mean[:, col] + 2 * std[:, col],
                                 color=colour, alpha=0.25, lw=0)
                 ax.plot(t, mean[:, col], color=colour, lw=1.5, label=label if (row, j) == (0, 0) else None)
-    targets = None if via_times is None or via_targets is None else np.atleast_2d(np.asarray(via_targets, dtype=float))
-    joint_space = targets is not None and targets.shape[1] == d
     for j in range(d):
         if joint_space:
             axes[0, j].plot(via_times, targets[:, j], "ks", ms=5, label="via-points" if j == 0 else None)
@@ -67,7 +98,7 @@ def plot_distributions(demo_states: np.ndarray, repro_states: np.ndarray, dt: fl
         axes[1, j].set_ylabel(f"qdot{j + 1} [{units[1]}]")
         axes[1, j].set_xlabel("t [s]")
     axes[0, 0].legend(loc="best", fontsize=8)
-    if targets is not None and not joint_space:
+    if targets is not None and not joint_space and not k:
         title = (title + "  " if title else "") + f"(via-points: {targets.shape[1]}-D task-space targets, not drawn)"
     if title:
         fig.suptitle(title)

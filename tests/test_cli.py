@@ -99,13 +99,21 @@ def test_plot_and_render_write_images(tmp_path):
 
 
 def test_plot_of_the_quad_link_arm_whose_via_points_are_in_task_space(tmp_path):
-    """QuadLinkViaPoint-v0's via-points are end-effector positions (2-D) while the figure shows its
-    4 joints: the figure is drawn without them instead of failing on the shapes."""
+    """QuadLinkViaPoint-v0's via-points are end-effector positions (2-D) while the joint panels show
+    its 4 joints (this crashed): the figure gets a third row, the end-effector paths by forward
+    kinematics with the via-points on them."""
     from matplotlib.image import imread
+
+    from promp_gym.plotting import plot_distributions
+
     fig = tmp_path / "quad.png"
     assert main(["plot", "QuadLinkViaPoint-v0", "--out", str(fig), "--n", "5"]) == 0
     img = imread(str(fig))
-    assert img.ndim == 3 and img.shape[1] > 1000 and img.std() > 0.01
+    assert img.ndim == 3 and img.shape[:2] == (990, 1980) and img.std() > 0.01    # 3 rows of 4 panels
+    states = np.zeros((3, 11, 8))
+    with pytest.raises(ValueError, match="task_space"):
+        plot_distributions(states, states, 0.1, str(tmp_path / "x.png"), [0.5], [[1.0, 2.0]],
+                           task_space=(np.zeros((3, 11, 3)), np.zeros((3, 11, 3))))
 
 
 def test_render_without_a_shipped_policy(tmp_path, capsys, monkeypatch):

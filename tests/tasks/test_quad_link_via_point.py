@@ -127,3 +127,22 @@ def test_non_finite_action_ends_the_episode_without_raising():
     env.reset(seed=0)
     obs, reward, term, _, info = env.step(np.full(4, np.inf))
     assert term and info["sim_unstable"] and not info["is_success"] and np.all(np.isfinite(obs))
+
+
+def test_ee_positions_is_the_models_end_effector_site():
+    """``ee_positions`` (the figures' task-space row) is where MuJoCo puts the site ``ee`` for those joint
+    angles, for a batch of random postures."""
+    import mujoco
+
+    env = QuadLinkViaPointEnv()
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-1.5, 1.5, (5, 4))
+    got = env.ee_positions(np.hstack([q, np.zeros((5, 4))]))
+    data = mujoco.MjData(env.model)
+    for qi, g in zip(q, got):
+        data.qpos[:4] = qi
+        mujoco.mj_kinematics(env.model, data)
+        np.testing.assert_allclose(g, data.site_xpos[env.model.site("ee").id][[0, 2]], atol=1e-9)
+    assert env.ee_positions(np.zeros((2, 3, 8))).shape == (2, 3, 2)
+    with pytest.raises(ValueError, match="states"):
+        env.ee_positions(np.zeros(3))

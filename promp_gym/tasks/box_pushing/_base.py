@@ -97,6 +97,17 @@ class PlanarArmEnv(MujocoEnv):
         """End-effector ``(x, z)`` in the world (the site ``ee``)."""
         return self.data.site_xpos[self._site_ee][[0, 2]].copy()
 
+    def ee_positions(self, states) -> np.ndarray:
+        """End-effector ``(x, z)`` of joint states ``[q, qdot, ...]``, ``(..., 2)``: the planar arm's
+        forward kinematics (:func:`promp_gym.robots.forward_kinematics`, the site ``ee`` of the
+        model at those joint angles).  What the figures use to show demonstrations and reproductions
+        in the task space where the via-points are.
+        """
+        y = np.asarray(states, dtype=float)
+        if y.ndim < 1 or y.shape[-1] < self.n_dof:
+            raise ValueError(f"states must have at least {self.n_dof} entries [q, ...] per row, got shape {y.shape}")
+        return planar_arm.forward_kinematics(y[..., : self.n_dof])[..., :2]
+
     @property
     def ee_force(self) -> np.ndarray:
         """Force ``(F_x, F_z)`` in N that the environment exerts on the end-effector, world frame.
