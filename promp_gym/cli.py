@@ -66,12 +66,6 @@ def _policy_path(env_id: str, folder: str = "policies") -> str:
     return os.path.join(folder, env_id.split("/", 1)[1] + ".npz")
 
 
-def _check_policy_task(policy, path: str, env_id: str) -> None:
-    """A policy file given for TASK must be one of TASK's (its observations and actions are TASK's)."""
-    if policy.env_id is not None and policy.env_id != env_id:
-        raise ValueError(f"policy file {path} is for task {policy.env_id!r}, not {env_id!r}")
-
-
 def _check_fittable(env_id: str, spec: dict) -> None:
     """Tasks without ``fit`` settings in TASKS (goal-conditioned Hockey-v0) have no shipped policy to build."""
     if "fit" not in spec:
@@ -431,8 +425,7 @@ def _run(args) -> int:
             return 0
         args.n = 200 if args.n is None else args.n
         path = args.policy or _policy_path(env_id)
-        policy = ProMPPolicy.load(path)
-        _check_policy_task(policy, path, env_id)
+        policy = ProMPPolicy.load(path, env=env_id)   # refuses another task's file
         demos = collect_demonstrations(env_id, n=args.n, seed=args.seed + 5_000_000, env_kwargs=policy.env_kwargs)
         repro = rollout_states(policy, env_id, args.n, seed=args.seed + 6_000_000, env_kwargs=policy.env_kwargs)
         import gymnasium as gym
@@ -463,8 +456,7 @@ def _run(args) -> int:
             path = args.policy or _policy_path(env_id)
             if args.policy is None and not os.path.isfile(path):
                 raise FileNotFoundError(f"no shipped policy {path!r} here (run from the repository root or pass --policy)")
-            policy = ProMPPolicy.load(path, seed=args.seed)
-            _check_policy_task(policy, path, env_id)
+            policy = ProMPPolicy.load(path, env=env_id, seed=args.seed)   # refuses another task's file
             env = gym.make(env_id, render_mode="rgb_array", **policy.env_kwargs)
             who = path
             act_of = lambda obs, t, state: policy.predict(obs, state=state)  # noqa: E731

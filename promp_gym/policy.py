@@ -162,6 +162,8 @@ _PRIMITIVE_SETTINGS = ("n_dof", "n_control", "n_sensor", "position_basis", "cont
 
 
 def _env_id(env) -> str | None:
+    if isinstance(env, str):
+        return env
     spec = getattr(env, "spec", None)
     if spec is None:
         spec = getattr(getattr(env, "unwrapped", env), "spec", None)
@@ -489,14 +491,14 @@ class ProMPPolicy:
     def load(cls, path: str, env=None, seed: int | None = None) -> "ProMPPolicy":
         """Load a policy file.
 
-        :param env: the environment to run in (default: ``gym.make`` of the stored task with
-            its stored arguments).  Raises ``ValueError`` if it is another task.
+        :param env: the environment (or its ID) to run in (default: ``gym.make`` of the stored
+            task with its stored arguments).  Raises ``ValueError`` if it is another task.
         """
         meta, arrays = _read(path)
         if env is not None:
             eid = _env_id(env)
             if eid is not None and eid != meta["task"]:
-                raise ValueError(f"policy file {path} is for task {meta['task']!r}, but env is {eid!r}")
+                raise ValueError(f"policy file {path} is for task {meta['task']!r}, not {eid!r}")
         ctrl = dict(meta.get("controller", {}))
         name = ctrl.pop("name", "model_based")
         if name not in _CONTROLLERS:

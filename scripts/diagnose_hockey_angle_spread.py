@@ -53,17 +53,16 @@ def angle_set(seed: int, half_range: float):
 
 def measure(seed: int, half_range: float, n: int) -> dict:
     ds = angle_set(seed, half_range)
-    demo = hx.stats([hx._shot_row(ep["infos"]) for ep in ds.episodes])
+    demo = hx.stats(hx.episode_rows(ds))
     fit = {"n_basis": hx.N_BASIS, "dt": ds.dt}
     promp = ProMP.fit(ds.positions(), **fit)
-    own = np.array([ProMP.fit([x, x], **fit).weight_mean for x in ds.positions()])
+    own = hx.own_fits(ds.positions(), **fit)
     rng = np.random.default_rng([int(seed), 3, int(round(10 * half_range))])
     samples = rng.multivariate_normal(promp.weight_mean, promp.weight_cov, int(n))
     env = HockeyEnv(kp=hx.TRACKING_GAINS[0], kd=hx.TRACKING_GAINS[1])
-    rows = {"demo_fits": hx.stats(hx.playback(env, promp, own)), "promp_samples": hx.stats(hx.playback(env, promp, samples))}
-    dist = {key: [d for _, d in r["rest_positions"]] for key, r in rows.items()}
-    speed = hx.impact_speed_diagnosis(env.model, promp, own, samples, distances=dist)
+    out = hx.fits_and_samples(env, promp, own, samples)
     env.close()
+    rows, speed = {k: out[k] for k in ("demo_fits", "promp_samples")}, out["impact_speed"]
     base = demo["angle_cost"]["mean"]
     return {"half_range_deg": float(half_range), "demo_angle_std_deg": demo["angle"]["std"],
             "demo_angle_cost": base, "demo_distance": demo["distance"],

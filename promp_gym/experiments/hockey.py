@@ -49,7 +49,7 @@ from ..tasks.hockey.env import HockeyEnv
 
 __all__ = ["run_experiments", "plot_resting_positions", "costs", "cost_ratio_interval", "execute", "PRIMITIVES",
            "N_BASIS", "REGULARIZATION", "FEEDBACK", "TRACKING_GAINS", "playback", "impact_speeds",
-           "impact_speed_diagnosis"]
+           "impact_speed_diagnosis", "own_fits", "fits_and_samples", "episode_rows", "stats"]
 
 #: the primitives of Fig. 2.12 (b)-(f), in the figure's order.
 PRIMITIVES = ("distance", "angle", "union", "product", "conditioned")
@@ -238,13 +238,30 @@ def impact_speed_diagnosis(model, promp, fits, samples, t_impact: float = IMPACT
     return out
 
 
+def own_fits(positions, **fit) -> np.ndarray:
+    """Each demonstration's own basis fit: ``ProMP.fit`` of the demonstration twice, its
+    least-squares weights, ``(n_demos, D)``."""
+    return np.array([ProMP.fit([x, x], **fit).weight_mean for x in positions])
+
+
+def fits_and_samples(env, promp, fits, samples) -> dict:
+    """What the representation itself shoots: :func:`playback` of the demonstrations' own ``fits``
+    and of ``samples`` of ``promp`` (rows ``"demo_fits"``, ``"promp_samples"``), with
+    :func:`impact_speed_diagnosis` of both, correlated with their resting distances
+    (``"impact_speed"``)."""
+    rows = {"demo_fits": stats(playback(env, promp, fits)), "promp_samples": stats(playback(env, promp, samples))}
+    dist = {key: [d for _, d in r["rest_positions"]] for key, r in rows.items()}
+    return {**rows, "impact_speed": impact_speed_diagnosis(env.model, promp, fits, samples, distances=dist)}
+
+
 def _shot_row(info) -> dict:
     """One shot's outcome from its final-step ``info``."""
     return {"angle": info["rest_angle"], "distance": info["rest_distance"], "is_success": bool(info["is_success"]),
             "n_torque_clipped": info["n_torque_clipped"], "sim_unstable": bool(info.get("sim_unstable", False))}
 
 
-def _episode_rows(ds):
+def episode_rows(ds) -> list:
+    """One shot row per recorded episode of a demonstration set."""
     return [_shot_row(ep["infos"]) for ep in ds.episodes]
 
 
@@ -337,7 +354,7 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
     if len(reg) != 2 or not all(np.isfinite(reg)) or min(reg) <= 0:
         raise ValueError(f"regularization must be (position, velocity) positive variances, got {regularization!r}")
     sets = collect_demonstration_sets(ENV_ID, seed=seed)
-    demo_rows = {name: stats(_episode_rows(ds)) for name, ds in sets.items()}
+    demo_rows = {name: stats(episode_rows(ds)) for name, ds in sets.items()}
     teacher_rows = {}
     if teacher_episodes:
         from ..tasks import TASKS
@@ -347,7 +364,7 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
             fresh = collect_demonstrations(ENV_ID, n=int(teacher_episodes), seed=TEACHER_SEED + int(seed) + SET_SEED_STRIDE * k,
                                            env_kwargs=cfgs[name].get("env_kwargs"),
                                            demonstrator_kwargs=cfgs[name].get("demonstrator_kwargs"))
-            teacher_rows[name] = stats(_episode_rows(fresh))
+            teacher_rows[name] = stats(episode_rows(fresh))
     fit = {"n_basis": int(n_basis), "dt": sets["distance"].dt}
     promps = {"distance": ProMP.fit(sets["distance"].positions(), **fit),
               "angle": ProMP.fit(sets["angle"].positions(), **fit),
@@ -378,18 +395,12 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
         # basis fit played back, (ii) samples of the set's ProMP played back
         for k, name in enumerate(("distance", "angle")):
             rng = np.random.default_rng([int(seed), 2, k])
-            positions = sets[name].positions()
-            own = [ProMP.fit([x, x], **fit).weight_mean for x in positions]
+            own = own_fits(sets[name].positions(), **fit)
             m = int(diagnosis_episodes)
             samples = rng.multivariate_normal(promps[name].weight_mean, promps[name].weight_cov, m)
-            own = np.array(own)
             pairs = [rng.choice(len(own), 2, replace=False) for _ in range(m)]
             empirical = rng.multivariate_normal(own.mean(axis=0), np.cov(own.T), m)
-            rows = {"demo_fits": stats(playback(env, promps[name], own)),
-                    "promp_samples": stats(playback(env, promps[name], samples))}
-            dist = {key: [d for _, d in r["rest_positions"]] for key, r in rows.items()}
-            diagnosis[name] = {**rows, "impact_speed": impact_speed_diagnosis(env.model, promps[name], own, samples,
-                                                                              distances=dist),
+            diagnosis[name] = {**fits_and_samples(env, promps[name], own, samples),
                                "demo_midpoints": stats(playback(env, promps[name],
                                                                 [(own[i] + own[j]) / 2 for i, j in pairs])),
                                "empirical_samples": stats(playback(env, promps[name], empirical))}

@@ -204,7 +204,7 @@ def test_impact_speed_diagnosis_separates_the_curved_part():
     out = {}
     for name, ds in sets.items():
         promp = ProMP.fit(ds.positions(), n_basis=hx.N_BASIS, dt=ds.dt)
-        fits = np.array([ProMP.fit([x, x], n_basis=hx.N_BASIS, dt=ds.dt).weight_mean for x in ds.positions()])
+        fits = hx.own_fits(ds.positions(), n_basis=hx.N_BASIS, dt=ds.dt)
         samples = np.random.default_rng(0).multivariate_normal(promp.weight_mean, promp.weight_cov, 1000)
         out[name] = d = hx.impact_speed_diagnosis(model, promp, fits, samples)
         assert d["promp_samples"]["linear"]["std"] == pytest.approx(d["linear_std_of_promp"], rel=0.1), name
