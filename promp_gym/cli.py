@@ -129,6 +129,8 @@ def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int
         "eval_seed": 10_000_000 + seed, "mean_return": row["mean_return"],
         "demo_success_rate": demos.success_rate(), "promp_gym_version": promp_gym.__version__,
     }
+    if "selected" in demos.metadata:   # a subset of a recorded set (DemonstrationSet indexing)
+        policy.metadata["training"]["demo_selected"] = demos.metadata["selected"]
     if out:
         policy.save(out)
     return policy, row

@@ -77,6 +77,39 @@ class DemonstrationSet:
     def __len__(self) -> int:
         return len(self.episodes)
 
+    def __iter__(self):
+        """Iterate over the episodes (dicts, see the class docstring)."""
+        return iter(self.episodes)
+
+    def __getitem__(self, index):
+        """``demos[i]`` is episode ``i`` (a dict); ``demos[a:b]``, ``demos[[i, j]]`` or a boolean
+        mask give a new :class:`DemonstrationSet` of those episodes, whose metadata records the
+        selected indices of this set (``metadata["selected"]``), so a fit on a subset says so.
+        """
+        if isinstance(index, (int, np.integer)) and not isinstance(index, (bool, np.bool_)):
+            return self.episodes[index]
+        n = len(self.episodes)
+        if isinstance(index, slice):
+            picked = list(range(n))[index]
+        else:
+            arr = np.asarray(index)
+            if arr.dtype == bool:
+                if arr.shape != (n,):
+                    raise IndexError(f"a boolean mask must have shape ({n},), got {arr.shape}")
+                picked = np.flatnonzero(arr).tolist()
+            elif arr.ndim == 1 and (arr.dtype.kind in "iu" or arr.size == 0):
+                bad = [int(i) for i in arr if not -n <= int(i) < n]
+                if bad:
+                    raise IndexError(f"episode indices must lie in [-{n}, {n}), got {bad}")
+                picked = [int(i) % n for i in arr]
+            else:
+                raise TypeError(f"index must be an int, a slice, a list of ints or a boolean mask, "
+                                f"got {type(index).__name__}")
+        prior = self.metadata.get("selected")
+        selected = [prior[i] for i in picked] if prior is not None else picked
+        return DemonstrationSet([self.episodes[i] for i in picked], self.env_id, self.dt, self.n_dof,
+                                {**self.metadata, "selected": selected})
+
     def positions(self) -> list:
         """Joint positions of every episode: list of ``(T_i + 1, n_dof)`` arrays."""
         return [ep["observations"][:, : self.n_dof] for ep in self.episodes]

@@ -39,3 +39,14 @@ def test_a_mujoco_task_renders_headless_after_a_plain_import():
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=_env())
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.split()[-1] == "True"
+
+
+def test_the_optimisers_are_part_of_the_rl_namespace():
+    """``from promp_gym.rl import PoWER`` (etc.) gives the classes of ``promp_gym.rl.optimizers``."""
+    import promp_gym.rl as rl
+    from promp_gym.rl import optimizers
+
+    for name in ("Optimizer", "PoWER", "EpisodicREPS", "ContextualREPS", "CMAES"):
+        assert name in rl.__all__ and getattr(rl, name) is getattr(optimizers, name)
+    opt = rl.PoWER(3, seed=0)
+    assert opt.ask(4).shape == (4, 3)

@@ -232,7 +232,11 @@ class ProMP:
         :return: a new ProMP with ``mu_w^new = mu_w + L (y* - H mu_w)`` and
             ``Sigma_w^new = Sigma_w - L H Sigma_w``, ``L = Sigma_w H^T (Sigma_y^* + H Sigma_w H^T)^-1``.
         """
-        z = float(np.asarray(z, dtype=float).reshape(()))
+        z_arr = np.asarray(z, dtype=float)
+        if z_arr.size != 1:
+            raise ValueError(f"z must be one phase (a scalar), got shape {z_arr.shape}; to pass through "
+                             f"several via-points, chain the calls: p.condition(z1, ...).condition(z2, ...)")
+        z = float(z_arr.reshape(()))
         if q is None and qd is None:
             raise ValueError("condition needs q and/or qd: got neither")
         if dofs is None:

@@ -6,7 +6,9 @@
   CMA-ES, with one ask/tell interface;
 * :func:`refine` -- the training loop (parallel rollouts, learning curve, checkpoints).
 """
+from .optimizers import CMAES, ContextualREPS, EpisodicREPS, Optimizer, PoWER
 from .refine import ALGORITHMS, RefineResult, refine
 from .wrapper import EpisodicWeightSpace
 
-__all__ = ["EpisodicWeightSpace", "refine", "RefineResult", "ALGORITHMS"]
+__all__ = ["EpisodicWeightSpace", "refine", "RefineResult", "ALGORITHMS",
+           "Optimizer", "PoWER", "EpisodicREPS", "ContextualREPS", "CMAES"]

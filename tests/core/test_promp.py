@@ -256,6 +256,12 @@ def test_condition_rejects_bad_input(kwargs, match):
         p.condition(0.5, **kwargs)
 
 
+def test_condition_on_several_phases_at_once_says_to_chain():
+    p = make_promp(seed=8)
+    with pytest.raises(ValueError, match=r"z must be one phase .* got shape \(2,\).*chain"):
+        p.condition([0.2, 0.5], q=[[1.0, 0.0], [0.5, 0.0]])
+
+
 # ------------------------------------------------------------------ product (Eq. 2.24)
 def _product_by_hand(promps, acts):
     prec = sum(a * np.linalg.inv(p.weight_cov) for p, a in zip(promps, acts))

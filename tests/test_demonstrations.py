@@ -1,0 +1,57 @@
+"""DemonstrationSet indexing: subsets are sets of the same task that remember where they came from."""
+import numpy as np
+import pytest
+
+import promp_gym
+from promp_gym import ProMP
+from promp_gym.cli import fit_task
+from promp_gym.demonstrations import DemonstrationSet
+
+
+@pytest.fixture(scope="module")
+def demos():
+    return promp_gym.collect_demonstrations("promp_gym/ViaPoint-v0", n=12, seed=3)
+
+
+def test_an_int_gives_the_episode_and_iteration_walks_them(demos):
+    assert demos[4] is demos.episodes[4] and demos[-1] is demos.episodes[-1]
+    assert [ep["observations"].shape for ep in demos] == [ep["observations"].shape for ep in demos.episodes]
+
+
+@pytest.mark.parametrize("index", [slice(2, 9, 2), [7, 0, 3], np.arange(12) % 3 == 0])
+def test_a_subset_is_a_set_of_those_episodes_and_fits_like_them(demos, index, tmp_path):
+    picked = list(range(12))[index] if isinstance(index, slice) else (
+        np.flatnonzero(index).tolist() if np.asarray(index).dtype == bool else list(index))
+    sub = demos[index]
+    assert isinstance(sub, DemonstrationSet) and len(sub) == len(picked)
+    assert (sub.env_id, sub.dt, sub.n_dof) == (demos.env_id, demos.dt, demos.n_dof)
+    assert sub.metadata["selected"] == picked and sub.metadata["seed"] == demos.metadata["seed"]
+    assert "selected" not in demos.metadata                   # the parent is left alone
+    by_hand = ProMP.fit([demos.episodes[i]["observations"][:, :1] for i in picked], n_basis=8, dt=demos.dt)
+    np.testing.assert_array_equal(ProMP.fit(sub, n_basis=8).weight_mean, by_hand.weight_mean)
+    # a subset of a subset names episodes of the original recording, and survives a save
+    sub2 = sub[[-1, 0]]
+    assert sub2.metadata["selected"] == [picked[-1], picked[0]]
+    sub2.save(str(tmp_path / "sub.npz"))
+    back = DemonstrationSet.load(str(tmp_path / "sub.npz"))
+    assert back.metadata["selected"] == [picked[-1], picked[0]]
+    np.testing.assert_array_equal(back[0]["observations"], demos[picked[-1]]["observations"])
+
+
+def test_a_policy_fitted_on_a_subset_records_it(demos):
+    policy, _ = fit_task("promp_gym/ViaPoint-v0", demos=demos[:6], eval_episodes=5)
+    assert policy.metadata["training"]["demo_selected"] == list(range(6))
+    assert policy.metadata["training"]["demonstrations"] == 6
+    full, _ = fit_task("promp_gym/ViaPoint-v0", demos=demos, eval_episodes=5)
+    assert "demo_selected" not in full.metadata["training"]
+
+
+@pytest.mark.parametrize("index, exc, match", [
+    ([0, 12], IndexError, r"episode indices must lie in \[-12, 12\), got \[12\]"),
+    (np.ones(5, dtype=bool), IndexError, r"boolean mask must have shape \(12,\)"),
+    ([0.5], TypeError, "index must be an int, a slice"),
+    ("a", TypeError, "index must be an int, a slice"),
+])
+def test_bad_indices_are_named(demos, index, exc, match):
+    with pytest.raises(exc, match=match):
+        demos[index]
