@@ -66,6 +66,16 @@ def _policy_path(env_id: str, folder: str = "policies") -> str:
     return os.path.join(folder, env_id.split("/", 1)[1] + ".npz")
 
 
+def _policy_to_show(env_id: str, given: str | None) -> str:
+    """The policy file ``plot``/``render`` read: ``given`` (``--policy``) or the shipped one, which must exist here."""
+    if given is not None:
+        return given
+    path = _policy_path(env_id)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"no shipped policy {path!r} here (run from the repository root or pass --policy)")
+    return path
+
+
 def _check_fittable(env_id: str, spec: dict) -> None:
     """Tasks without ``fit`` settings in TASKS (goal-conditioned Hockey-v0) have no shipped policy to build."""
     if "fit" not in spec:
@@ -426,8 +436,7 @@ def _run(args) -> int:
             print(f"-> {args.out}")
             return 0
         args.n = 200 if args.n is None else args.n
-        path = args.policy or _policy_path(env_id)
-        policy = ProMPPolicy.load(path, env=env_id)   # refuses another task's file
+        policy = ProMPPolicy.load(_policy_to_show(env_id, args.policy), env=env_id)   # refuses another task's file
         demos = collect_demonstrations(env_id, n=args.n, seed=args.seed + 5_000_000, env_kwargs=policy.env_kwargs)
         repro = rollout_states(policy, env_id, args.n, seed=args.seed + 6_000_000, env_kwargs=policy.env_kwargs)
         import gymnasium as gym
@@ -455,9 +464,7 @@ def _run(args) -> int:
             demo, who = make_demonstrator(env_id, env.unwrapped), "the task's demonstrator (no shipped policy)"
             act_of = lambda obs, t, state: (demo.act(obs, t), None)  # noqa: E731
         else:
-            path = args.policy or _policy_path(env_id)
-            if args.policy is None and not os.path.isfile(path):
-                raise FileNotFoundError(f"no shipped policy {path!r} here (run from the repository root or pass --policy)")
+            path = _policy_to_show(env_id, args.policy)
             policy = ProMPPolicy.load(path, env=env_id, seed=args.seed)   # refuses another task's file
             env = gym.make(env_id, render_mode="rgb_array", **policy.env_kwargs)
             who = path

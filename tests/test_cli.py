@@ -126,8 +126,10 @@ def test_render_without_a_shipped_policy(tmp_path, capsys, monkeypatch):
     img = imread(str(frame))
     assert img.ndim == 3 and img.std() > 0.01
     monkeypatch.chdir(tmp_path)
-    assert main(["render", "ViaPoint-v0", "--out", str(tmp_path / "v.png")]) == 2
-    assert "repository root or pass --policy" in capsys.readouterr().err
+    for cmd in ("render", "plot"):
+        assert main([cmd, "ViaPoint-v0", "--out", str(tmp_path / "v.png")]) == 2
+        assert "repository root or pass --policy" in capsys.readouterr().err
+    assert not (tmp_path / "v.png").exists()
 
 
 def test_bad_demonstration_and_policy_files_are_named(tmp_path, capsys):
