@@ -56,7 +56,7 @@ from .control.mixture import PrimitiveMixture
 from .control.model_based import ModelBasedController
 from .control.model_free import ModelFreeController, ModelFreeProMP
 from .core.basis import basis_from_config, normalised_gaussians
-from .core.promp import ContextualProMP, ProMP
+from .core.promp import BlendedDistribution, ContextualProMP, ProMP
 from .demonstrations import atomic_save_npz
 
 __all__ = ["ProMPPolicy", "context_feature_vector", "context_feature_params", "n_context_features", "CONTEXT_FEATURES",
@@ -174,7 +174,8 @@ class ProMPPolicy:
     """A ProMP executed by one of the thesis' stochastic feedback controllers.
 
     :param promp: the trajectory distribution: a :class:`~promp_gym.core.promp.ProMP` for
-        ``controller="model_based"``, a :class:`~promp_gym.control.model_free.ModelFreeProMP`
+        ``controller="model_based"`` (or a :class:`~promp_gym.core.promp.ContextualProMP` on a
+        goal-conditioned task, or a blend from :func:`promp_gym.blend`, which runs but cannot be saved), a :class:`~promp_gym.control.model_free.ModelFreeProMP`
         for ``"model_free"``, a list of them (one per primitive) for ``"mixture"``.
     :param env: the task's environment (wrapped or not) or its ID; it supplies the plant
         model (``dynamics_model()``, model-based only), the horizon, the control step and how
@@ -209,9 +210,9 @@ class ProMPPolicy:
             raise ValueError(f"controller must be one of {_CONTROLLERS}, got {controller!r}")
         self.contextual = isinstance(promp, ContextualProMP)
         if controller == "model_based":
-            if not isinstance(promp, (ProMP, ContextualProMP)):
-                raise TypeError(f"promp must be a ProMP for controller='model_based' (or a ContextualProMP), got "
-                                f"{type(promp).__name__}")
+            if not isinstance(promp, (ProMP, ContextualProMP, BlendedDistribution)):
+                raise TypeError(f"promp must be a ProMP for controller='model_based' (or a ContextualProMP, or a "
+                                f"blend from promp_gym.blend), got {type(promp).__name__}")
             primitives = None
         elif controller == "model_free":
             if not isinstance(promp, ModelFreeProMP):
@@ -450,7 +451,15 @@ class ProMPPolicy:
         return out
 
     def save(self, path: str, metadata: dict | None = None) -> None:
-        """Write the policy atomically (temporary file, then rename)."""
+        """Write the policy atomically (temporary file, then rename).
+
+        A blended policy (``promp`` from :func:`promp_gym.blend`) cannot be saved: its activations
+        are a Python function, which the pickle-free file format does not store.
+        """
+        if isinstance(self.promp, BlendedDistribution):
+            raise TypeError("a blended policy cannot be saved: its activations are a Python function, which the "
+                            "pickle-free policy format does not store; save the blended primitives' policies and "
+                            "rebuild the blend with promp_gym.blend after loading them")
         meta = {**self.metadata, **(metadata or {})}
         if self.contextual:
             body = {"format": _FORMAT, "format_version": _CONTEXT_FORMAT_VERSION, "task": self.env_id,

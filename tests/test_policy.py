@@ -366,3 +366,34 @@ def test_evaluation_rows_report_the_correction_fraction(box_primitives, policy):
     assert "correction" in format_table([row])
     with pytest.raises(ValueError, match="model-based controller"):
         refine(mf, algorithm="power", episodes=2)
+
+
+def test_a_blend_runs_through_the_policy_interface(promp, tmp_path):
+    """Eq. 2.25-2.26 executed by ProMPPolicy: a blend that hands over from a primitive conditioned to
+    pass q = +0.4 at z = 0.3 to one conditioned to pass q = -0.4 at z = 0.8 (a steep sigmoid at
+    z = 0.55) passes both.  300 episodes (reset seeds 0..299, controller seed 4): the rollouts' mean
+    at both phases is within 0.01 of the blend's analytic mean (measured: 1e-3 at z = 0.3, 7e-3 at
+    z = 0.8, against a standard error of 7e-4: a blend is a sequence of per-step Gaussians, which
+    the controller's linear-Gaussian gains reproduce only approximately; the first primitive alone
+    would be 0.85 off at z = 0.8).  A blend cannot be saved (its activations are a function) nor
+    searched over in weight space; both say so."""
+    from promp_gym.plotting import rollout_states
+    from promp_gym.rl import EpisodicWeightSpace
+
+    first, second = promp.condition(0.3, q=[0.4], cov=1e-4), promp.condition(0.8, q=[-0.4], cov=1e-4)
+    switch = lambda z: 1.0 / (1.0 + np.exp(-(np.asarray(z) - 0.55) * 60.0))  # noqa: E731
+    blend = promp_gym.blend([first, second], activations=lambda z: np.stack([1 - switch(z), switch(z)], -1))
+    policy = ProMPPolicy(blend, ENV_ID, seed=4)
+    base = gym.make(ENV_ID).unwrapped
+    states = rollout_states(policy, ENV_ID, 300, seed=0)
+    for z, target in ((0.3, 0.4), (0.8, -0.4)):
+        t = int(round(z * base.horizon))
+        mean, _ = blend.state_distribution(t / base.horizon, dt=base.dt, velocity=base.dynamics_model().velocity)
+        q = states[:, t, 0]
+        assert abs(q.mean() - mean[0, 0]) <= 0.01, (z, q.mean(), mean[0, 0])
+        assert abs(mean[0, 0] - target) < 0.02
+    with pytest.raises(TypeError, match="blended policy cannot be saved"):
+        policy.save(str(tmp_path / "blend.npz"))
+    assert not os.listdir(tmp_path)
+    with pytest.raises(TypeError, match="a blend of primitives has no single weight vector"):
+        EpisodicWeightSpace(ENV_ID, policy)

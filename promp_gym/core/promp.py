@@ -482,6 +482,8 @@ class ContextualProMP:
         s = np.atleast_1d(np.asarray(context, dtype=float))
         if s.shape != (self.n_context,):
             raise ValueError(f"context must have shape ({self.n_context},), got {s.shape}")
+        if not np.all(np.isfinite(s)):
+            raise ValueError(f"context must be finite, got {s.tolist()}")
         return ProMP(self.basis, self.n_dof, self.gain @ s + self.offset, self.weight_cov, self.duration)
 
 

@@ -45,7 +45,7 @@ from gymnasium import spaces
 
 from ..control.model_based import ModelBasedController
 from ..core.learning import nearest_spd
-from ..core.promp import ProMP
+from ..core.promp import ContextualProMP, ProMP
 
 __all__ = ["EpisodicWeightSpace", "whitening_factor", "principal_factor", "DEFAULT_UNSTABLE_RETURN"]
 
@@ -162,6 +162,9 @@ class EpisodicWeightSpace(gym.Env):
         if policy.controller_name != "model_based":
             raise ValueError(f"policy must use the model-based controller (weight-space refinement of "
                              f"model-free ProMPs is not implemented), got controller={policy.controller_name!r}")
+        if not isinstance(policy.promp, (ProMP, ContextualProMP)):
+            raise TypeError(f"policy.promp must be a ProMP or a ContextualProMP (a weight vector to search over), got "
+                            f"{type(policy.promp).__name__}; a blend of primitives has no single weight vector")
         if not math.isfinite(action_scale) or action_scale <= 0:
             raise ValueError(f"action_scale must be a positive number, got {action_scale!r}")
         if not math.isfinite(unstable_return):

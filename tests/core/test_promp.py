@@ -508,6 +508,8 @@ def test_contextual_promp_rejects_bad_contexts():
     cp = ContextualProMP.fit(demos, s, n_basis=6)
     with pytest.raises(ValueError, match=r"context must have shape \(2,\)"):
         cp.promp([1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="context must be finite"):
+        cp.promp([1.0, np.inf])
 
 
 # ------------------------------------------------------------------ serialisation
