@@ -46,12 +46,23 @@ def atomic_save_npz(path: str, arrays: dict) -> None:
         raise
 
 
+def _check_task(env_id) -> None:
+    """A ValueError naming the known tasks unless ``env_id`` is one (``promp_gym.tasks.TASKS``)."""
+    from .tasks import TASKS
+
+    if env_id in TASKS:
+        return
+    hint = ""
+    if isinstance(env_id, str) and f"promp_gym/{env_id}" in TASKS:
+        hint = f" (did you mean 'promp_gym/{env_id}'?)"
+    raise ValueError(f"env_id must be one of {sorted(TASKS)}, got {env_id!r}{hint}")
+
+
 def make_demonstrator(env_id: str, env, **kwargs):
     """The demonstrator registered for ``env_id`` (see ``promp_gym.tasks.TASKS``)."""
     from .tasks import TASKS
 
-    if env_id not in TASKS:
-        raise ValueError(f"env_id must be one of {sorted(TASKS)}, got {env_id!r}")
+    _check_task(env_id)
     module, func = TASKS[env_id]["demonstrator"].split(":")
     return getattr(importlib.import_module(module), func)(env, **kwargs)
 
@@ -195,6 +206,7 @@ def collect_demonstrations(env_id: str, n: int = 50, seed: int = 0, env_kwargs: 
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
+    _check_task(env_id)
     env_kwargs = dict(env_kwargs or {})
     demonstrator_kwargs = dict(demonstrator_kwargs or {})
     env = gym.make(env_id, **env_kwargs)
@@ -240,8 +252,7 @@ def collect_demonstration_sets(env_id: str, names=None, seed: int = 0) -> dict:
     """
     from .tasks import TASKS
 
-    if env_id not in TASKS:
-        raise ValueError(f"env_id must be one of {sorted(TASKS)}, got {env_id!r}")
+    _check_task(env_id)
     sets = TASKS[env_id].get("demonstration_sets")
     if not sets:
         raise ValueError(f"task {env_id!r} has no named demonstration sets")

@@ -5,7 +5,7 @@ import pytest
 import promp_gym
 from promp_gym import ProMP
 from promp_gym.cli import fit_task
-from promp_gym.demonstrations import DemonstrationSet
+from promp_gym.demonstrations import DemonstrationSet, collect_demonstration_sets
 
 
 @pytest.fixture(scope="module")
@@ -55,3 +55,14 @@ def test_a_policy_fitted_on_a_subset_records_it(demos):
 def test_bad_indices_are_named(demos, index, exc, match):
     with pytest.raises(exc, match=match):
         demos[index]
+
+
+@pytest.mark.parametrize("env_id, match", [
+    ("ViaPoint-v0", r"did you mean 'promp_gym/ViaPoint-v0'\?"),
+    ("CartPole-v1", r"env_id must be one of \["),
+])
+def test_an_unknown_task_is_named_before_any_env_is_made(env_id, match):
+    with pytest.raises(ValueError, match=match):
+        promp_gym.collect_demonstrations(env_id, n=1)
+    with pytest.raises(ValueError, match=match):
+        collect_demonstration_sets(env_id)
