@@ -151,6 +151,9 @@ def test_clipping_step_after_end_and_nan_action():
     from promp_gym.tasks.via_point.env import UNSTABLE_COST
     assert r == -UNSTABLE_COST and info["cost"] == UNSTABLE_COST
     assert info["episode_cost"] == -r == info["action_cost_total"] + info["via_cost_total"]
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must have shape \(1,\), got \(2,\)"):
+        env.step(np.zeros(2))
 
 
 # ------------------------------------------------------------------ demonstrator

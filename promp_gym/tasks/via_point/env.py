@@ -198,7 +198,10 @@ class ViaPointEnv(gym.Env):
     def step(self, action):
         if not self._reset_done or self._t >= self.horizon:
             raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
-        u = np.asarray(action, dtype=float).reshape(self.n_dof)
+        try:
+            u = np.asarray(action, dtype=float).reshape(self.n_dof)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must have shape ({self.n_dof},), got {np.shape(action)}") from None
         if not np.all(np.isfinite(u)):
             u = np.where(np.isfinite(u), u, 0.0)
             unstable = True
