@@ -411,15 +411,18 @@ def _run(args) -> int:
         return 0
     if args.cmd == "evaluate":
         tasks = [_task(t) for t in args.tasks] or None
-        rows = evaluate_shipped(args.policies, tasks, n_episodes=args.episodes, seed=args.seed)
+        unreadable: list = []
+        rows = evaluate_shipped(args.policies, tasks, n_episodes=args.episodes, seed=args.seed, errors=unreadable)
+        for path, message in unreadable:
+            print(f"error: skipped {path}: {message}", file=sys.stderr)
         if not rows:
-            print(f"no policies under {args.policies!r}", file=sys.stderr)
+            print(f"no readable policies under {args.policies!r}", file=sys.stderr)
             return 1
         print(format_table(rows))
         if args.json:
             with open(args.json, "w") as fh:
                 json.dump(rows, fh, indent=2)
-        return 0
+        return 1 if unreadable else 0
     if args.cmd == "plot":
         from .demonstrations import collect_demonstrations
         from .plotting import plot_distributions, rollout_states

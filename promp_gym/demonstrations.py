@@ -20,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 __all__ = ["DemonstrationSet", "collect_demonstrations", "collect_demonstration_sets", "make_demonstrator",
-           "atomic_save_npz"]
+           "atomic_save_npz", "npz_problem"]
 
 _FORMAT = "promp-gym-demonstrations"
 
@@ -56,6 +56,26 @@ def _check_task(env_id) -> None:
     if isinstance(env_id, str) and f"promp_gym/{env_id}" in TASKS:
         hint = f" (did you mean 'promp_gym/{env_id}'?)"
     raise ValueError(f"env_id must be one of {sorted(TASKS)}, got {env_id!r}{hint}")
+
+
+def npz_problem(path) -> str | None:
+    """Why ``path`` cannot be an ``.npz`` archive, judged from its first bytes, or None if it may be one.
+
+    ``np.load(..., allow_pickle=False)`` reports any file that is neither a zip nor a ``.npy`` as
+    "pickled (object) data", which misleads for a text file; the loaders use this to say what the file is.
+    """
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(8)
+    except OSError:
+        return None
+    if head.startswith(b"PK"):
+        return None
+    if head[:1] == b"\x80":
+        return "it is a Python pickle, which promp-gym never loads"
+    if not head:
+        return "it is empty"
+    return f"it is not an npz archive (it begins with {head!r})"
 
 
 def make_demonstrator(env_id: str, env, **kwargs):
@@ -167,7 +187,7 @@ class DemonstrationSet:
                 raise
             # numpy's own ValueErrors: object arrays (pickle), bad headers
             raise ValueError(f"cannot read demonstrations from {path}: truncated or not a promp-gym "
-                             f"demonstration file ({exc})") from None
+                             f"demonstration file ({npz_problem(path) or exc})") from None
         extra = {k: v for k, v in meta.items() if k not in ("format", "version", "env_id", "dt", "n_dof", "n_episodes")}
         return cls(episodes, meta["env_id"], float(meta["dt"]), int(meta["n_dof"]), extra)
 

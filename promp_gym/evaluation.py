@@ -83,15 +83,27 @@ def evaluate(policy, env_id: str | None = None, n_episodes: int = 100, seed: int
     return row
 
 
-def evaluate_shipped(policies_dir: str = "policies", tasks=None, n_episodes: int = 100, seed: int = 0) -> list:
-    """Evaluate every ``policies_dir/<Task>-vN.npz`` (or only those of ``tasks``)."""
+def evaluate_shipped(policies_dir: str = "policies", tasks=None, n_episodes: int = 100, seed: int = 0,
+                     errors: list | None = None) -> list:
+    """Evaluate every ``policies_dir/<Task>-vN.npz`` (or only those of ``tasks``).
+
+    :param errors: ``None`` (default): a file that cannot be loaded raises its ``ValueError``.  A
+        list: such a file is skipped and ``(path, message)`` appended, so one broken file does not
+        hide the other rows (``promp-gym evaluate`` prints them and exits with status 1).
+    """
     from .policy import ProMPPolicy
 
     if not os.path.isdir(policies_dir):
         raise ValueError(f"policies_dir {policies_dir!r} is not a folder (run from the repository root or pass --policies)")
     rows = []
     for path in sorted(glob.glob(os.path.join(policies_dir, "*.npz"))):
-        policy = ProMPPolicy.load(path, seed=seed)
+        try:
+            policy = ProMPPolicy.load(path, seed=seed)
+        except ValueError as exc:
+            if errors is None:
+                raise
+            errors.append((path, str(exc)))
+            continue
         if tasks and policy.env_id not in tasks:
             continue
         row = evaluate(policy, n_episodes=n_episodes, seed=seed)

@@ -57,7 +57,7 @@ from .control.model_based import ModelBasedController
 from .control.model_free import ModelFreeController, ModelFreeProMP
 from .core.basis import basis_from_config, normalised_gaussians
 from .core.promp import BlendedDistribution, ContextualProMP, ProMP
-from .demonstrations import atomic_save_npz
+from .demonstrations import atomic_save_npz, npz_problem
 
 __all__ = ["ProMPPolicy", "context_feature_vector", "context_feature_params", "n_context_features", "CONTEXT_FEATURES",
            "RBF_CENTRES", "RBF_WIDTH"]
@@ -616,7 +616,7 @@ def _read(path):
     except ValueError as exc:
         if "promp-gym policy" in str(exc):
             raise
-        raise ValueError(f"cannot read policy file {path}: truncated or corrupted ({exc})") from None
+        raise ValueError(f"cannot read policy file {path}: truncated or corrupted ({npz_problem(path) or exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
         raise ValueError(f"{path} is not a promp-gym policy file (format {meta.get('format') if isinstance(meta, dict) else None!r})")
     try:

@@ -85,6 +85,15 @@ def test_demos_then_fit_from_file_then_evaluate(tmp_path, capsys):
     assert rows[0]["task"] == "promp_gym/ViaPoint-v0" and rows[0]["episodes"] == 20
     lo, hi = rows[0]["ci95"]
     assert lo <= rows[0]["success_rate"] <= hi
+    # a broken file beside it is named and skipped, the readable row is still printed, the status is 1
+    (pol_dir / "Broken-v0.npz").write_text("not a policy")
+    assert main(["evaluate", "--policies", str(pol_dir), "--episodes", "5"]) == 1
+    captured = capsys.readouterr()
+    assert "skipped" in captured.err and "Broken-v0.npz" in captured.err and "not an npz archive" in captured.err
+    assert "promp_gym/ViaPoint-v0" in captured.out
+    from promp_gym.evaluation import evaluate_shipped
+    with pytest.raises(ValueError, match="Broken-v0.npz"):
+        evaluate_shipped(str(pol_dir), n_episodes=5)
 
 
 def test_plot_and_render_write_images(tmp_path):

@@ -139,8 +139,13 @@ def test_foreign_files_are_clear_errors(tmp_path):
         ProMPPolicy.load(str(foreign))
     text = tmp_path / "text.npz"
     text.write_text("hello, not a zip file")
-    with pytest.raises(ValueError, match="policy file"):
+    with pytest.raises(ValueError, match=r"policy file .*it is not an npz archive \(it begins with b'hello, n'\)"):
         ProMPPolicy.load(str(text))
+    pickled = tmp_path / "pickled.npz"
+    import pickle
+    pickled.write_bytes(pickle.dumps({"weight_mean": [0.0]}))
+    with pytest.raises(ValueError, match="it is a Python pickle, which promp-gym never loads"):
+        ProMPPolicy.load(str(pickled))
     other_format = tmp_path / "other.npz"
     np.savez(other_format, weight_mean=np.zeros(2), weight_cov=np.eye(2),
              metadata=np.array(json.dumps({"format": "something-else"})))
