@@ -33,13 +33,13 @@ def _one_blas_thread(fn):
     """Run ``fn`` with the BLAS and LAPACK libraries on one thread (``threadpoolctl``).
 
     A multi-threaded BLAS splits matrix products and eigendecompositions differently for each
-    thread count, and the last bits of a fit follow it: measured, ``promp-gym fit BoxPushing-v0``
+    thread count, and the last bits of a fit follow it: measured, ``promp-gym fit BoxPushing-v1``
     moved its covariances by up to 6.5e-11 and its mean return by 2.3e-9 between
     ``OMP_NUM_THREADS=1`` and 2 (default on a 2-core machine).  On one thread ``fit`` and ``train``
     write the same file on any number of cores, so the shipped policies regenerate byte for byte
     on any machine of the same CPU kind (OpenBLAS chooses its kernels by CPU, so other CPUs can
     still differ in the last bits; the tests compare regenerated files to 1e-9).  The fits are small
-    (a few hundred weights): ``fit_task`` of BoxPushing-v0 took 7.4-8.5 s on one thread against
+    (a few hundred weights): ``fit_task`` of BoxPushing-v1 took 7.4-8.5 s on one thread against
     7.4-8.2 s on two, ViaPoint-v0 0.9-1.0 s against 0.9 s (two repeats each, 2-core machine).
     """
     @functools.wraps(fn)
@@ -416,7 +416,7 @@ def _run(args) -> int:
         for path, message in unreadable:
             print(f"error: skipped {path}: {message}", file=sys.stderr)
         if not rows:
-            print(f"no readable policies under {args.policies!r}", file=sys.stderr)
+            print(f"no {'readable ' if unreadable else ''}policies under {args.policies!r}", file=sys.stderr)
             return 1
         print(format_table(rows))
         if args.json:

@@ -526,6 +526,13 @@ class ProMPPolicy:
         if env is None:
             if not meta.get("task"):
                 raise ValueError(f"policy file {path} names no task; pass env=")
+            try:
+                gym.spec(meta["task"])
+            except gym.error.Error as exc:
+                known = sorted(e for e in gym.registry if e.startswith("promp_gym/"))
+                raise ValueError(f"policy file {path} is for task {meta['task']!r}, which this promp-gym does not "
+                                 f"register ({exc}; it has {known}); refit a policy of an older task version "
+                                 f"with promp-gym fit") from None
             env = gym.make(meta["task"], **env_kwargs)
         keep = {k: v for k, v in meta.items() if k not in ("format", "format_version", "task", "env_version",
                                                           "env_kwargs", "n_dof", "duration", "basis", "controller",

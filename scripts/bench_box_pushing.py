@@ -28,7 +28,7 @@ the settings of ``promp_gym.tasks.TASKS`` from the demonstration sets recorded w
     episodes: mean (and median) measured ``F_x`` at those times.
 
 ``quad_link`` (acceptance 4)
-    The model-free controller of ``QuadLinkViaPoint-v0``, 100 episodes: both via-points within
+    The model-free controller of ``QuadLinkViaPoint-v1``, 100 episodes: both via-points within
     the env's tolerance (0.05 m) and the correction fraction; with the correction switched off
     as well; the fraction of 2000 samples of the fitted ProMP itself that meet both via-points
     (what a controller that reproduces the distribution exactly would score); and the same for
@@ -103,7 +103,8 @@ everywhere (mixture in band 87-96% against 81-90%; via-point correction 10.7% ag
   state-action regression, which learns feedback only when the demonstrations deviate and are
   corrected.  Pilot on demonstration sets 1 and 2 (50 episodes each): correction dominant
   12% of the steps with 1 N m, 5-6% with 3, 2-3% with 5 (success 98-100%), 1-2% with 8
-  (success 90-96%).
+  (success 90-96%; the pilot ran on ``QuadLinkViaPoint-v0``, whose end-effector reading was one
+  physics substep stale, see the env's version history).
 
 ``--quick`` (a few episodes per condition) is the smoke test of
 ``tests/scripts/test_bench_box_pushing.py``; ``--demo-seed 1`` reruns the pilot's demonstrations.
@@ -131,8 +132,8 @@ from promp_gym.policy import ProMPPolicy  # noqa: E402
 from promp_gym.robots.planar_arm import forward_kinematics, jacobian  # noqa: E402
 from promp_gym.tasks import TASKS  # noqa: E402
 
-BOX = "promp_gym/BoxPushing-v0"
-QUAD = "promp_gym/QuadLinkViaPoint-v0"
+BOX = "promp_gym/BoxPushing-v1"
+QUAD = "promp_gym/QuadLinkViaPoint-v1"
 PRIMITIVES = ("box_2m", "box_3m", "no_box")
 #: condition -> (env kwargs, reset box position, the demonstration set(s) of its band)
 CONDITIONS = {

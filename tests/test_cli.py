@@ -108,7 +108,7 @@ def test_plot_and_render_write_images(tmp_path):
 
 
 def test_plot_of_the_quad_link_arm_whose_via_points_are_in_task_space(tmp_path):
-    """QuadLinkViaPoint-v0's via-points are end-effector positions (2-D) while the joint panels show
+    """QuadLinkViaPoint-v1's via-points are end-effector positions (2-D) while the joint panels show
     its 4 joints (this crashed): the figure gets a third row, the end-effector paths by forward
     kinematics with the via-points on them."""
     from matplotlib.image import imread
@@ -116,7 +116,7 @@ def test_plot_of_the_quad_link_arm_whose_via_points_are_in_task_space(tmp_path):
     from promp_gym.plotting import plot_distributions
 
     fig = tmp_path / "quad.png"
-    assert main(["plot", "QuadLinkViaPoint-v0", "--out", str(fig), "--n", "5"]) == 0
+    assert main(["plot", "QuadLinkViaPoint-v1", "--out", str(fig), "--n", "5"]) == 0
     img = imread(str(fig))
     assert img.ndim == 3 and img.shape[:2] == (990, 1980) and img.std() > 0.01    # 3 rows of 4 panels
     states = np.zeros((3, 11, 8))
@@ -157,10 +157,10 @@ def test_bad_demonstration_and_policy_files_are_named(tmp_path, capsys):
     with pytest.raises(FileNotFoundError):
         DemonstrationSet.load(str(tmp_path / "missing.npz"))
     capsys.readouterr()
-    other = os.path.join(os.path.dirname(SHIPPED), "QuadLinkViaPoint-v0.npz")
+    other = os.path.join(os.path.dirname(SHIPPED), "QuadLinkViaPoint-v1.npz")
     for cmd in ("render", "plot"):
         assert main([cmd, "ViaPoint-v0", "--policy", other, "--out", str(tmp_path / "x.png")]) == 2
-        assert "is for task 'promp_gym/QuadLinkViaPoint-v0', not 'promp_gym/ViaPoint-v0'" in capsys.readouterr().err
+        assert "is for task 'promp_gym/QuadLinkViaPoint-v1', not 'promp_gym/ViaPoint-v0'" in capsys.readouterr().err
 
 
 def test_bad_input_is_reported_not_raised(tmp_path, capsys):
@@ -220,7 +220,7 @@ def test_train_with_another_algorithm_and_resume(tmp_path):
     assert first.metadata["training"]["refinement"]["algorithm"] == "reps"
 
 
-@pytest.mark.parametrize("task", ["QuadLinkViaPoint-v0", "BoxPushing-v0"])
+@pytest.mark.parametrize("task", ["QuadLinkViaPoint-v1", "BoxPushing-v1"])
 def test_fit_regenerates_the_shipped_model_free_policies(task, tmp_path, capsys):
     """``promp-gym fit`` of the model-free tasks (issue 4) regenerates the shipped file."""
     out = tmp_path / f"{task}.npz"
@@ -230,7 +230,7 @@ def test_fit_regenerates_the_shipped_model_free_policies(task, tmp_path, capsys)
     shipped = os.path.join(os.path.dirname(SHIPPED), f"{task}.npz")
     assert_regenerates(out, shipped)
     meta = ProMPPolicy.read_metadata(str(out))
-    kind = "mixture" if task == "BoxPushing-v0" else "model_free"
+    kind = "mixture" if task == "BoxPushing-v1" else "model_free"
     assert meta["controller"]["name"] == kind and meta["training"]["command"] == f"promp-gym fit promp_gym/{task}"
     assert len(meta["primitives"]) == (3 if kind == "mixture" else 1)
     assert meta["success_rate"] >= 0.9 and 0 <= meta["correction_fraction"] <= 1
@@ -251,8 +251,8 @@ def test_fit_and_train_run_blas_on_one_thread():
 
 
 def test_fit_model_free_rejects_model_based_options(tmp_path):
-    assert main(["fit", "QuadLinkViaPoint-v0", "--out", str(tmp_path / "x.npz"), "--regularization", "jerk"]) == 2
-    assert main(["fit", "QuadLinkViaPoint-v0", "--out", str(tmp_path / "x.npz"), "--n-demos", "5"]) == 2
+    assert main(["fit", "QuadLinkViaPoint-v1", "--out", str(tmp_path / "x.npz"), "--regularization", "jerk"]) == 2
+    assert main(["fit", "QuadLinkViaPoint-v1", "--out", str(tmp_path / "x.npz"), "--n-demos", "5"]) == 2
     assert not (tmp_path / "x.npz").exists()
-    assert main(["train", "BoxPushing-v0", "--out", str(tmp_path / "y.npz"), "--no-progress"]) == 2
+    assert main(["train", "BoxPushing-v1", "--out", str(tmp_path / "y.npz"), "--no-progress"]) == 2
     assert not (tmp_path / "y.npz").exists()

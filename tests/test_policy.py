@@ -200,7 +200,7 @@ def test_save_is_atomic_and_keeps_the_old_file_on_failure(policy, tmp_path, monk
 
 
 # ------------------------------------------------------------------ model-free controllers (issue 4)
-BOX_ID = "promp_gym/BoxPushing-v0"
+BOX_ID = "promp_gym/BoxPushing-v1"
 
 
 @pytest.fixture(scope="module")
@@ -335,8 +335,8 @@ def test_model_free_files_are_validated(box_primitives, tmp_path):
         ProMPPolicy.load(write("two.npz", controller={"name": "model_free"}))
     with pytest.raises(ValueError, match="unknown controller"):
         ProMPPolicy.load(write("ctrl.npz", controller={"name": "telepathy"}))
-    with pytest.raises(ValueError, match="is for task 'promp_gym/BoxPushing-v0'"):
-        ProMPPolicy.load(str(path), env=gym.make("promp_gym/QuadLinkViaPoint-v0"))
+    with pytest.raises(ValueError, match="is for task 'promp_gym/BoxPushing-v1'"):
+        ProMPPolicy.load(str(path), env=gym.make("promp_gym/QuadLinkViaPoint-v1"))
     with pytest.raises(ValueError, match="format version"):
         ProMPPolicy.load(write("future.npz", format_version=3))
 
@@ -355,7 +355,7 @@ def test_model_free_construction_errors(box_primitives, promp):
         ProMPPolicy(promp.__class__(promp.basis, 5, np.zeros(5 * promp.basis.n_basis),
                                     np.eye(5 * promp.basis.n_basis), promp.duration), BOX_ID)
     with pytest.raises(ValueError, match="sensor channels"):          # the quad-link task has no force sensor
-        ProMPPolicy(box_primitives[0], "promp_gym/QuadLinkViaPoint-v0", controller="model_free")
+        ProMPPolicy(box_primitives[0], "promp_gym/QuadLinkViaPoint-v1", controller="model_free")
 
 
 def test_evaluation_rows_report_the_correction_fraction(box_primitives, policy):
@@ -402,3 +402,13 @@ def test_a_blend_runs_through_the_policy_interface(promp, tmp_path):
     assert not os.listdir(tmp_path)
     with pytest.raises(TypeError, match="a blend of primitives has no single weight vector"):
         EpisodicWeightSpace(ENV_ID, policy)
+
+
+def test_a_policy_of_a_task_version_no_longer_registered_says_so(tmp_path):
+    """BoxPushing-v0 became v1 (the end-effector reading); a v0 file names its task and what to do."""
+    shipped = os.path.join(os.path.dirname(SHIPPED), "BoxPushing-v1.npz")
+    old = tmp_path / "old.npz"
+    _rewrite(shipped, old, task="promp_gym/BoxPushing-v0")
+    with pytest.raises(ValueError, match=r"is for task 'promp_gym/BoxPushing-v0', which this promp-gym does not "
+                                         r"register .*promp_gym/BoxPushing-v1.*refit"):
+        ProMPPolicy.load(str(old))

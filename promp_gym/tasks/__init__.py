@@ -63,7 +63,7 @@ TASKS = {
     # course vary per demonstration, so that forces and torques vary together (force
     # conditioning needs that; a pusher that just tracks its reference pushes with the
     # torque limits, about -180 N, or, compliant, folds the arm into the table).
-    "promp_gym/BoxPushing-v0": {
+    "promp_gym/BoxPushing-v1": {
         "entry_point": "promp_gym.tasks.box_pushing.env:BoxPushingEnv",
         "demonstrator": "promp_gym.tasks.box_pushing.demonstrator:make_demonstrator",
         "demonstration_sets": {
@@ -89,8 +89,9 @@ TASKS = {
     # demonstrator's default 1: the controller's gains are the demonstrations' state-action
     # regression, which learns feedback only when the demonstrations deviate and get corrected
     # (pilot, sets 1-2, 50 episodes each: correction dominant 12% of the time with 1 N m, 5-6%
-    # with 3, 2-3% with 5 at 98-100% success, 1-2% with 8 at 90-96% success).
-    "promp_gym/QuadLinkViaPoint-v0": {
+    # with 3, 2-3% with 5 at 98-100% success, 1-2% with 8 at 90-96% success; measured on v0,
+    # whose end-effector reading was one physics substep stale).
+    "promp_gym/QuadLinkViaPoint-v1": {
         "entry_point": "promp_gym.tasks.box_pushing.via_point_env:QuadLinkViaPointEnv",
         "demonstrator": "promp_gym.tasks.box_pushing.demonstrator:make_via_point_demonstrator",
         "demonstration_sets": {"default": {"n_demos": 30, "env_kwargs": {},

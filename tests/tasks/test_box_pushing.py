@@ -1,4 +1,4 @@
-"""Tests of promp_gym/BoxPushing-v0 (thesis Sec. 3.4.2-3.4.3, Fig. 3.2) and its demonstrator.
+"""Tests of promp_gym/BoxPushing-v1 (thesis Sec. 3.4.2-3.4.3, Fig. 3.2) and its demonstrator.
 
 Measured with the default demonstrator (see the env docstring): 100% success in 100 episodes
 each with the box at 3 m and uniform in [2, 3] m; the tests ask for >= 90% of 20.
@@ -19,7 +19,7 @@ from promp_gym.tasks.box_pushing import (BOX_TARGET, HEAVY_BOX_MASS, BoxPushingD
                                          BoxPushingEnv)
 from promp_gym.tasks.box_pushing.env import initial_posture  # noqa: E402
 
-ENV_ID = "promp_gym/BoxPushing-v0"
+ENV_ID = "promp_gym/BoxPushing-v1"
 
 
 def rollout(env, demo, seed, box=None):

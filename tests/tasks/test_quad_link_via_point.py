@@ -1,4 +1,4 @@
-"""Tests of promp_gym/QuadLinkViaPoint-v0 (thesis Sec. 3.4.4, Fig. 3.5-3.7) and its demonstrator.
+"""Tests of promp_gym/QuadLinkViaPoint-v1 (thesis Sec. 3.4.4, Fig. 3.5-3.7) and its demonstrator.
 
 Measured with the default demonstrator: 30 of 30 demonstrations (seeds 0-29) meet both
 via-points, distances mean 6 mm and at most 10 mm for the 0.05 m tolerance.
@@ -19,7 +19,7 @@ from promp_gym.tasks import TASKS  # noqa: E402
 from promp_gym.tasks.box_pushing import (QUAD_LINK_VIA_POINTS, QuadLinkViaPointDemonstrator,  # noqa: E402
                                          QuadLinkViaPointEnv, minimum_jerk_through)
 
-ENV_ID = "promp_gym/QuadLinkViaPoint-v0"
+ENV_ID = "promp_gym/QuadLinkViaPoint-v1"
 
 
 @pytest.fixture(scope="module")
@@ -146,3 +146,24 @@ def test_ee_positions_is_the_models_end_effector_site():
     assert env.ee_positions(np.zeros((2, 3, 8))).shape == (2, 3, 2)
     with pytest.raises(ValueError, match="states"):
         env.ee_positions(np.zeros(3))
+
+
+@pytest.mark.parametrize("env_id", [ENV_ID, "promp_gym/BoxPushing-v1"])
+def test_info_end_effector_is_where_the_observed_joint_angles_put_it(env_id):
+    """v1: after every step, ``info["ee_position"]`` (the position the via-point errors, the box
+    path and the rewards use) is the forward kinematics of the observed joint angles.  v0 read
+    ``site_xpos``, which ``mj_step`` computes before integrating: one 2-ms substep stale, several mm
+    at these speeds (the demonstrator's episode below moves the tip up to 5 m/s)."""
+    env = gym.make(env_id)
+    base = env.unwrapped
+    from promp_gym.demonstrations import make_demonstrator
+
+    demo = make_demonstrator(env_id, base)
+    obs, _ = env.reset(seed=3)
+    stale, t, done = [], 0, False
+    while not done:
+        obs, _, term, trunc, info = env.step(demo.act(obs, t))
+        t, done = t + 1, term or trunc
+        np.testing.assert_allclose(info["ee_position"], base.ee_positions(obs)[:2], atol=1e-9)
+        stale.append(np.linalg.norm(base.data.site_xpos[base.model.site("ee").id][[0, 2]] - info["ee_position"]))
+    assert max(stale) > 1e-3        # the check above would catch the v0 reading

@@ -1,7 +1,7 @@
 """Quad-link arm tasks of thesis Ch. 3.
 
-Box pushing (Sec. 3.4.2-3.4.3, ``BoxPushing-v0``) and the non-linear via-point task
-(Sec. 3.4.4, ``QuadLinkViaPoint-v0``), sharing :mod:`promp_gym.robots.planar_arm`.
+Box pushing (Sec. 3.4.2-3.4.3, ``BoxPushing-v1``) and the non-linear via-point task
+(Sec. 3.4.4, ``QuadLinkViaPoint-v1``), sharing :mod:`promp_gym.robots.planar_arm`.
 """
 from .demonstrator import (BoxPushingDemonstrator, QuadLinkViaPointDemonstrator, make_demonstrator,
                            make_via_point_demonstrator, minimum_jerk_through)

@@ -61,6 +61,8 @@ class PlanarArmEnv(MujocoEnv):
         self._t = 0
         self._ended = True      # no episode before reset()
         self._site_ee = self.model.site("ee").id
+        # scratch data for the forward kinematics of the current joint angles (ee_position)
+        self._kinematics = mujoco.MjData(self.model)
         self._sensor_adr = int(self.model.sensor("ee_force").adr[0])
         self._warn_counts = np.zeros(len(_UNSTABLE_WARNINGS), dtype=int)
 
@@ -94,8 +96,18 @@ class PlanarArmEnv(MujocoEnv):
 
     @property
     def ee_position(self) -> np.ndarray:
-        """End-effector ``(x, z)`` in the world (the site ``ee``)."""
-        return self.data.site_xpos[self._site_ee][[0, 2]].copy()
+        """End-effector ``(x, z)`` in the world: the site ``ee`` at the current joint angles.
+
+        Computed by ``mj_kinematics`` on scratch data from ``data.qpos``, not read from
+        ``data.site_xpos``: ``mj_step`` computes positions *before* it integrates, so after a step
+        ``site_xpos`` belongs to the state one physics substep (2 ms) earlier -- 6 mm on average and
+        11 mm at most on the shipped quad-link policy, against a 5 cm tolerance (the v0 behaviour).
+        The simulation itself is left untouched.
+        """
+        k = self._kinematics
+        k.qpos[:] = self.data.qpos
+        mujoco.mj_kinematics(self.model, k)
+        return k.site_xpos[self._site_ee][[0, 2]].copy()
 
     def ee_positions(self, states) -> np.ndarray:
         """End-effector ``(x, z)`` of joint states ``[q, qdot, ...]``, ``(..., 2)``: the planar arm's

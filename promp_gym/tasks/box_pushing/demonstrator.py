@@ -325,7 +325,7 @@ class BoxPushingDemonstrator:
 
 
 def make_demonstrator(env, **kwargs):
-    """Factory used by :func:`promp_gym.collect_demonstrations` for ``BoxPushing-v0``."""
+    """Factory used by :func:`promp_gym.collect_demonstrations` for ``BoxPushing-v1``."""
     return BoxPushingDemonstrator(env, **kwargs)
 
 
@@ -485,5 +485,5 @@ class QuadLinkViaPointDemonstrator:
 
 
 def make_via_point_demonstrator(env, **kwargs):
-    """Factory used by :func:`promp_gym.collect_demonstrations` for ``QuadLinkViaPoint-v0``."""
+    """Factory used by :func:`promp_gym.collect_demonstrations` for ``QuadLinkViaPoint-v1``."""
     return QuadLinkViaPointDemonstrator(env, **kwargs)

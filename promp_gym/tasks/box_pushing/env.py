@@ -200,7 +200,7 @@ class BoxPushingEnv(PlanarArmEnv):
 
     ## Arguments
 
-    ``gym.make("promp_gym/BoxPushing-v0", box_mass=1.0, box_friction=0.5, no_box=False,
+    ``gym.make("promp_gym/BoxPushing-v1", box_mass=1.0, box_friction=0.5, no_box=False,
     box_position=None, box_position_range=(2.0, 3.0), box_tolerance=0.05, path_tolerance=0.05,
     reset_noise_scale=0.01, contact_solref=(0.02, 2.0), contact_solimp=(0.9, 0.95, 0.002),
     render_mode=None, width=480, height=480)``
@@ -214,6 +214,11 @@ class BoxPushingEnv(PlanarArmEnv):
     ## Version History
 
     * v0: initial version.
+    * v1: the end-effector position (``ee_position``, the reward's tracking term, ``path_error``, ``ee_end_error`` and
+      the success test) is the forward kinematics of the joint angles after the step; v0 read
+      MuJoCo's ``site_xpos``, which ``mj_step`` computes before it integrates, i.e. the position one
+      2-ms physics substep earlier (6 mm on average, 11 mm at most on the shipped quad-link policy).
+      Dynamics, observations and demonstrations are unchanged.
     """
 
     def __init__(self, box_mass: float = 1.0, box_friction: float = 0.5, no_box: bool = False,

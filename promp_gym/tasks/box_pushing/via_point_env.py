@@ -77,7 +77,7 @@ class QuadLinkViaPointEnv(PlanarArmEnv):
 
     ## Arguments
 
-    ``gym.make("promp_gym/QuadLinkViaPoint-v0", via_points=((0.3, (2.0, -2.2)), (0.8, (2.6, -0.8))),
+    ``gym.make("promp_gym/QuadLinkViaPoint-v1", via_points=((0.3, (2.0, -2.2)), (0.8, (2.6, -0.8))),
     tolerance=0.05, reset_noise_scale=0.01, render_mode=None, width=480, height=480)``
 
     Via-point times must be multiples of 0.01 s in (0, 1] s, positions within the arm's reach.
@@ -85,6 +85,11 @@ class QuadLinkViaPointEnv(PlanarArmEnv):
     ## Version History
 
     * v0: initial version.
+    * v1: the end-effector position (``ee_position``, the via-point errors, the reward and
+      the success test) is the forward kinematics of the joint angles after the step; v0 read
+      MuJoCo's ``site_xpos``, which ``mj_step`` computes before it integrates, i.e. the position one
+      2-ms physics substep earlier (6 mm on average, 11 mm at most on the shipped quad-link policy).
+      Dynamics, observations and demonstrations are unchanged.
     """
 
     def __init__(self, via_points=QUAD_LINK_VIA_POINTS, tolerance: float = 0.05, reset_noise_scale: float = 0.01,
