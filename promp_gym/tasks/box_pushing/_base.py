@@ -128,9 +128,14 @@ class PlanarArmEnv(MujocoEnv):
         the fingertip body; its negative, rotated to the world, is the force of the
         surroundings on the fingertip (up to the fingertip's 1 g weight and inertia).  Pushing
         a box along +x therefore reads ``F_x < 0``, the sign convention of Fig. 3.4.
+
+        MuJoCo evaluates sensors before it integrates, so after a step this is the force of the
+        last physics substep's start (2 ms earlier), rotated with that substep's frame: a 2-ms
+        sensor lag, kept as it is because it is part of the observation (unlike
+        :attr:`ee_position`, which v1 computes at the observed joint angles).
         """
         f_site = self.data.sensordata[self._sensor_adr:self._sensor_adr + 3]
-        f_world = -self.data.site_xmat[self._site_ee].reshape(3, 3) @ f_site
+        f_world = -self.data.site_xmat[self._site_ee].reshape(3, 3) @ f_site   # the sensor's own (substep) frame
         return f_world[[0, 2]].copy()
 
     def _base_obs(self) -> np.ndarray:
