@@ -105,8 +105,13 @@ def _resume(ckpt_path: str, settings: dict):
     from .optimizers import optimizer_from_state
 
     state = load_state(ckpt_path)
-    if state["settings"] != json.loads(json.dumps(settings)):
-        raise ValueError(f"checkpoint {ckpt_path} was written with other settings: {state['settings']}")
+    now = json.loads(json.dumps(settings))
+    if state["settings"] != now:
+        old = state["settings"] if isinstance(state["settings"], dict) else {}
+        diff = "; ".join(f"{k}: checkpoint {old.get(k, '(absent)')!r}, now {now.get(k, '(absent)')!r}"
+                         for k in sorted(set(old) | set(now)) if old.get(k) != now.get(k))
+        raise ValueError(f"checkpoint {ckpt_path} was written with other settings ({diff}); resume=True continues "
+                         f"the same run, so pass its settings, or write a new run to another out_dir")
     return (optimizer_from_state(state["optimizer"]), state["curve"], int(state["iteration"]),
             int(state["episodes_used"]))
 

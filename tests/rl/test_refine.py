@@ -55,7 +55,9 @@ def test_resume_continues_identically(imitation, tmp_path):
     saved = json.loads((part / "curve.json").read_text())
     assert len(saved) == len(full.curve)
     assert (part / "curve.png").exists()
-    with pytest.raises(ValueError, match="other settings"):
+    with pytest.raises(ValueError, match=r"other settings \(episodes: checkpoint 60, now 80; eval_episodes: "
+                                         r"checkpoint 5, now 20; eval_every: checkpoint 2, now 5\); resume=True "
+                                         r"continues the same run"):
         refine(imitation, algorithm="power", episodes=80, seed=2, progress=False, out_dir=str(part), resume=True)
 
 
