@@ -32,8 +32,12 @@ def atomic_save_npz(path: str, arrays: dict) -> None:
     """
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=folder)
+    try:
+        os.makedirs(folder, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=folder)
+    except OSError as exc:
+        raise type(exc)(exc.errno, f"cannot write {path!r}: its folder {folder!r} cannot hold a new file "
+                                   f"({exc.strerror})") from None
     try:
         with os.fdopen(fd, "wb") as fh:
             np.savez(fh, **arrays)

@@ -66,3 +66,16 @@ def test_an_unknown_task_is_named_before_any_env_is_made(env_id, match):
         promp_gym.collect_demonstrations(env_id, n=1)
     with pytest.raises(ValueError, match=match):
         collect_demonstration_sets(env_id)
+
+
+def test_a_file_that_cannot_be_written_names_its_path(demos, tmp_path, capsys):
+    """Saving under a path whose 'folder' is a file: an OSError naming the target, not a temporary
+    file's name; the CLI reports it as an error (status 2) instead of a traceback."""
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("")
+    target = blocker / "demos.npz"
+    with pytest.raises(OSError, match=r"cannot write '.*not_a_folder/demos.npz': its folder"):
+        demos.save(str(target))
+    from promp_gym.cli import main
+    assert main(["demos", "ViaPoint-v0", "--n", "1", "--out", str(target)]) == 2
+    assert "cannot write" in capsys.readouterr().err
