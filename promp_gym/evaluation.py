@@ -2,18 +2,24 @@
 
 A row reports the task, the number of episodes, the success rate with its 95% Wilson
 score interval, the mean return and the wall-clock throughput in episodes per second; for
-the model-free controllers also the fraction of steps the correction controller dominated.
+the model-free controllers also the fraction of steps the correction controller dominated;
+and, where the thesis reports a figure for the task (``TASKS[task]["thesis"]``), that figure
+next to the same quantity measured on these episodes (``row["thesis"]``).  The thesis gives no
+success rates for these tasks: ViaPoint-v0 is compared by Table 2.2's cost over the optimal
+controller's, QuadLinkViaPoint-v1 by the fraction of time the correction controller acts
+(Sec. 3.4.4); BoxPushing-v1 has no number in the thesis (Sec. 3.4.2-3.4.3 are figures).
 """
 from __future__ import annotations
 
 import glob
+import importlib
 import os
 import time
 
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["wilson_interval", "evaluate", "evaluate_shipped", "format_table"]
+__all__ = ["wilson_interval", "evaluate", "evaluate_shipped", "format_table", "thesis_comparison", "correction_fraction"]
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054):
@@ -80,7 +86,38 @@ def evaluate(policy, env_id: str | None = None, n_episodes: int = 100, seed: int
     fraction = getattr(policy, "correction_fraction", None)
     if fraction is not None:
         row["correction_fraction"] = float(fraction)
+    comparison = thesis_comparison(row, env.unwrapped)
+    if comparison is not None:
+        row["thesis"] = comparison
     return row
+
+
+def correction_fraction(row: dict, env) -> float:
+    """The fraction of steps at which the correction controller dominated (model-free policies)."""
+    if "correction_fraction" not in row:
+        raise ValueError("the row has no correction_fraction: the policy is not a model-free controller")
+    return float(row["correction_fraction"])
+
+
+def thesis_comparison(row: dict, env) -> dict | None:
+    """``{"quantity", "measured", "thesis", "format", "source"}`` for a row of a task whose
+    ``TASKS`` entry has a ``"thesis"`` figure (None otherwise)."""
+    from .tasks import TASKS
+
+    spec = TASKS.get(row["task"], {}).get("thesis")
+    if spec is None:
+        return None
+    module, func = spec["measure"].split(":")
+    measured = getattr(importlib.import_module(module), func)(row, env)
+    return {"quantity": spec["quantity"], "measured": float(measured), "thesis": float(spec["value"]),
+            "format": spec["format"], "source": spec["source"]}
+
+
+def _thesis_cell(comp: dict | None) -> str:
+    if comp is None:
+        return "-"
+    fmt = (lambda v: f"{100 * v:.1f}%") if comp["format"] == "percent" else (lambda v: f"{v:.3f}")
+    return f"{comp['quantity']} {fmt(comp['measured'])} (thesis {fmt(comp['thesis'])}, {comp['source']})"
 
 
 def evaluate_shipped(policies_dir: str = "policies", tasks=None, n_episodes: int = 100, seed: int = 0,
@@ -122,9 +159,11 @@ def evaluate_shipped(policies_dir: str = "policies", tasks=None, n_episodes: int
 def format_table(rows: list) -> str:
     """The table ``promp-gym evaluate`` prints."""
     corr = any("correction_fraction" in r for r in rows)
+    thesis = any(r.get("thesis") for r in rows)
     width = max([24] + [len(r["task"]) for r in rows])
     head = (f"{'task':<{width}} {'policy':<22} {'episodes':>8} {'success':>8} {'95% CI':>15} {'mean return':>13} "
-            f"{'episodes/s':>11}" + (f" {'correction':>10}" if corr else ""))
+            f"{'episodes/s':>11}" + (f" {'correction':>10}" if corr else "")
+            + ("  measured vs thesis" if thesis else ""))
     lines = [head, "-" * len(head)]
     for r in rows:
         lo, hi = r["ci95"]
@@ -132,5 +171,7 @@ def format_table(rows: list) -> str:
                 f"{f'[{100 * lo:.1f}, {100 * hi:.1f}]':>15} {r['mean_return']:>13.5g} {r['episodes_per_second']:>11.1f}")
         if corr:
             line += f" {100 * r['correction_fraction']:>9.2f}%" if "correction_fraction" in r else f" {'-':>10}"
+        if thesis:
+            line += f"  {_thesis_cell(r.get('thesis'))}"
         lines.append(line)
     return "\n".join(lines)

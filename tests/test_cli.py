@@ -85,6 +85,14 @@ def test_demos_then_fit_from_file_then_evaluate(tmp_path, capsys):
     assert rows[0]["task"] == "promp_gym/ViaPoint-v0" and rows[0]["episodes"] == 20
     lo, hi = rows[0]["ci95"]
     assert lo <= rows[0]["success_rate"] <= hi
+    # next to the thesis's figure for the task: Table 2.2's cost over the optimal controller's
+    from promp_gym.tasks.via_point.demonstrator import LQRDemonstrator
+    import gymnasium as gym
+    optimal = LQRDemonstrator(gym.make("promp_gym/ViaPoint-v0").unwrapped).expected_cost
+    comp = rows[0]["thesis"]
+    assert comp["quantity"] == "cost/optimal" and comp["thesis"] == 1.135 and comp["source"].startswith("Table 2.2")
+    assert comp["measured"] == pytest.approx(-rows[0]["mean_return"] / optimal, rel=1e-9)
+    assert f"cost/optimal {comp['measured']:.3f} (thesis 1.135, Table 2.2" in table
     # a broken file beside it is named and skipped, the readable row is still printed, the status is 1
     (pol_dir / "Broken-v0.npz").write_text("not a policy")
     assert main(["evaluate", "--policies", str(pol_dir), "--episodes", "5"]) == 1

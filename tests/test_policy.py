@@ -371,6 +371,12 @@ def test_evaluation_rows_report_the_correction_fraction(box_primitives, policy):
     assert "correction" in format_table([row])
     with pytest.raises(ValueError, match="model-based controller"):
         refine(mf, algorithm="power", episodes=2)
+    # the thesis gives a correction fraction for the quad-link task (Sec. 3.4.4), no number for box pushing
+    assert "thesis" not in row and "measured vs thesis" not in format_table([row])
+    quad = evaluate(ProMPPolicy.load(os.path.join(os.path.dirname(SHIPPED), "QuadLinkViaPoint-v1.npz")),
+                    n_episodes=3, seed=0)
+    assert quad["thesis"]["measured"] == quad["correction_fraction"] and quad["thesis"]["thesis"] == 0.01
+    assert f"correction {100 * quad['correction_fraction']:.1f}% (thesis 1.0%, Sec. 3.4.4" in format_table([row, quad])
 
 
 def test_a_blend_runs_through_the_policy_interface(promp, tmp_path):

@@ -55,6 +55,9 @@ TASKS = {
         "train": {"demonstrator_kwargs": {"bias": 0.1}, "algorithm": "power", "episodes": 1000,
                   "batch_size": {"power": 20},
                   "optimizer_kwargs": {"power": {"reuse": False, "cov_learning_rate": 0.2}}},
+        # the thesis's own figure that `promp-gym evaluate` prints next to the measured one
+        "thesis": {"quantity": "cost/optimal", "value": 1.135, "format": "ratio", "source": "Table 2.2, ridge",
+                   "measure": "promp_gym.tasks.via_point.demonstrator:cost_over_optimal"},
     },
     # Thesis Sec. 3.4.2-3.4.3.  The box position is an env argument (or reset option), so the
     # three demonstrated sets of Sec. 3.4.2 are three calls of collect_demonstrations with the
@@ -99,6 +102,8 @@ TASKS = {
                                "wide": {"n_demos": 30, "env_kwargs": {}, "demonstrator_kwargs": {"torque_noise_std": 5.0}}},
         "fit": {"kind": "model_free", "primitives": ["default"], "seed": 0, "n_basis": 20, "velocity": "analytic"},
         "controller": {"kp": QUAD_LINK_KP, "kd": QUAD_LINK_KD},
+        "thesis": {"quantity": "correction", "value": 0.01, "format": "percent", "source": "Sec. 3.4.4, approximate",
+                   "measure": "promp_gym.evaluation:correction_fraction"},
     },
     # Thesis Sec. 2.5.5: two sets of ten scripted strikes (the stand-in for kinesthetic teaching),
     # "distance": straight shots at distances uniform in [1.0, 2.0] m; "angle": shots at angles

@@ -67,6 +67,13 @@ class LQRDemonstrator:
         return self.gains[min(int(t), len(self.gains) - 1)] @ x
 
 
+def cost_over_optimal(row: dict, env) -> float:
+    """Table 2.2's figure for an evaluation row of this task: the mean episode cost (Eq. 2.4) over
+    the optimal controller's exact expected cost (:class:`LQRDemonstrator` without bias, from the
+    Riccati recursion) on the same env.  1 is optimal; the thesis's ProMP (ridge) has 1.135."""
+    return float(row["info_means"]["episode_cost"]) / LQRDemonstrator(env).expected_cost
+
+
 def make_demonstrator(env, **kwargs):
     """Factory used by :func:`promp_gym.collect_demonstrations`."""
     return LQRDemonstrator(env, **kwargs)
