@@ -39,6 +39,9 @@ def evaluate(policy, env_id: str | None = None, n_episodes: int = 100, seed: int
              env_kwargs: dict | None = None, deterministic: bool = False) -> dict:
     """Run ``n_episodes`` of ``policy`` and summarise them.
 
+    ``policy`` is a :class:`~promp_gym.policy.ProMPPolicy` or anything with SB3's
+    ``predict(obs, state, deterministic)`` (then pass ``env_id``).
+
     Episode ``i`` is reset with seed ``seed + i``; the policy's noise is reseeded with
     ``seed``.  Sampling the controller noise (``deterministic=False``) is the default
     because the stochastic controller is what reproduces the distribution.
@@ -51,8 +54,10 @@ def evaluate(policy, env_id: str | None = None, n_episodes: int = 100, seed: int
     """
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or n_episodes < 1:
         raise ValueError(f"n_episodes must be a positive integer, got {n_episodes!r}")
-    env_id = env_id or policy.env_id
-    kwargs = dict(policy.env_kwargs if env_kwargs is None else env_kwargs)
+    env_id = env_id or getattr(policy, "env_id", None)
+    if env_id is None:
+        raise ValueError("env_id is needed: the policy names no task (only a ProMPPolicy does)")
+    kwargs = dict(getattr(policy, "env_kwargs", {}) if env_kwargs is None else env_kwargs)
     env = gym.make(env_id, **kwargs)
     if hasattr(policy, "seed"):
         policy.seed(seed)
@@ -92,16 +97,16 @@ def evaluate(policy, env_id: str | None = None, n_episodes: int = 100, seed: int
     return row
 
 
-def correction_fraction(row: dict, env) -> float:
-    """The fraction of steps at which the correction controller dominated (model-free policies)."""
-    if "correction_fraction" not in row:
-        raise ValueError("the row has no correction_fraction: the policy is not a model-free controller")
-    return float(row["correction_fraction"])
+def correction_fraction(row: dict, env) -> float | None:
+    """The fraction of steps at which the correction controller dominated; None for a policy that has
+    no correction controller (anything but the model-free controllers, e.g. an SB3 model)."""
+    return None if "correction_fraction" not in row else float(row["correction_fraction"])
 
 
 def thesis_comparison(row: dict, env) -> dict | None:
     """``{"quantity", "measured", "thesis", "format", "source"}`` for a row of a task whose
-    ``TASKS`` entry has a ``"thesis"`` figure (None otherwise)."""
+    ``TASKS`` entry has a ``"thesis"`` figure; None otherwise, or when the policy does not have
+    the quantity (the task's ``measure`` returns None)."""
     from .tasks import TASKS
 
     spec = TASKS.get(row["task"], {}).get("thesis")
@@ -109,6 +114,8 @@ def thesis_comparison(row: dict, env) -> dict | None:
         return None
     module, func = spec["measure"].split(":")
     measured = getattr(importlib.import_module(module), func)(row, env)
+    if measured is None:
+        return None
     return {"quantity": spec["quantity"], "measured": float(measured), "thesis": float(spec["value"]),
             "format": spec["format"], "source": spec["source"]}
 

@@ -378,6 +378,14 @@ def test_evaluation_rows_report_the_correction_fraction(box_primitives, policy):
     assert quad["thesis"]["measured"] == quad["correction_fraction"] and quad["thesis"]["thesis"] == 0.01
     assert f"correction {100 * quad['correction_fraction']:.1f}% (thesis 1.0%, Sec. 3.4.4" in format_table([row, quad])
 
+    class Zero:            # any predictor (an SB3 model, say) has no correction controller: no comparison
+        def predict(self, obs, state=None, deterministic=False):
+            return np.zeros(4), state
+    other = evaluate(Zero(), "promp_gym/QuadLinkViaPoint-v1", n_episodes=1)
+    assert "thesis" not in other and "correction_fraction" not in other
+    with pytest.raises(ValueError, match="env_id is needed"):
+        evaluate(Zero(), n_episodes=1)
+
 
 def test_a_blend_runs_through_the_policy_interface(promp, tmp_path):
     """Eq. 2.25-2.26 executed by ProMPPolicy: a blend that hands over from a primitive conditioned to
