@@ -55,10 +55,15 @@ def _one_blas_thread(fn):
 def _task(name: str) -> str:
     if name in TASKS:
         return name
+    base = name.split("/", 1)[-1].rsplit("-v", 1)[0]
     for env_id in TASKS:  # accept "ViaPoint-v0" and "ViaPoint"
         short = env_id.split("/", 1)[1]
         if name in (short, short.rsplit("-", 1)[0]):
             return env_id
+    for env_id in TASKS:  # another version of a known task (BoxPushing-v0 became v1)
+        if env_id.split("/", 1)[1].rsplit("-v", 1)[0] == base:
+            raise SystemExit(f"error: unknown task {name!r}: this promp-gym has {env_id} (its env docstring's "
+                             f"version history says what changed)")
     raise SystemExit(f"error: unknown task {name!r}; known tasks: {', '.join(TASKS)}")
 
 

@@ -174,6 +174,8 @@ def test_bad_demonstration_and_policy_files_are_named(tmp_path, capsys):
 def test_bad_input_is_reported_not_raised(tmp_path, capsys):
     with pytest.raises(SystemExit, match="unknown task"):
         main(["fit", "NoSuchTask-v0"])
+    with pytest.raises(SystemExit, match=r"unknown task 'BoxPushing-v0': this promp-gym has promp_gym/BoxPushing-v1"):
+        main(["evaluate", "BoxPushing-v0"])
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"garbage")
     assert main(["render", "ViaPoint-v0", "--out", str(tmp_path / "x.png"), "--policy", str(bad)]) == 2
