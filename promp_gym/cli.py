@@ -81,6 +81,20 @@ def _policy_to_show(env_id: str, given: str | None) -> str:
     return path
 
 
+def demonstrator_kwargs_of(metadata: dict) -> dict:
+    """The demonstrator arguments a policy was trained from, by its provenance metadata: ``training``'s
+    ``demonstrator_kwargs`` (``promp-gym train``), or those its ``demonstration_sets`` share (``fit`` of the
+    model-free tasks); ``{}`` (the demonstrator's defaults) when neither says, and a ``ValueError`` when
+    the sets used different ones (then no single demonstrator stands for them)."""
+    training = metadata.get("training", {}) if isinstance(metadata, dict) else {}
+    if "demonstrator_kwargs" in training:
+        return dict(training["demonstrator_kwargs"] or {})
+    kws = [dict(s.get("demonstrator_kwargs") or {}) for s in training.get("demonstration_sets", [])]
+    if kws and any(k != kws[0] for k in kws):
+        raise ValueError(f"the policy's demonstration sets used different demonstrator arguments {kws}")
+    return kws[0] if kws else {}
+
+
 def _check_fittable(env_id: str, spec: dict) -> None:
     """Tasks without ``fit`` settings in TASKS (goal-conditioned Hockey-v0) have no shipped policy to build."""
     if "fit" not in spec:
@@ -430,7 +444,7 @@ def _run(args) -> int:
         return 1 if unreadable else 0
     if args.cmd == "plot":
         from .demonstrations import collect_demonstrations
-        from .plotting import plot_distributions, rollout_states
+        from .plotting import plot_distributions, rollout_observations
 
         env_id = _task(args.task)
         if env_id == "promp_gym/Hockey-v0":
@@ -445,18 +459,30 @@ def _run(args) -> int:
             return 0
         args.n = 200 if args.n is None else args.n
         policy = ProMPPolicy.load(_policy_to_show(env_id, args.policy), env=env_id)   # refuses another task's file
-        demos = collect_demonstrations(env_id, n=args.n, seed=args.seed + 5_000_000, env_kwargs=policy.env_kwargs)
-        repro = rollout_states(policy, env_id, args.n, seed=args.seed + 6_000_000, env_kwargs=policy.env_kwargs)
+        # fresh demonstrations (seeds apart from the training ones) of the demonstrator the policy learned from
+        demo_kwargs = demonstrator_kwargs_of(policy.metadata)
+        demos = collect_demonstrations(env_id, n=args.n, seed=args.seed + 5_000_000, env_kwargs=policy.env_kwargs,
+                                       demonstrator_kwargs=demo_kwargs)
+        repro_obs = rollout_observations(policy, env_id, args.n, seed=args.seed + 6_000_000,
+                                         env_kwargs=policy.env_kwargs)
         import gymnasium as gym
         base = gym.make(env_id, **policy.env_kwargs).unwrapped
         via_t, via_q = getattr(base, "via_times", None), getattr(base, "via_targets", None)
-        demo_states = np.array(demos.states())
-        task_space = None
-        if via_q is not None and np.shape(via_q)[-1] != demo_states.shape[-1] // 2 and hasattr(base, "ee_positions"):
-            # task-space via-points (the quad-link arm's end-effector targets): a row of end-effector paths
+        demo_obs = np.array([ep["observations"] for ep in demos.episodes])
+        demo_states, repro = base.state_from_observation(demo_obs), base.state_from_observation(repro_obs)
+        task_space = sensors = None
+        if hasattr(base, "ee_positions"):
+            # the planar arms: a row of end-effector paths (Fig. 3.3, 3.5), task-space via-points on it
             task_space = (base.ee_positions(demo_states), base.ee_positions(repro))
-        plot_distributions(demo_states, repro, base.dt, args.out, via_t, via_q, title=env_id,
-                           units=getattr(base, "state_units", ("rad", "rad/s")), task_space=task_space)
+        if getattr(base, "sensor_dim", 0):
+            # box pushing's fingertip force (Fig. 3.4)
+            sensors = (base.sensor_from_observation(demo_obs), base.sensor_from_observation(repro_obs),
+                       getattr(base, "sensor_labels", [f"sensor {j + 1}" for j in range(base.sensor_dim)]))
+        title = env_id + (f"  (demonstrator: {', '.join(f'{k}={v}' for k, v in demo_kwargs.items())})"
+                          if demo_kwargs else "")
+        plot_distributions(demo_states, repro, base.dt, args.out, via_t, via_q, title=title,
+                           units=getattr(base, "state_units", ("rad", "rad/s")), task_space=task_space,
+                           sensors=sensors)
         print(f"-> {args.out}")
         return 0
     if args.cmd == "render":

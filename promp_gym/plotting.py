@@ -2,47 +2,74 @@
 
 :func:`plot_distributions` draws Fig. 2.2: the demonstrated and the reproduced
 trajectory distributions of every DoF's position (top row) and velocity (bottom row)
-over time, mean and +-2 standard deviations, with the task's via-points marked.
+over time, mean and +-2 standard deviations, with the task's via-points marked; for the
+planar-arm tasks also the end-effector paths (Fig. 3.3, Fig. 3.5) and, where the task has a force
+sensor, the measured force (Fig. 3.4).
 """
 from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["rollout_states", "plot_distributions"]
+__all__ = ["rollout_states", "rollout_observations", "plot_distributions"]
 
 
-def rollout_states(policy, env_id: str, n: int, seed: int = 0, env_kwargs: dict | None = None) -> np.ndarray:
-    """States ``(n, T+1, 2 d)`` of ``n`` episodes of ``policy`` (episode ``i`` seeded ``seed + i``)."""
+def rollout_observations(policy, env_id: str, n: int, seed: int = 0, env_kwargs: dict | None = None) -> np.ndarray:
+    """Observations ``(n, T+1, obs_dim)`` of ``n`` episodes of ``policy`` (episode ``i`` seeded ``seed + i``)."""
     env = gym.make(env_id, **dict(env_kwargs or {}))
-    base = env.unwrapped
     policy.seed(seed)
     out = []
     try:
         for i in range(n):
             obs, _ = env.reset(seed=seed + i)
-            ys, state, done = [base.state_from_observation(obs)], None, False
+            seen, state, done = [np.asarray(obs, dtype=float)], None, False
             while not done:
                 act, state = policy.predict(obs, state=state)
                 obs, _, term, trunc, _ = env.step(act)
-                ys.append(base.state_from_observation(obs))
+                seen.append(np.asarray(obs, dtype=float))
                 done = term or trunc
-            out.append(np.array(ys))
+            out.append(np.array(seen))
     finally:
         env.close()
     return np.array(out)
 
 
+def rollout_states(policy, env_id: str, n: int, seed: int = 0, env_kwargs: dict | None = None) -> np.ndarray:
+    """States ``(n, T+1, 2 d)`` of ``n`` episodes of ``policy`` (episode ``i`` seeded ``seed + i``)."""
+    base = gym.make(env_id, **dict(env_kwargs or {})).unwrapped
+    return base.state_from_observation(rollout_observations(policy, env_id, n, seed, env_kwargs))
+
+
+def _band_row(axes, row, pairs, dt, labels):
+    """Mean and +-2 std of ``pairs = (demo (n, T+1, k), repro (n, T+1, k))`` on ``axes[row, :k]``."""
+    k = pairs[0].shape[-1]
+    for paths, colour in zip(pairs, ("tab:red", "tab:blue")):
+        t = np.arange(paths.shape[1]) * dt
+        mean, std = paths.mean(0), paths.std(0)
+        for j in range(k):
+            axes[row, j].fill_between(t, mean[:, j] - 2 * std[:, j], mean[:, j] + 2 * std[:, j], color=colour,
+                                      alpha=0.25, lw=0)
+            axes[row, j].plot(t, mean[:, j], color=colour, lw=1.5)
+    for j in range(k):
+        axes[row, j].set_ylabel(labels[j])
+        axes[row, j].set_xlabel("t [s]")
+    for j in range(k, axes.shape[1]):
+        axes[row, j].set_visible(False)
+
+
 def plot_distributions(demo_states: np.ndarray, repro_states: np.ndarray, dt: float, out: str,
                        via_times=None, via_targets=None, title: str = "", units=("rad", "rad/s"),
-                       task_space=None) -> None:
+                       task_space=None, sensors=None):
     """Fig. 2.2-style figure of demonstrations (red) and reproductions (blue), saved to ``out``.
 
     ``via_targets`` ``(n_via, d)`` in joint space are marked on the position panels.  Via-points
     of another dimension (the quad-link arm's end-effector targets) are marked on a third row
     when ``task_space = (demo_paths, repro_paths)`` gives the end-effector paths ``(n, T+1, k)``
-    (k = the targets' dimension), and are otherwise left out with a note in the title.
-    ``units``: of the positions and velocities (axis labels).
+    (k = the targets' dimension), and are otherwise left out with a note in the title; with no
+    via-points that row shows the paths alone (box pushing's Fig. 3.3).  ``sensors = (demo, repro,
+    labels)`` adds a row of sensor channels ``(n, T+1, m)`` with one axis label per channel (box
+    pushing's force, Fig. 3.4).  ``units``: of the positions and velocities (axis labels).
+    :return: the matplotlib ``Figure``.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -57,30 +84,31 @@ def plot_distributions(demo_states: np.ndarray, repro_states: np.ndarray, dt: fl
         if len(task_space) != 2 or task_space[1].shape[-1] != k or (targets is not None and targets.shape[1] != k):
             raise ValueError("task_space must be (demo_paths, repro_paths) of shape (n, T+1, k), k = the via-points' "
                              f"dimension, got shapes {[p.shape for p in task_space]}")
-    n_cols = max(d, k)
-    fig = Figure(figsize=(4.5 * n_cols, 9 if k else 6), dpi=110)
+    m = 0
+    if sensors is not None:
+        if len(sensors) != 3:
+            raise ValueError("sensors must be (demo_channels, repro_channels, labels)")
+        s_demo, s_repro = (np.asarray(x, dtype=float) for x in sensors[:2])
+        m = s_demo.shape[-1]
+        if s_demo.ndim != 3 or s_repro.ndim != 3 or s_repro.shape[-1] != m or len(sensors[2]) != m or m == 0:
+            raise ValueError("sensors must be (demo (n, T+1, m), repro (n, T+1, m), m labels) with m >= 1, got shapes "
+                             f"{s_demo.shape}, {s_repro.shape} and {len(sensors[2])} labels")
+    n_cols = max(d, k, m)
+    n_rows = 2 + bool(k) + bool(m)
+    fig = Figure(figsize=(4.5 * n_cols, 3 * n_rows), dpi=110)
     FigureCanvasAgg(fig)
-    axes = fig.subplots(3 if k else 2, n_cols, squeeze=False, sharex=True)
+    axes = fig.subplots(n_rows, n_cols, squeeze=False, sharex=True)
     for j in range(d, n_cols):
         axes[0, j].set_visible(False)
         axes[1, j].set_visible(False)
     if k:
-        for j in range(k, n_cols):
-            axes[2, j].set_visible(False)
-        for paths, colour in zip(task_space, ("tab:red", "tab:blue")):
-            t = np.arange(paths.shape[1]) * dt
-            mean, std = paths.mean(0), paths.std(0)
-            for j in range(k):
-                axes[2, j].fill_between(t, mean[:, j] - 2 * std[:, j], mean[:, j] + 2 * std[:, j], color=colour,
-                                        alpha=0.25, lw=0)
-                axes[2, j].plot(t, mean[:, j], color=colour, lw=1.5)
-        for j in range(k):
-            if targets is not None:
-                axes[2, j].plot(via_times, targets[:, j], "ks", ms=5, label="via-points" if j == 0 else None)
-            axes[2, j].set_ylabel(f"end-effector {'xz'[j] if k == 2 else j + 1} [m]")
-            axes[2, j].set_xlabel("t [s]")
+        _band_row(axes, 2, task_space, dt, [f"end-effector {'xz'[j] if k == 2 else j + 1} [m]" for j in range(k)])
         if targets is not None:
+            for j in range(k):
+                axes[2, j].plot(via_times, targets[:, j], "ks", ms=5, label="via-points" if j == 0 else None)
             axes[2, 0].legend(loc="best", fontsize=8)
+    if m:
+        _band_row(axes, n_rows - 1, (s_demo, s_repro), dt, list(sensors[2]))
     for states, colour, label in ((demo_states, "tab:red", f"demonstrations ({len(demo_states)})"),
                                   (repro_states, "tab:blue", f"ProMP reproduction ({len(repro_states)})")):
         t = np.arange(states.shape[1]) * dt
@@ -104,3 +132,4 @@ def plot_distributions(demo_states: np.ndarray, repro_states: np.ndarray, dt: fl
         fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(out)
+    return fig

@@ -133,6 +133,41 @@ def test_plot_of_the_quad_link_arm_whose_via_points_are_in_task_space(tmp_path):
                            task_space=(np.zeros((3, 11, 3)), np.zeros((3, 11, 3))))
 
 
+def test_plot_compares_with_the_demonstrator_the_policy_learned_from():
+    """``plot`` records fresh demonstrations with the demonstrator arguments of the policy's provenance
+    (the quad-link policy was fitted to a 0.15-rad posture spread, the refined via-point policy to a
+    demonstrator aiming 0.1 high), not the demonstrator's defaults."""
+    from promp_gym.cli import demonstrator_kwargs_of
+
+    shipped = os.path.dirname(SHIPPED)
+    meta = lambda name: ProMPPolicy.read_metadata(os.path.join(shipped, name))  # noqa: E731
+    assert demonstrator_kwargs_of(meta("QuadLinkViaPoint-v1.npz")) == {"posture_noise_std": 0.15, "torque_noise_std": 5.0}
+    assert demonstrator_kwargs_of(meta("ViaPoint-v0.refined.npz")) == {"bias": 0.1}
+    assert demonstrator_kwargs_of(meta("ViaPoint-v0.npz")) == {} == demonstrator_kwargs_of(meta("BoxPushing-v1.npz"))
+    mixed = {"training": {"demonstration_sets": [{"demonstrator_kwargs": {}}, {"demonstrator_kwargs": {"gain": 10.0}}]}}
+    with pytest.raises(ValueError, match="different demonstrator arguments"):
+        demonstrator_kwargs_of(mixed)
+
+
+def test_plot_of_box_pushing_shows_the_end_effector_path_and_the_force(tmp_path):
+    """BoxPushing-v1: joint rows, then the end-effector path (Fig. 3.3) and the fingertip force
+    (Fig. 3.4), demonstrated and reproduced."""
+    from matplotlib.image import imread
+
+    from promp_gym.plotting import plot_distributions
+
+    fig = tmp_path / "box.png"
+    assert main(["plot", "BoxPushing-v1", "--out", str(fig), "--n", "3"]) == 0
+    img = imread(str(fig))
+    assert img.shape[:2] == (1320, 1980) and img.std() > 0.01          # 4 rows of 4 panels
+    states, ch = np.zeros((3, 11, 8)), np.random.default_rng(0).normal(size=(3, 11, 2))
+    figure = plot_distributions(states, states, 0.1, str(tmp_path / "x.png"), sensors=(ch, ch, ["F_x", "F_z"]))
+    visible = [ax for ax in figure.axes if ax.get_visible()]
+    assert len(visible) == 4 + 4 + 2 and [ax.get_ylabel() for ax in visible[-2:]] == ["F_x", "F_z"]
+    with pytest.raises(ValueError, match="sensors must be"):
+        plot_distributions(states, states, 0.1, str(tmp_path / "x.png"), sensors=(ch, ch, ["F_x"]))
+
+
 def test_render_without_a_shipped_policy(tmp_path, capsys, monkeypatch):
     """Hockey-v0 has no shipped policy: ``render`` shows its demonstrator's episode; a task whose
     shipped file is not where the command runs says where to run it from."""

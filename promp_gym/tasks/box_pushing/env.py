@@ -287,6 +287,8 @@ class BoxPushingEnv(PlanarArmEnv):
     # ------------------------------------------------------------------ API
     #: number of sensor channels in the observation (the end-effector force (F_x, F_z)).
     sensor_dim = 2
+    #: axis labels of the sensor channels (``promp-gym plot``)
+    sensor_labels = ("force F_x [N]", "force F_z [N]")
 
     def sensor_from_observation(self, obs) -> np.ndarray:
         """End-effector force ``(F_x, F_z)`` from an observation (or a batch of them)."""
