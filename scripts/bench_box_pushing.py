@@ -31,8 +31,10 @@ the settings of ``promp_gym.tasks.TASKS`` from the demonstration sets recorded w
     The model-free controller of ``QuadLinkViaPoint-v1``, 100 episodes: both via-points within
     the env's tolerance (0.05 m) and the correction fraction; with the correction switched off
     as well; the fraction of 2000 samples of the fitted ProMP itself that meet both via-points
-    (what a controller that reproduces the distribution exactly would score); and the same for
-    the ``wide`` set (the demonstrator's default posture spread of 0.3 rad).
+    (what a controller that reproduces the distribution exactly would score); the reproductions'
+    joint-position spread over the demonstrations' and over the ProMP's (``joint_spread_ratio``,
+    per joint, mean over t >= 0.2 s; a diagnosis, no target); and the same for the ``wide`` set
+    (the demonstrator's default posture spread of 0.3 rad).
 
 Definitions the issue leaves open, stated:
 
@@ -288,18 +290,35 @@ def heavy_box_rows(heavy_set, fit_cfg, n, n_cond, seed):
     return row
 
 
-def quad_link_rows(policy, n, seed, samples):
+def joint_spread_ratio(repro_obs, demo_set, promp, dt, n_dof=4, from_time=0.2):
+    """Per joint, the mean over ``t >= from_time`` of the reproductions' position std over (a) the
+    demonstrations' and (b) the fitted ProMP's own std: how much of the demonstrated joint spread
+    the controller reproduces (1 = all of it)."""
+    demo = np.array(demo_set.positions())[..., :n_dof]
+    rep = np.asarray(repro_obs, dtype=float)[..., :n_dof]
+    k = int(round(from_time / dt))
+    z = np.arange(rep.shape[1]) / (rep.shape[1] - 1)
+    _, cov = promp.state_distribution(z, dt=dt)
+    promp_std = np.sqrt(np.einsum("tii->ti", cov)[:, :n_dof])
+    s_rep = rep.std(axis=0, ddof=1)[k:]
+    return {"over_demonstrations": (s_rep / demo.std(axis=0, ddof=1)[k:]).mean(axis=0).tolist(),
+            "over_promp": (s_rep / promp_std[k:]).mean(axis=0).tolist(), "from_time": from_time}
+
+
+def quad_link_rows(policy, n, seed, samples, demo_set=None):
     out = {}
     for label, correction in (("", True), ("no_correction_", False)):
         pol = policy if correction else ProMPPolicy(policy.promp, QUAD, controller="model_free",
                                                     **{**policy.controller_kwargs, "correction": False})
-        _, infos, _ = rollouts(pol, {}, n, seed)
+        obs, infos, _ = rollouts(pol, {}, n, seed)
         dist = np.array([i["via_distances"] for i in infos])
         summary = success_summary(infos)
         if correction:
             out.update({**summary, "correction_fraction": pol.correction_fraction,
                         "via_distance_mean": np.nanmean(dist, axis=0).tolist(),
                         "via_distance_max": np.nanmax(dist, axis=0).tolist()})
+            if demo_set is not None:
+                out["joint_spread_ratio"] = joint_spread_ratio(obs, demo_set, policy.promp, demo_set.dt)
         else:
             out[label + "success_rate"] = summary["success_rate"]
     env = gym.make(QUAD)
@@ -362,11 +381,11 @@ def run(quick: bool, demo_seed: int) -> dict:
 
     # acceptance 4: quad-link via-points
     quad, qsets, _, _ = build_model_free_policy(QUAD, seed=demo_seed)
-    result["quad_link"] = quad_link_rows(quad, n, SEEDS["quad_link"], samples)
+    result["quad_link"] = quad_link_rows(quad, n, SEEDS["quad_link"], samples, demo_set=qsets[0])
     result["quad_link"]["demonstrator_kwargs"] = qsets[0].metadata["demonstrator_kwargs"]
     wide_set = collect_demonstration_sets(QUAD, ["wide"], seed=demo_seed)["wide"]
     wide, _, _, _ = build_model_free_policy(QUAD, [wide_set], seed=demo_seed)
-    result["quad_link_wide"] = quad_link_rows(wide, n, SEEDS["quad_link"], samples)
+    result["quad_link_wide"] = quad_link_rows(wide, n, SEEDS["quad_link"], samples, demo_set=wide_set)
     result["quad_link_wide"]["demonstrator_kwargs"] = wide_set.metadata["demonstrator_kwargs"]
     print("quad link done", round(time.perf_counter() - t0), "s", flush=True)
 
@@ -415,6 +434,11 @@ def _print(r):
         print(f"{key}: success {100 * q['success_rate']:.1f}%, correction {100 * q['correction_fraction']:.2f}%, "
               f"without correction {100 * q['no_correction_success_rate']:.1f}%, ProMP samples meeting both "
               f"via-points {100 * q['promp_samples_meeting_via_points']:.1f}%")
+        if "joint_spread_ratio" in q:
+            js = q["joint_spread_ratio"]
+            print(f"  joint spread of the reproductions (t >= {js['from_time']} s) over the demonstrations' "
+                  f"{[round(v, 2) for v in js['over_demonstrations']]}, over the ProMP's "
+                  f"{[round(v, 2) for v in js['over_promp']]}")
     for k, v in r["acceptance"].items():
         if "met" in v:
             print(f"{k:<36} {v['value']:.4g} (target {v['target']}): {'met' if v['met'] else 'MISSED'}")
