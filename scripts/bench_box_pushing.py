@@ -33,7 +33,8 @@ the settings of ``promp_gym.tasks.TASKS`` from the demonstration sets recorded w
     as well; the fraction of 2000 samples of the fitted ProMP itself that meet both via-points
     (what a controller that reproduces the distribution exactly would score); the reproductions'
     joint-position spread over the demonstrations' and over the ProMP's (``joint_spread_ratio``,
-    per joint, mean over t >= 0.2 s; a diagnosis, no target); and the same for the ``wide`` set
+    per joint, mean over t >= 0.2 s; a diagnosis, no target), also with the controller's action
+    noise switched off (``joint_spread_ratio_deterministic``); and the same for the ``wide`` set
     (the demonstrator's default posture spread of 0.3 rad).
 
 Definitions the issue leaves open, stated:
@@ -319,6 +320,10 @@ def quad_link_rows(policy, n, seed, samples, demo_set=None):
                         "via_distance_max": np.nanmax(dist, axis=0).tolist()})
             if demo_set is not None:
                 out["joint_spread_ratio"] = joint_spread_ratio(obs, demo_set, policy.promp, demo_set.dt)
+                # the same without the controller's sampled action noise: how much of the spread it adds
+                det_obs, _, _ = rollouts(pol, {}, n, seed, deterministic=True)
+                out["joint_spread_ratio_deterministic"] = joint_spread_ratio(det_obs, demo_set, policy.promp,
+                                                                             demo_set.dt)
         else:
             out[label + "success_rate"] = summary["success_rate"]
     env = gym.make(QUAD)
@@ -436,9 +441,11 @@ def _print(r):
               f"via-points {100 * q['promp_samples_meeting_via_points']:.1f}%")
         if "joint_spread_ratio" in q:
             js = q["joint_spread_ratio"]
+            jd = q["joint_spread_ratio_deterministic"]
             print(f"  joint spread of the reproductions (t >= {js['from_time']} s) over the demonstrations' "
                   f"{[round(v, 2) for v in js['over_demonstrations']]}, over the ProMP's "
-                  f"{[round(v, 2) for v in js['over_promp']]}")
+                  f"{[round(v, 2) for v in js['over_promp']]}; without the action noise "
+                  f"{[round(v, 2) for v in jd['over_demonstrations']]}")
     for k, v in r["acceptance"].items():
         if "met" in v:
             print(f"{k:<36} {v['value']:.4g} (target {v['target']}): {'met' if v['met'] else 'MISSED'}")
