@@ -101,7 +101,8 @@ class PlanarArmEnv(MujocoEnv):
         Computed by ``mj_kinematics`` on scratch data from ``data.qpos``, not read from
         ``data.site_xpos``: ``mj_step`` computes positions *before* it integrates, so after a step
         ``site_xpos`` belongs to the state one physics substep (2 ms) earlier -- 6 mm on average and
-        11 mm at most on the shipped quad-link policy, against a 5 cm tolerance (the v0 behaviour).
+        11 mm at most on the shipped quad-link policy, against a 5 cm tolerance (the v0 behaviour;
+        ``scripts/diagnose_ee_reading.py``).
         The simulation itself is left untouched.
         """
         k = self._kinematics

@@ -217,7 +217,8 @@ class BoxPushingEnv(PlanarArmEnv):
     * v1: the end-effector position (``ee_position``, the reward's tracking term, ``path_error``, ``ee_end_error`` and
       the success test) is the forward kinematics of the joint angles after the step; v0 read
       MuJoCo's ``site_xpos``, which ``mj_step`` computes before it integrates, i.e. the position one
-      2-ms physics substep earlier (6 mm on average, 11 mm at most on the shipped quad-link policy).
+      2-ms physics substep earlier (6 mm on average, 11 mm at most on the shipped quad-link policy,
+      whose success went from 95 to 98 of 100; ``scripts/diagnose_ee_reading.py``).
       Dynamics, observations and demonstrations are unchanged.
     """
 
