@@ -416,6 +416,9 @@ def test_a_blend_runs_through_the_policy_interface(promp, tmp_path):
     assert not os.listdir(tmp_path)
     with pytest.raises(TypeError, match="a blend of primitives has no single weight vector"):
         EpisodicWeightSpace(ENV_ID, policy)
+    from promp_gym.rl import refine
+    with pytest.raises(TypeError, match="a blend of primitives has no single weight vector"):
+        refine(policy, algorithm="power", episodes=20, progress=False)
 
 
 def test_a_policy_of_a_task_version_no_longer_registered_says_so(tmp_path):

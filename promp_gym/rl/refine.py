@@ -56,7 +56,7 @@ import numpy as np
 
 from ..core.promp import ProMP
 from .checkpoint import load_state, save_state
-from .wrapper import DEFAULT_UNSTABLE_RETURN, EpisodicWeightSpace
+from .wrapper import DEFAULT_UNSTABLE_RETURN, EpisodicWeightSpace, require_weight_vector
 
 __all__ = ["refine", "RefineResult", "ALGORITHMS", "episode_seed"]
 
@@ -322,6 +322,7 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     if getattr(policy, "controller_name", "model_based") != "model_based":
         raise ValueError(f"policy must use the model-based controller (weight-space refinement of model-free "
                          f"ProMPs is not implemented), got controller={policy.controller_name!r}")
+    require_weight_vector(policy)
     if isinstance(episodes, bool) or int(episodes) != episodes or episodes < 1:
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
     if isinstance(n_envs, bool) or int(n_envs) != n_envs or n_envs < 1:

@@ -47,10 +47,19 @@ from ..control.model_based import ModelBasedController
 from ..core.learning import nearest_spd
 from ..core.promp import ContextualProMP, ProMP
 
-__all__ = ["EpisodicWeightSpace", "whitening_factor", "principal_factor", "DEFAULT_UNSTABLE_RETURN"]
+__all__ = ["EpisodicWeightSpace", "whitening_factor", "principal_factor", "require_weight_vector",
+           "DEFAULT_UNSTABLE_RETURN"]
 
 #: return given to an episode whose simulation blew up or whose controller failed.
 DEFAULT_UNSTABLE_RETURN = -1e7
+
+
+def require_weight_vector(policy) -> None:
+    """A TypeError unless ``policy.promp`` has one weight vector to search over (a ProMP or a ContextualProMP)."""
+    promp = getattr(policy, "promp", None)
+    if not isinstance(promp, (ProMP, ContextualProMP)):
+        raise TypeError(f"policy.promp must be a ProMP or a ContextualProMP (a weight vector to search over), got "
+                        f"{type(promp).__name__}; a blend of primitives has no single weight vector")
 
 
 def whitening_factor(cov: np.ndarray) -> tuple[np.ndarray, float]:
@@ -162,9 +171,7 @@ class EpisodicWeightSpace(gym.Env):
         if policy.controller_name != "model_based":
             raise ValueError(f"policy must use the model-based controller (weight-space refinement of "
                              f"model-free ProMPs is not implemented), got controller={policy.controller_name!r}")
-        if not isinstance(policy.promp, (ProMP, ContextualProMP)):
-            raise TypeError(f"policy.promp must be a ProMP or a ContextualProMP (a weight vector to search over), got "
-                            f"{type(policy.promp).__name__}; a blend of primitives has no single weight vector")
+        require_weight_vector(policy)
         if not math.isfinite(action_scale) or action_scale <= 0:
             raise ValueError(f"action_scale must be a positive number, got {action_scale!r}")
         if not math.isfinite(unstable_return):
