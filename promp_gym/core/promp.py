@@ -23,11 +23,11 @@ import math
 from typing import Callable, Sequence
 
 import numpy as np
-from scipy import linalg
+from scipy import linalg, optimize
 from scipy.linalg import lapack
 
 from .basis import Basis, GaussianBasis, VonMisesBasis, basis_from_config
-from .learning import check_spd, fit_weights, nearest_spd, symmetrize, weight_distribution
+from .learning import check_spd, em_weight_distribution, fit_weights, nearest_spd, symmetrize, weight_distribution
 
 __all__ = ["ProMP", "ContextualProMP", "BlendedDistribution", "blend"]
 
@@ -418,6 +418,120 @@ class ProMP:
                                         prior_dof=prior_dof, alpha=alpha)
         promp = cls(b, ys[0].shape[1], mean, cov, float(np.mean(durations)))
         promp.demo_weights = np.array(weights)
+        return promp
+
+    @classmethod
+    def fit_periodic(cls, trajectory, dt: float, n_basis: int = 10, width: float | None = None,
+                     width_factor: float = 1.0, period: float | None = None, n_segments: int | None = None,
+                     segment_length=(0.3, 0.7), ridge: float = 1e-2, obs_noise: float = 1e-6,
+                     max_iter: int = 200, tol: float = 1e-6, seed=None) -> "ProMP":
+        """Learn a rhythmic ProMP from one trajectory of several periods (Alg. 2, Eq. 2.15-2.19).
+
+        Alg. 2: the base frequency by FFT, the periodic phase ``z = mod(t f, 1)``, a random split
+        into ``n_segments`` (possibly overlapping) segments shorter than a period, an initial guess
+        by ridge regression (Alg. 1), then EM over the segments' latent weights
+        (:func:`~promp_gym.core.learning.em_weight_distribution`).  The basis is the von Mises
+        basis (Eq. 2.6 right) and the ProMP's duration is the period, so ``z`` in ``[0, 1)`` is one
+        period and phases beyond 1 repeat it.
+
+        Decisions the thesis leaves open, each a parameter:
+
+        * the frequency: the peak of the Hann-windowed power spectrum summed over the DoFs (mean
+          removed, the zero-frequency bin excluded), refined by a parabola through the log power of
+          the peak bin and its neighbours, then, within one bin of that, the frequency whose
+          periodic basis fits the whole trajectory with the least squared residual (bounded
+          scalar search): an error of 5e-5 of the period drifts the phase by 2 % over 400 periods,
+          which moved the learned mean by 0.45 of its standard deviation in the test; ``period``
+          (s) skips the estimate;
+        * the segments: ``n_segments`` (default: two per period in the trajectory, at least 10)
+          of uniformly random length between ``segment_length`` = (0.3, 0.7) periods, starting
+          uniformly at random, from ``default_rng(seed)``;
+        * the initial guess: the mean is the ridge fit of the whole trajectory (well posed: it
+          covers the period many times), the covariance Eq. 2.14 over ridge fits of the single
+          segments with ``ridge`` = 1e-2 (a segment covers only part of the period, so a smaller
+          penalty lets the weights of the basis functions it does not reach run off);
+        * EM: observation noise ``obs_noise`` (variance per sample), at most ``max_iter``
+          iterations, stopping when the log-likelihood gains less than ``tol`` (relative).
+
+        :param trajectory: ``(T, n_dof)`` (or ``(T,)``) positions sampled every ``dt`` seconds,
+            covering at least two periods.
+        :return: the ProMP; ``fit_info`` holds the period, the frequency, the segments' starts
+            and lengths (samples) and EM's log-likelihoods.
+        """
+        y = np.asarray(trajectory, dtype=float)
+        if y.ndim == 1:
+            y = y[:, None]
+        if y.ndim != 2 or y.shape[0] < 8:
+            raise ValueError(f"trajectory must be a (T, n_dof) array with T >= 8, got shape {np.shape(trajectory)}")
+        if not np.all(np.isfinite(y)):
+            raise ValueError("trajectory contains NaN or inf values")
+        if isinstance(dt, bool) or not np.isfinite(dt) or dt <= 0:
+            raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        lo, hi = (float(v) for v in segment_length)
+        if not 0 < lo <= hi < 1:
+            raise ValueError(f"segment_length must be (lo, hi) fractions of a period with 0 < lo <= hi < 1, "
+                             f"got {segment_length!r}")
+        n_t, d = y.shape
+        if period is None:
+            centred = (y - y.mean(axis=0)) * np.hanning(n_t)[:, None]
+            power = (np.abs(np.fft.rfft(centred, axis=0)) ** 2).sum(axis=1)
+            if power.size < 3 or not np.any(power[1:] > 0):
+                raise ValueError("trajectory has no periodic content to estimate the frequency from; pass period")
+            k = int(np.argmax(power[1:])) + 1
+            shift = 0.0
+            if 1 < k < power.size - 1 and np.all(power[k - 1:k + 2] > 0):
+                a, b, c = np.log(power[k - 1:k + 2])
+                den = a - 2 * b + c
+                shift = 0.5 * (a - c) / den if den < 0 else 0.0
+            bin_width = 1.0 / (n_t * dt)
+            coarse = (k + shift) * bin_width
+            # refine within one bin: the frequency whose periodic basis fits the whole trajectory best
+            # (a phase drift of a small fraction of a period over many periods biases the shape)
+            b_fit = VonMisesBasis(n_basis, width=width, width_factor=width_factor)
+            times = np.arange(n_t) * dt
+
+            def residual(f):
+                phi = b_fit(np.mod(times * f, 1.0))
+                return float(np.sum((y - phi @ fit_weights(phi, y, ridge=ridge).T) ** 2))
+
+            lo_f, hi_f = max(coarse - bin_width, 0.5 * coarse), coarse + bin_width
+            frequency = float(optimize.minimize_scalar(residual, bounds=(lo_f, hi_f), method="bounded",
+                                                       options={"xatol": 1e-9 * coarse}).x)
+            period = 1.0 / frequency
+        else:
+            if isinstance(period, bool) or not np.isfinite(period) or period <= 0:
+                raise ValueError(f"period must be a positive number of seconds, got {period!r}")
+            period = float(period)
+            frequency = 1.0 / period
+        n_periods = n_t * dt / period
+        if n_periods < 2:
+            raise ValueError(f"the trajectory covers {n_periods:.2f} periods of {period:.4g} s; Alg. 2 needs at least two")
+        per = period / dt                              # samples per period
+        min_len, max_len = max(2, int(round(lo * per))), max(2, int(round(hi * per)))
+        if n_segments is None:
+            n_segments = max(10, int(round(2 * n_periods)))
+        if isinstance(n_segments, bool) or not isinstance(n_segments, (int, np.integer)) or n_segments < 2:
+            raise ValueError(f"n_segments must be an integer >= 2, got {n_segments!r}")
+        b = VonMisesBasis(n_basis, width=width, width_factor=width_factor)
+        z = np.mod(np.arange(n_t) * dt / period, 1.0)
+        phi_all = b(z)
+        rng = np.random.default_rng(seed)
+        lengths = rng.integers(min_len, max_len + 1, size=int(n_segments))
+        starts = np.array([rng.integers(0, n_t - n + 1) for n in lengths])
+        mean0 = fit_weights(phi_all, y, ridge=ridge).reshape(-1)
+        seg_w, phis, ys = [], [], []
+        eye = np.eye(d)
+        for s0, n in zip(starts, lengths):
+            phi, seg = phi_all[s0:s0 + n], y[s0:s0 + n]
+            seg_w.append(fit_weights(phi, seg, ridge=ridge).reshape(-1))
+            phis.append(np.kron(eye, phi))             # block-diagonal Psi_i (Eq. 2.8), DoF-major weights
+            ys.append(seg.T.reshape(-1))
+        _, cov0 = weight_distribution(np.array(seg_w))
+        mean, cov, ll = em_weight_distribution(phis, ys, mean0, cov0, obs_noise=obs_noise, max_iter=max_iter, tol=tol)
+        promp = cls(b, d, mean, cov, period)
+        promp.fit_info = {"period": period, "frequency": frequency, "n_periods": n_periods,
+                          "segment_starts": starts.tolist(), "segment_lengths": lengths.tolist(),
+                          "log_likelihoods": ll.tolist(), "iterations": int(len(ll))}
         return promp
 
     # ---------------------------------------------------------- serialisation

@@ -532,3 +532,75 @@ def test_to_dict_from_dict_round_trip(basis, tmp_path):
     z = np.linspace(0, 1, 13)
     for a, b in zip(r.state_distribution(z), p.state_distribution(z)):
         np.testing.assert_array_equal(a, b)
+
+
+# ------------------------------------------------------------------ rhythmic learning (Alg. 2)
+def _rhythmic_trajectory(seed, n_periods=400, tau=3.0, k=8, d=2, period=0.8, dt=0.01):
+    """One trajectory of ``n_periods`` periods: the von Mises weights of period p follow a stationary
+    AR(1) process with stationary law N(mu, Sigma) and correlation time ``tau`` periods, linearly
+    interpolated within each period (a continuous trajectory that never repeats exactly), plus 1e-3
+    white noise.  Returns the trajectory, the basis and the period weights."""
+    rng = np.random.default_rng(seed)
+    basis = VonMisesBasis(k)
+    dim = k * d
+    mu = rng.normal(size=dim)
+    a = rng.normal(size=(dim, dim))
+    chol = np.linalg.cholesky(0.02 * (a @ a.T / dim + 0.5 * np.eye(dim)))
+    rho = np.exp(-1.0 / tau)
+    w = [mu + chol @ rng.standard_normal(dim)]
+    for _ in range(n_periods):
+        w.append(mu + rho * (w[-1] - mu) + np.sqrt(1 - rho ** 2) * (chol @ rng.standard_normal(dim)))
+    w = np.array(w)
+    cycles = np.arange(int(round(n_periods * period / dt))) * dt / period
+    p0 = np.floor(cycles).astype(int)
+    frac = (cycles - p0)[:, None]
+    wt = (1 - frac) * w[p0] + frac * w[p0 + 1]
+    phi = basis(np.mod(cycles, 1.0))
+    y = np.stack([np.einsum("tk,tk->t", phi, wt[:, j * k:(j + 1) * k]) for j in range(d)], -1)
+    return y + 1e-3 * rng.standard_normal(y.shape), basis, w
+
+
+def test_fit_periodic_recovers_the_period_and_the_weight_distribution():
+    """Alg. 2 on one 400-period trajectory (seed 0), against the sample statistics of the 401 period
+    weights that made it: the FFT-plus-fit period within 1e-4 of 0.8 s (measured 1.5e-5 relative); the
+    mean within 0.2 of the weights' standard deviation at every phase (measured 0.13; 0.06 with the
+    period given); the standard deviation within [0.85, 1.05] of theirs (measured 0.91-1.00; the
+    interpolation within a period lowers the true spread to 0.93 of it at mid-period, since adjacent
+    periods' weights correlate by exp(-1/3)).  EM's log-likelihood never decreases, the same seed
+    gives the same ProMP, and the ProMP repeats with period 1 in z."""
+    y, basis, w = _rhythmic_trajectory(0)
+    p = ProMP.fit_periodic(y, 0.01, n_basis=8, seed=1)
+    assert abs(p.fit_info["period"] / 0.8 - 1) < 1e-4 and p.duration == p.fit_info["period"]
+    assert p.basis == basis and p.n_dof == 2
+    z = np.linspace(0, 1, 40, endpoint=False)
+    psi = np.kron(np.eye(2), basis(z))
+    sd = np.sqrt(np.einsum("ij,jk,ik->i", psi, np.cov(w.T), psi))
+    assert np.max(np.abs(psi @ p.weight_mean - psi @ w.mean(0)) / sd) < 0.2
+    ratio = np.sqrt(np.einsum("ij,jk,ik->i", psi, p.weight_cov, psi)) / sd
+    assert ratio.min() > 0.85 and ratio.max() < 1.05, (ratio.min(), ratio.max())
+    ll = np.array(p.fit_info["log_likelihoods"])
+    assert np.all(np.diff(ll) >= -1e-8 * np.abs(ll[:-1]))
+    known = ProMP.fit_periodic(y, 0.01, n_basis=8, seed=1, period=0.8)
+    assert np.max(np.abs(psi @ known.weight_mean - psi @ w.mean(0)) / sd) < 0.1
+    again = ProMP.fit_periodic(y, 0.01, n_basis=8, seed=1)
+    np.testing.assert_array_equal(again.weight_cov, p.weight_cov)
+    m0, c0 = p.state_distribution([0.3])
+    m1, c1 = p.state_distribution([1.3])
+    np.testing.assert_allclose(m1, m0, atol=1e-12)
+    np.testing.assert_allclose(c1, c0, atol=1e-12)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"period": 2.0}, r"covers 1.00 periods .* at least two"),
+    ({"segment_length": (0.5, 1.2)}, "segment_length"),
+    ({"n_segments": 1}, "n_segments"),
+    ({"dt": 0.0}, "dt must be"),
+])
+def test_fit_periodic_rejects_bad_input(kwargs, match):
+    t = np.arange(200) * 0.01
+    y = np.sin(2 * np.pi * t / 0.5)[:, None]
+    args = {"dt": 0.01, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        ProMP.fit_periodic(y, **args)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        ProMP.fit_periodic(np.full((50, 1), np.nan), 0.01)
