@@ -454,7 +454,8 @@ class ProMP:
           iterations, stopping when the log-likelihood gains less than ``tol`` (relative).
 
         :param trajectory: ``(T, n_dof)`` (or ``(T,)``) positions sampled every ``dt`` seconds,
-            covering at least two periods.
+            covering at least two periods.  A drift or trend is not removed: the model is
+            periodic, so detrend first if the movement wanders.
         :return: the ProMP; ``fit_info`` holds the period, the frequency, the segments' starts
             and lengths (samples) and EM's log-likelihoods.
         """
