@@ -459,7 +459,13 @@ class ProMP:
         :return: the ProMP; ``fit_info`` holds the period, the frequency, the segments' starts
             and lengths (samples) and EM's log-likelihoods.
         """
-        y = np.asarray(trajectory, dtype=float)
+        if hasattr(trajectory, "positions") and callable(trajectory.positions):
+            raise TypeError("trajectory must be one (T, n_dof) array of several periods, got a "
+                            f"{type(trajectory).__name__}; pass e.g. demos.positions()[0]")
+        try:
+            y = np.asarray(trajectory, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"trajectory must be a (T, n_dof) array of numbers, got {type(trajectory).__name__}") from None
         if y.ndim == 1:
             y = y[:, None]
         if y.ndim != 2 or y.shape[0] < 8:

@@ -604,3 +604,12 @@ def test_fit_periodic_rejects_bad_input(kwargs, match):
         ProMP.fit_periodic(y, **args)
     with pytest.raises(ValueError, match="NaN or inf"):
         ProMP.fit_periodic(np.full((50, 1), np.nan), 0.01)
+
+
+def test_fit_periodic_wants_one_trajectory_not_a_demonstration_set():
+    import promp_gym
+    demos = promp_gym.collect_demonstrations("promp_gym/ViaPoint-v0", n=2, seed=0)
+    with pytest.raises(TypeError, match=r"one \(T, n_dof\) array .* DemonstrationSet; pass e.g. demos.positions\(\)\[0\]"):
+        ProMP.fit_periodic(demos, 0.01)
+    with pytest.raises(TypeError, match="array of numbers"):
+        ProMP.fit_periodic([{"q": 1}] * 10, 0.01)
