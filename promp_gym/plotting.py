@@ -14,9 +14,11 @@ import numpy as np
 __all__ = ["rollout_states", "rollout_observations", "plot_distributions"]
 
 
-def rollout_observations(policy, env_id: str, n: int, seed: int = 0, env_kwargs: dict | None = None) -> np.ndarray:
-    """Observations ``(n, T+1, obs_dim)`` of ``n`` episodes of ``policy`` (episode ``i`` seeded ``seed + i``)."""
-    env = gym.make(env_id, **dict(env_kwargs or {}))
+def rollout_observations(policy, env_id: str, n: int, seed: int = 0, env_kwargs: dict | None = None,
+                         env=None) -> np.ndarray:
+    """Observations ``(n, T+1, obs_dim)`` of ``n`` episodes of ``policy`` (episode ``i`` seeded ``seed + i``),
+    in ``env`` if given (it is closed afterwards), else in ``gym.make(env_id, **env_kwargs)``."""
+    env = gym.make(env_id, **dict(env_kwargs or {})) if env is None else env
     policy.seed(seed)
     out = []
     try:
@@ -36,23 +38,25 @@ def rollout_observations(policy, env_id: str, n: int, seed: int = 0, env_kwargs:
 
 def rollout_states(policy, env_id: str, n: int, seed: int = 0, env_kwargs: dict | None = None) -> np.ndarray:
     """States ``(n, T+1, 2 d)`` of ``n`` episodes of ``policy`` (episode ``i`` seeded ``seed + i``)."""
-    base = gym.make(env_id, **dict(env_kwargs or {})).unwrapped
-    return base.state_from_observation(rollout_observations(policy, env_id, n, seed, env_kwargs))
+    env = gym.make(env_id, **dict(env_kwargs or {}))
+    return env.unwrapped.state_from_observation(rollout_observations(policy, env_id, n, seed, env=env))
 
 
-def _band_row(axes, row, pairs, dt, labels):
-    """Mean and +-2 std of ``pairs = (demo (n, T+1, k), repro (n, T+1, k))`` on ``axes[row, :k]``."""
+def _band_row(axes, row, pairs, dt, labels, xlabel: bool = True, legend=(None, None)):
+    """Mean and +-2 std of ``pairs = (demo (n, T+1, k), repro (n, T+1, k))`` on ``axes[row, :k]``; the
+    ``legend`` labels of the two go on the row's first panel; panels beyond ``k`` are hidden."""
     k = pairs[0].shape[-1]
-    for paths, colour in zip(pairs, ("tab:red", "tab:blue")):
+    for paths, colour, name in zip(pairs, ("tab:red", "tab:blue"), legend):
         t = np.arange(paths.shape[1]) * dt
         mean, std = paths.mean(0), paths.std(0)
         for j in range(k):
             axes[row, j].fill_between(t, mean[:, j] - 2 * std[:, j], mean[:, j] + 2 * std[:, j], color=colour,
                                       alpha=0.25, lw=0)
-            axes[row, j].plot(t, mean[:, j], color=colour, lw=1.5)
+            axes[row, j].plot(t, mean[:, j], color=colour, lw=1.5, label=name if j == 0 else None)
     for j in range(k):
         axes[row, j].set_ylabel(labels[j])
-        axes[row, j].set_xlabel("t [s]")
+        if xlabel:
+            axes[row, j].set_xlabel("t [s]")
     for j in range(k, axes.shape[1]):
         axes[row, j].set_visible(False)
 
@@ -98,9 +102,10 @@ def plot_distributions(demo_states: np.ndarray, repro_states: np.ndarray, dt: fl
     fig = Figure(figsize=(4.5 * n_cols, 3 * n_rows), dpi=110)
     FigureCanvasAgg(fig)
     axes = fig.subplots(n_rows, n_cols, squeeze=False, sharex=True)
-    for j in range(d, n_cols):
-        axes[0, j].set_visible(False)
-        axes[1, j].set_visible(False)
+    pairs = (demo_states, repro_states)
+    _band_row(axes, 0, [x[..., :d] for x in pairs], dt, [f"q{j + 1} [{units[0]}]" for j in range(d)], xlabel=False,
+              legend=(f"demonstrations ({len(demo_states)})", f"ProMP reproduction ({len(repro_states)})"))
+    _band_row(axes, 1, [x[..., d:2 * d] for x in pairs], dt, [f"qdot{j + 1} [{units[1]}]" for j in range(d)])
     if k:
         _band_row(axes, 2, task_space, dt, [f"end-effector {'xz'[j] if k == 2 else j + 1} [m]" for j in range(k)])
         if targets is not None:
@@ -109,22 +114,9 @@ def plot_distributions(demo_states: np.ndarray, repro_states: np.ndarray, dt: fl
             axes[2, 0].legend(loc="best", fontsize=8)
     if m:
         _band_row(axes, n_rows - 1, (s_demo, s_repro), dt, list(sensors[2]))
-    for states, colour, label in ((demo_states, "tab:red", f"demonstrations ({len(demo_states)})"),
-                                  (repro_states, "tab:blue", f"ProMP reproduction ({len(repro_states)})")):
-        t = np.arange(states.shape[1]) * dt
-        mean, std = states.mean(0), states.std(0)
+    if joint_space:
         for j in range(d):
-            for row, col in ((0, j), (1, d + j)):
-                ax = axes[row, j]
-                ax.fill_between(t, mean[:, col] - 2 * std[:, col], mean[:, col] + 2 * std[:, col],
-                                color=colour, alpha=0.25, lw=0)
-                ax.plot(t, mean[:, col], color=colour, lw=1.5, label=label if (row, j) == (0, 0) else None)
-    for j in range(d):
-        if joint_space:
             axes[0, j].plot(via_times, targets[:, j], "ks", ms=5, label="via-points" if j == 0 else None)
-        axes[0, j].set_ylabel(f"q{j + 1} [{units[0]}]")
-        axes[1, j].set_ylabel(f"qdot{j + 1} [{units[1]}]")
-        axes[1, j].set_xlabel("t [s]")
     axes[0, 0].legend(loc="best", fontsize=8)
     if targets is not None and not joint_space and not k:
         title = (title + "  " if title else "") + f"(via-points: {targets.shape[1]}-D task-space targets, not drawn)"

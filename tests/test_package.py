@@ -13,13 +13,18 @@ def _env(**extra):
     return {**env, **extra}
 
 
+def _python(code: str, **extra) -> list:
+    """The whitespace-split stdout of ``python -c code`` in a fresh process without a display."""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=_env(**extra))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return proc.stdout.split()
+
+
 @pytest.mark.parametrize("extra, expected", [({}, "egl"), ({"MUJOCO_GL": "osmesa"}, "osmesa"),
                                              ({"DISPLAY": ":0"}, "None")])
 def test_headless_machines_get_egl_unless_the_user_chose(extra, expected):
     """No display and no choice: ``MUJOCO_GL=egl``; a user's choice or a display is left alone."""
-    proc = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, timeout=120, env=_env(**extra))
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.split() == [expected]
+    assert _python(CODE, **extra) == [expected]
 
 
 def test_only_linux_gets_the_default():
@@ -27,18 +32,14 @@ def test_only_linux_gets_the_default():
     system the import leaves MUJOCO_GL unset."""
     code = ("import platform; platform.system = lambda: 'Darwin'; import os, promp_gym; "
             "print(os.environ.get('MUJOCO_GL'))")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=_env())
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.split()[-1] == "None"
+    assert _python(code)[-1] == "None"
 
 
 def test_a_mujoco_task_renders_headless_after_a_plain_import():
     """What the default is for: rgb_array frames of a MuJoCo task with nothing set by the user."""
     code = ("import numpy as np, gymnasium as gym, promp_gym; env = gym.make('promp_gym/Hockey-v0', "
             "render_mode='rgb_array'); env.reset(seed=0); f = env.render(); print(f.shape, float(f.std()) > 1)")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=_env())
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.split()[-1] == "True"
+    assert _python(code)[-1] == "True"
 
 
 def test_the_optimisers_are_part_of_the_rl_namespace():

@@ -479,6 +479,7 @@ class ProMP:
             raise ValueError(f"segment_length must be (lo, hi) fractions of a period with 0 < lo <= hi < 1, "
                              f"got {segment_length!r}")
         n_t, d = y.shape
+        b = VonMisesBasis(n_basis, width=width, width_factor=width_factor)
         if period is None:
             centred = (y - y.mean(axis=0)) * np.hanning(n_t)[:, None]
             power = (np.abs(np.fft.rfft(centred, axis=0)) ** 2).sum(axis=1)
@@ -487,18 +488,17 @@ class ProMP:
             k = int(np.argmax(power[1:])) + 1
             shift = 0.0
             if 1 < k < power.size - 1 and np.all(power[k - 1:k + 2] > 0):
-                a, b, c = np.log(power[k - 1:k + 2])
-                den = a - 2 * b + c
-                shift = 0.5 * (a - c) / den if den < 0 else 0.0
+                left, mid, right = np.log(power[k - 1:k + 2])
+                den = left - 2 * mid + right
+                shift = 0.5 * (left - right) / den if den < 0 else 0.0
             bin_width = 1.0 / (n_t * dt)
             coarse = (k + shift) * bin_width
             # refine within one bin: the frequency whose periodic basis fits the whole trajectory best
             # (a phase drift of a small fraction of a period over many periods biases the shape)
-            b_fit = VonMisesBasis(n_basis, width=width, width_factor=width_factor)
             times = np.arange(n_t) * dt
 
             def residual(f):
-                phi = b_fit(np.mod(times * f, 1.0))
+                phi = b(np.mod(times * f, 1.0))
                 return float(np.sum((y - phi @ fit_weights(phi, y, ridge=ridge).T) ** 2))
 
             lo_f, hi_f = max(coarse - bin_width, 0.5 * coarse), coarse + bin_width
@@ -519,7 +519,6 @@ class ProMP:
             n_segments = max(10, int(round(2 * n_periods)))
         if isinstance(n_segments, bool) or not isinstance(n_segments, (int, np.integer)) or n_segments < 2:
             raise ValueError(f"n_segments must be an integer >= 2, got {n_segments!r}")
-        b = VonMisesBasis(n_basis, width=width, width_factor=width_factor)
         z = np.mod(np.arange(n_t) * dt / period, 1.0)
         phi_all = b(z)
         rng = np.random.default_rng(seed)
