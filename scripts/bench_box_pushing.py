@@ -35,7 +35,9 @@ the settings of ``promp_gym.tasks.TASKS`` from the demonstration sets recorded w
     joint-position spread over the demonstrations' and over the ProMP's (``joint_spread_ratio``,
     per joint, mean over t >= 0.2 s; a diagnosis, no target), also with the controller's action
     noise switched off (``joint_spread_ratio_deterministic``); and the same for the ``wide`` set
-    (the demonstrator's default posture spread of 0.3 rad).
+    (the demonstrator's default posture spread of 0.3 rad).  Why the spread is short of the
+    demonstrated one (the correction, not the learned feedback) is measured by
+    ``scripts/diagnose_quad_link_spread.py``.
 
 Definitions the issue leaves open, stated:
 

@@ -89,7 +89,12 @@ Decisions the thesis leaves open, with their reasons:
   ``K_P = 400, K_D = 40`` (critically damped at 20 rad/s for a unit mass): with them a
   rollout pushed 8 sigma off at t = 0.3 s is back in the band (92% of the steps after
   0.5 s inside +-2 sigma, 28% without the correction); in unperturbed rollouts the
-  correction dominates at 0.2-0.3% of the steps.
+  correction dominates at 0.2-0.3% of the steps.  The switch is a fixed Mahalanobis distance,
+  so it bites deeper into the distribution the more joints there are: a Gaussian ``[q, qdot]``
+  lies beyond ``m = 4`` with probability 0.03% for one joint and 4.2% for four.  On the quad-link
+  task (four joints) this default contracts the reproduced joint spread to 55-71% of the
+  demonstrated one while it holds the via-points; raising ``alpha`` gives back the spread and
+  loses success (``scripts/diagnose_quad_link_spread.py``; numbers in the README).
 """
 from __future__ import annotations
 
