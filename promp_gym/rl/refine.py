@@ -3,8 +3,9 @@
 :func:`refine` runs an ask/tell optimiser of :mod:`promp_gym.rl.optimizers` (PoWER,
 episodic REPS, CMA-ES) or PPO on weights
 (stable-baselines3) on :class:`~promp_gym.rl.wrapper.EpisodicWeightSpace` of the task,
-with the rollouts of a batch spread over ``n_envs`` worker processes (a gymnasium
-``AsyncVectorEnv``; ``n_envs=1`` runs in-process).
+with the rollouts of a batch spread over ``n_envs`` worker processes (a process pool, each
+worker running its share of the batch: :class:`_Runner`; ``n_envs=1`` runs in-process; PPO
+uses SB3's ``SubprocVecEnv``).
 
 Reproducibility.  Every training rollout ``j`` of iteration ``i`` is seeded with
 ``SeedSequence([seed, i, j])`` (task reset and controller noise; ``j = 0`` for all of
@@ -100,10 +101,8 @@ def _env_factory(spec: dict):
     return make
 
 
-def _resume(ckpt_path: str, settings: dict):
-    """``(optimizer, curve, iteration, episodes_used)`` of a checkpoint written with ``settings``."""
-    from .optimizers import optimizer_from_state
-
+def _checked_state(ckpt_path: str, settings: dict) -> dict:
+    """The state of the checkpoint at ``ckpt_path``; ``ValueError`` if it was written with other ``settings``."""
     state = load_state(ckpt_path)
     now = json.loads(json.dumps(settings))
     if state["settings"] != now:
@@ -112,6 +111,16 @@ def _resume(ckpt_path: str, settings: dict):
                          for k in sorted(set(old) | set(now)) if old.get(k) != now.get(k))
         raise ValueError(f"checkpoint {ckpt_path} was written with other settings ({diff}); resume=True continues "
                          f"the same run, so pass its settings, or write a new run to another out_dir")
+    if "optimizer" not in state and "model" not in state:
+        raise ValueError(f"checkpoint {ckpt_path} holds neither an optimiser nor a PPO model")
+    return state
+
+
+def _resume(ckpt_path: str, settings: dict):
+    """``(optimizer, curve, iteration, episodes_used)`` of a checkpoint written with ``settings``."""
+    from .optimizers import optimizer_from_state
+
+    state = _checked_state(ckpt_path, settings)
     return (optimizer_from_state(state["optimizer"]), state["curve"], int(state["iteration"]),
             int(state["episodes_used"]))
 
@@ -263,6 +272,36 @@ def _write_curve(out_dir, curve, title):
     os.replace(tmp, os.path.join(out_dir, "curve.png"))
 
 
+def _check_positive_int(value, name):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _check_loop_args(seed, batch_size, eval_every, eval_episodes, checkpoint_every, target_success,
+                     action_scale, min_batch: int = 1):
+    """The loop settings every algorithm shares, validated: ``(batch or None, eval_every, eval_episodes,
+    checkpoint_every, action_scale or None)``; a ``ValueError`` names the argument otherwise."""
+    if seed is None or isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    batch = None if batch_size is None else _check_positive_int(batch_size, "batch_size")
+    if batch is not None and batch < min_batch:
+        raise ValueError(f"batch_size must be >= {min_batch} for this algorithm's update, got {batch}")
+    eval_every = _check_positive_int(eval_every, "eval_every")
+    eval_episodes = _check_positive_int(eval_episodes, "eval_episodes")
+    checkpoint_every = _check_positive_int(checkpoint_every, "checkpoint_every")
+    if action_scale is not None:
+        if isinstance(action_scale, bool) or not isinstance(action_scale, (int, float, np.integer, np.floating)) \
+                or not math.isfinite(float(action_scale)) or action_scale <= 0:
+            raise ValueError(f"action_scale must be a positive number, got {action_scale!r}")
+        action_scale = float(action_scale)
+    if target_success is not None:
+        if isinstance(target_success, bool) or not isinstance(target_success, (int, float, np.integer, np.floating)) \
+                or not 0.0 <= float(target_success) <= 1.0:
+            raise ValueError(f"target_success must be None or a success rate in [0, 1], got {target_success!r}")
+    return batch, eval_every, eval_episodes, checkpoint_every, action_scale
+
+
 def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes: int = 1000, n_envs: int = 1,
            seed: int = 0, batch_size: int | None = None, eval_every: int = 5, eval_episodes: int = 20,
            out_dir: str | None = None, checkpoint_every: int = 5, resume: bool = False, progress: bool = True,
@@ -276,7 +315,9 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     :param env_id: the task (default: the policy's task).
     :param algorithm: ``"power"``, ``"reps"``, ``"cmaes"``, ``"ppo"`` or ``"contextual_reps"``
         (contextual policies on goal-conditioned tasks; module docstring).
-    :param episodes: training budget in task episodes (evaluation episodes not counted).
+    :param episodes: training budget in task episodes (evaluation episodes not counted), run in
+        whole batches (``batch_size``, a CMA-ES population, a PPO rollout), so the last batch may
+        end past it; ``provenance["episodes_used"]`` records the number run.
     :param n_envs: worker processes for the rollouts (1: in-process).
     :param seed: seed of everything random in the run.
     :param batch_size: rollouts per iteration (default 10; CMA-ES: its default population).
@@ -348,6 +389,9 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
             raise ValueError(f"{name} applies to algorithm='contextual_reps' only, got {name}={val!r} with "
                              f"algorithm={algorithm!r}")
     common_random_numbers = True if common_random_numbers is None else common_random_numbers
+    batch_size, eval_every, eval_episodes, checkpoint_every, action_scale = _check_loop_args(
+        seed, batch_size, eval_every, eval_episodes, checkpoint_every, target_success, action_scale,
+        min_batch=1 if algorithm == "ppo" else 2)
     scale = float(action_scale if action_scale is not None else (PPO_ACTION_SCALE if algorithm == "ppo" else 1.0))
     settings = {"algorithm": algorithm, "episodes": int(episodes), "seed": int(seed), "batch_size": batch_size,
                 "eval_every": int(eval_every), "eval_episodes": int(eval_episodes), "action_scale": scale,
@@ -357,7 +401,8 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
         os.makedirs(out_dir, exist_ok=True)
     spec = _spec_of(policy, env_id, scale, unstable_return)
     if algorithm == "ppo":
-        return _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, target_success)
+        return _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, target_success,
+                           checkpoint_every, stop_iteration)
 
     task = gym.make(env_id, **policy.env_kwargs)
     has_context = getattr(task.unwrapped, "context_space", None) is not None
@@ -395,12 +440,12 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
             row = {"iteration": iteration, "episodes": used, "batch_return": float(np.mean(rets)),
                    "batch_success": float(np.mean(succ)), "unstable": int(bad.sum()),
                    "eval_success": None, "eval_return": None}
-            if iteration % max(1, eval_every) == 0 or iteration == n_iter:
+            if iteration % eval_every == 0 or iteration == n_iter:
                 er, es, _ = runner.run(np.tile(np.asarray(opt.mean) / scale, (eval_episodes, 1)), eval_seeds)
                 row["eval_success"], row["eval_return"] = float(np.mean(es)), float(np.mean(er))
             curve.append(row)
             _show_progress(bar, row, popsize)
-            if ckpt_path and (iteration % max(1, checkpoint_every) == 0 or iteration == n_iter):
+            if ckpt_path and (iteration % checkpoint_every == 0 or iteration == n_iter):
                 save_state(ckpt_path, {"settings": settings, "optimizer": opt.state_dict(), "curve": curve,
                                        "iteration": iteration, "episodes_used": used})
             if out_dir:
@@ -418,8 +463,22 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     return RefineResult(refined, curve, provenance)
 
 
-def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, target_success):
-    """PPO on weights (Otto et al. 2022) with stable-baselines3 on the episodic env."""
+def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, target_success, checkpoint_every,
+                stop_iteration):
+    """PPO on weights (Otto et al. 2022) with stable-baselines3 on the episodic env.
+
+    One PPO rollout (``n_steps * n_envs`` episodes) is one iteration of the curve.  The budget is
+    run in whole rollouts (``episodes_used`` records the number).  ``out_dir/checkpoint.npz``
+    holds, in one atomically written file, the SB3 model (its own zip format, as bytes), the
+    running reward statistics of ``VecNormalize``, the curve and the settings.  It is written
+    every ``checkpoint_every`` rollouts and at the end, and ``resume=True`` continues the budget
+    from there (a finished run trains no further).  SB3 does not store its generators, so the
+    continuation is not bit-identical to an uninterrupted run.  The rollouts of a batch come
+    from SB3's vectorised env seeded once with ``seed``, so, unlike the ask/tell optimisers,
+    the numbers depend on ``n_envs``.
+    """
+    import io
+
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
@@ -428,6 +487,9 @@ def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, targe
     batch = int(settings["batch_size"] or 32)
     n_steps = max(1, batch // n_envs)
     settings["popsize"] = n_steps * n_envs
+    settings["n_envs"] = int(n_envs)          # PPO's rollouts depend on it (docstring)
+    ckpt = os.path.join(out_dir, "checkpoint.npz") if out_dir else None
+    state = _checked_state(ckpt, settings) if resume and ckpt and os.path.exists(ckpt) else None
     fns = [_env_factory(spec) for _ in range(n_envs)]
     venv = DummyVecEnv(fns) if n_envs == 1 else SubprocVecEnv(fns)
     venv.seed(seed)
@@ -435,8 +497,7 @@ def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, targe
     # and the policy does not move (measured: |mean action| 0.015 after 1024 episodes); the
     # rewards are normalised by their running std, the observation (a constant) is not.
     venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=0.0)
-    ckpt = os.path.join(out_dir, "ppo_checkpoint.zip") if out_dir else None
-    curve: list = []
+    curve: list = [] if state is None else list(state["curve"])
     eval_seeds = [episode_seed(seed, EVAL_STREAM, k) for k in range(settings["eval_episodes"])]
     eval_runner = _Runner(spec, n_envs)
     obs1 = np.ones((1, 1), dtype=np.float32)
@@ -445,20 +506,34 @@ def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, targe
         act, _ = model.predict(obs1, deterministic=True)
         return np.asarray(act, dtype=float)[0]
 
+    def save(model, rollouts):
+        buf = io.BytesIO()
+        model.save(buf)
+        save_state(ckpt, {"settings": settings, "curve": curve, "iteration": int(rollouts),
+                          "episodes_used": int(model.num_timesteps),
+                          "model": np.frombuffer(buf.getvalue(), dtype=np.uint8).copy(),
+                          "reward_stats": {"mean": np.asarray(venv.ret_rms.mean, dtype=float),
+                                           "var": np.asarray(venv.ret_rms.var, dtype=float),
+                                           "count": float(venv.ret_rms.count)}})
+
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=episodes, desc=f"ppo {settings['env_id']}", unit="ep")
+        bar = tqdm(total=episodes, initial=0 if state is None else int(state["episodes_used"]),
+                   desc=f"ppo {settings['env_id']}", unit="ep")
 
     class Recorder(BaseCallback):
         """Curve rows per PPO rollout; every training episode's ``unstable`` and ``is_success`` (from
         the episodic env's ``info``) are counted, so blown-up rollouts are recorded as for the
-        other optimisers (they are scored ``unstable_return`` by the env and never stop training)."""
+        other optimisers (they are scored ``unstable_return`` by the env and never stop training).
+        Training stops after the rollout whose evaluation reaches ``target_success`` or whose
+        number is ``stop_iteration``."""
 
-        def __init__(self):
+        def __init__(self, rollouts):
             super().__init__()
-            self.rollouts = 0
+            self.rollouts = rollouts
+            self.stop = False
             self.unstable, self.successes, self.returns = 0, 0, []
 
         def _on_step(self) -> bool:
@@ -468,7 +543,7 @@ def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, targe
             # the episodic env's rewards before VecNormalize (the rollout buffer holds the normalised
             # ones): what the other optimisers record as batch_return
             self.returns.extend(np.asarray(self.training_env.get_original_reward(), dtype=float).ravel().tolist())
-            return True
+            return not self.stop
 
         def _on_rollout_end(self) -> None:
             self.rollouts += 1
@@ -478,24 +553,29 @@ def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, targe
                    "batch_success": self.successes / n if n else None,
                    "unstable": self.unstable, "eval_success": None, "eval_return": None}
             self.unstable, self.successes, self.returns = 0, 0, []
-            if self.rollouts % max(1, settings["eval_every"]) == 0:
+            if self.rollouts % settings["eval_every"] == 0:
                 er, es, _ = eval_runner.run(np.tile(np.clip(mean_action(self.model), -1, 1),
                                                     (len(eval_seeds), 1)), eval_seeds)
                 row["eval_success"], row["eval_return"] = float(np.mean(es)), float(np.mean(er))
             curve.append(row)
             if bar is not None:
                 bar.update(int(self.num_timesteps) - bar.n)
-            if ckpt and self.rollouts % 5 == 0:
-                tmp = ckpt + ".tmp.zip"
-                self.model.save(tmp)
-                os.replace(tmp, ckpt)
+            if ckpt and self.rollouts % checkpoint_every == 0:
+                save(self.model, self.rollouts)
             if out_dir:
                 _write_curve(out_dir, curve, f"ppo on {settings['env_id']}")
+            # the rollout's gradient steps still run; the next environment step ends learn() (its n_envs
+            # episodes are counted in episodes_used)
+            self.stop = _should_stop(row, self.rollouts, stop_iteration, target_success)
 
     t0 = time.perf_counter()
     try:
-        if resume and ckpt and os.path.exists(ckpt):
-            model = PPO.load(ckpt, env=venv)
+        if state is not None:
+            model = PPO.load(io.BytesIO(np.asarray(state["model"], dtype=np.uint8).tobytes()), env=venv,
+                             device="cpu")
+            stats = state["reward_stats"]
+            venv.ret_rms.mean, venv.ret_rms.var = np.asarray(stats["mean"]), np.asarray(stats["var"])
+            venv.ret_rms.count = float(stats["count"])
         else:
             # learning rate 1e-4 instead of SB3's 3e-4: with 3e-4 the weights reached 97% success
             # after 320 episodes and then drifted away (43% at 1000); 1e-4 reached 96% after 512
@@ -503,7 +583,13 @@ def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, targe
             ppo_kwargs = {"learning_rate": 1e-4, **settings["optimizer_kwargs"]}
             model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=min(64, n_steps * n_envs), seed=seed,
                         verbose=0, device="cpu", **ppo_kwargs)
-        model.learn(total_timesteps=episodes, callback=Recorder(), reset_num_timesteps=not resume)
+        recorder = Recorder(0 if state is None else int(state["iteration"]))
+        remaining = episodes - int(model.num_timesteps)
+        if remaining > 0:
+            # with reset_num_timesteps=False SB3 adds total_timesteps to the steps already done
+            model.learn(total_timesteps=remaining, callback=recorder, reset_num_timesteps=state is None)
+        if ckpt:
+            save(model, recorder.rollouts)
         final = np.clip(mean_action(model), -1, 1)
         er, es, _ = eval_runner.run(np.tile(final, (len(eval_seeds), 1)), eval_seeds)
         curve.append({"iteration": len(curve) + 1, "episodes": int(model.num_timesteps), "batch_return": None,
@@ -516,17 +602,14 @@ def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, targe
         eval_runner.close()
         if bar is not None:
             bar.close()
-    provenance = {**settings, "episodes_used": int(model.num_timesteps), "wall_time_s": time.perf_counter() - t0,
-                  "n_envs": int(n_envs), "unstable_rollouts": int(sum(c["unstable"] for c in curve))}
+    provenance = {**settings, "iterations": int(recorder.rollouts), "episodes_used": int(model.num_timesteps),
+                  "wall_time_s": time.perf_counter() - t0, "n_envs": int(n_envs),
+                  "unstable_rollouts": int(sum(c["unstable"] for c in curve))}
     refined = _refined_policy(policy, settings["env_id"], final, settings["action_scale"], {"refinement": provenance})
     return RefineResult(refined, curve, provenance)
 
 
 # ------------------------------------------------------------------ contextual REPS
-def _check_positive_int(value, name):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
 
 
 def _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_every, eval_episodes, out_dir,
@@ -542,17 +625,10 @@ def _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_
     if common_random_numbers:
         raise ValueError("common_random_numbers must be False (or None) for algorithm='contextual_reps': every "
                          "rollout draws its own context from its own task seed")
-    if seed is None or isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    batch = DEFAULT_BATCH if batch_size is None else _check_positive_int(batch_size, "batch_size")
-    if batch < 2:
-        raise ValueError(f"batch_size must be >= 2 for a REPS update, got {batch}")
-    eval_every = _check_positive_int(eval_every, "eval_every")
-    eval_episodes = _check_positive_int(eval_episodes, "eval_episodes")
-    checkpoint_every = _check_positive_int(checkpoint_every, "checkpoint_every")
-    scale = 1.0 if action_scale is None else float(action_scale)
-    if not math.isfinite(scale) or scale <= 0:
-        raise ValueError(f"action_scale must be a positive number, got {action_scale!r}")
+    batch, eval_every, eval_episodes, checkpoint_every, scale = _check_loop_args(
+        seed, batch_size, eval_every, eval_episodes, checkpoint_every, target_success, action_scale, min_batch=2)
+    batch = DEFAULT_BATCH if batch is None else batch
+    scale = 1.0 if scale is None else scale
     std0 = 1.0 if initial_std is None else float(initial_std)
     if not math.isfinite(std0) or std0 <= 0:
         raise ValueError(f"initial_std must be a positive number, got {initial_std!r}")
@@ -560,8 +636,6 @@ def _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_
     if "n_context" in okw:
         raise ValueError("optimizer_kwargs must not set n_context: it is the length of the policy's context "
                          "features phi(s)")
-    if target_success is not None and not 0.0 <= float(target_success) <= 1.0:
-        raise ValueError(f"target_success must be None or in [0, 1], got {target_success!r}")
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
     spec = {"promp": _contextual_promp_dict(policy.promp), "env_id": env_id, "env_kwargs": dict(policy.env_kwargs),

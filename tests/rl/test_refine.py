@@ -112,6 +112,49 @@ def test_ppo_on_weights_records_blown_up_rollouts_and_the_unnormalised_returns(i
     assert all(c["batch_return"] < -1e6 and 0 <= c["batch_success"] <= 1 for c in rows)
 
 
+def test_ppo_resume_continues_the_budget_and_keeps_the_curve(imitation, tmp_path):
+    """A resumed PPO run trains only what is left of its budget and keeps the rows before the
+    checkpoint; a finished run trains no further.  (It trained the whole budget again on top,
+    overwrote the curve with the new rows only and never checked the settings.)  One PPO rollout is
+    32 episodes; the interrupted run stops after its 2nd rollout (64 episodes plus the one step of
+    one episode that ends SB3's learn())."""
+    kw = dict(algorithm="ppo", episodes=128, batch_size=32, seed=3, eval_every=1, eval_episodes=3,
+              checkpoint_every=1, progress=False)
+    run = tmp_path / "run"
+    part = refine(imitation, out_dir=str(run), stop_iteration=2, **kw)
+    assert part.provenance["episodes_used"] == 65 and part.provenance["iterations"] == 2
+    before = [c["episodes"] for c in load_state(str(run / "checkpoint.npz"))["curve"]]
+    assert before == [32, 64]
+    resumed = refine(imitation, out_dir=str(run), resume=True, **kw)
+    assert resumed.provenance["episodes_used"] == 129
+    assert [c["episodes"] for c in resumed.curve] == [32, 64, 97, 129, 129]   # the last row: the final evaluation
+    assert len(json.loads((run / "curve.json").read_text())) == len(resumed.curve)
+    again = refine(imitation, out_dir=str(run), resume=True, **kw)
+    assert again.provenance["episodes_used"] == 129
+    assert [c["episodes"] for c in again.curve] == [c["episodes"] for c in resumed.curve]
+    np.testing.assert_array_equal(again.policy.promp.weight_mean, resumed.policy.promp.weight_mean)
+    with pytest.raises(ValueError, match=r"other settings \(optimizer_kwargs: checkpoint \{\}, now \{'learning_rate'"):
+        refine(imitation, out_dir=str(run), resume=True, optimizer_kwargs={"learning_rate": 0.1}, **kw)
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"eval_episodes": 0}, "eval_episodes must be a positive integer, got 0"),
+    ({"eval_episodes": -2}, "eval_episodes must be a positive integer, got -2"),
+    ({"batch_size": 0}, "batch_size must be a positive integer, got 0"),
+    ({"batch_size": 1}, "batch_size must be >= 2"),
+    ({"eval_every": 0}, "eval_every must be a positive integer, got 0"),
+    ({"checkpoint_every": -1}, "checkpoint_every must be a positive integer, got -1"),
+    ({"target_success": 5}, r"target_success must be None or a success rate in \[0, 1\], got 5"),
+    ({"seed": None}, "seed must be a non-negative integer, got None"),
+    ({"action_scale": 0.0}, "action_scale must be a positive number, got 0.0"),
+])
+def test_loop_settings_are_checked_before_training(imitation, bad, message):
+    """Every algorithm checks the loop's settings (only the contextual path did: eval_episodes=0 gave
+    NaN evaluations in the curve, batch_size=0 meant the default, seed=None a bare int() error)."""
+    with pytest.raises(ValueError, match=message):
+        refine(imitation, algorithm="reps", episodes=10, progress=False, **bad)
+
+
 def test_a_killed_training_run_leaves_a_loadable_checkpoint(tmp_path):
     out_dir = tmp_path / "run"
     cmd = [sys.executable, "-m", "promp_gym.cli", "train", "ViaPoint-v0", "--algo", "power", "--episodes", "100000",
