@@ -67,6 +67,51 @@ def _task(name: str) -> str:
     raise SystemExit(f"error: unknown task {name!r}; known tasks: {', '.join(TASKS)}")
 
 
+def _seed(text: str) -> int:
+    """argparse type of ``--seed``: a non-negative integer (gymnasium refuses negative reset seeds)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
+    return value
+
+
+def _writable(path: str, flag: str = "--out") -> None:
+    """Fail now, before any work, if ``path`` cannot be written: its folder is created if missing
+    (as the writers do) and must take a new file."""
+    import tempfile
+
+    if os.path.isdir(path):
+        raise ValueError(f"{flag} {path!r} is a folder; give a file name")
+    folder = os.path.dirname(os.path.abspath(path))
+    existing = folder
+    while not os.path.exists(existing):
+        existing = os.path.dirname(existing)
+    if not os.path.isdir(existing):
+        raise ValueError(f"{flag} {path!r} cannot be written: {existing!r} is a file, not a folder")
+    try:
+        os.makedirs(folder, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".probe-"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"{flag} {path!r} cannot be written: its folder {folder!r} cannot hold a new file "
+                         f"({exc.strerror or exc})") from None
+
+
+def _image_out(path: str, flag: str = "--out") -> None:
+    """``path`` must name an image format matplotlib writes (by its extension) and be writable."""
+    from matplotlib.figure import Figure
+
+    formats = Figure().canvas.get_supported_filetypes()
+    ext = os.path.splitext(path)[1].lower().lstrip(".")
+    if ext not in formats:
+        raise ValueError(f"{flag} {path!r}: the extension must be an image format, one of "
+                         f"{', '.join(sorted(formats))}; got {('.' + ext) if ext else 'none'}")
+    _writable(path, flag)
+
+
 def _policy_path(env_id: str, folder: str = "policies") -> str:
     return os.path.join(folder, env_id.split("/", 1)[1] + ".npz")
 
@@ -335,7 +380,7 @@ def main(argv=None) -> int:
     p = sub.add_parser("demos", help="record demonstrations of a task")
     p.add_argument("task")
     p.add_argument("--n", type=int, default=200)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--out", required=True)
 
     p = sub.add_parser("fit", help="fit the task's ProMP policy and save it under policies/")
@@ -344,7 +389,7 @@ def main(argv=None) -> int:
                    help="a demonstration file (default: record the task's sets); repeat it for a mixture, "
                         "one file per primitive in the order of the task's fit settings")
     p.add_argument("--out", help="policy file (default policies/<Task>-vN.npz)")
-    p.add_argument("--seed", type=int)
+    p.add_argument("--seed", type=_seed)
     p.add_argument("--n-demos", type=int)
     p.add_argument("--n-basis", type=int)
     p.add_argument("--width-factor", type=float)
@@ -355,7 +400,7 @@ def main(argv=None) -> int:
     p.add_argument("task")
     p.add_argument("--algo", choices=["power", "reps", "cmaes", "ppo"])
     p.add_argument("--episodes", type=int, help="training episodes (default: the task's, 1000 for ViaPoint)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--n-envs", type=int, default=1, help="worker processes for the rollouts")
     p.add_argument("--out", help="policy file (default policies/<Task>-vN.refined.npz)")
     p.add_argument("--out-dir", help="checkpoints and learning curve (default runs/<Task>-<algo>-<seed>)")
@@ -367,7 +412,7 @@ def main(argv=None) -> int:
     p.add_argument("tasks", nargs="*")
     p.add_argument("--policies", default="policies")
     p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--json", help="also write the rows as JSON")
 
     p = sub.add_parser("plot", help="Fig. 2.2-style figure of demonstrations and reproductions")
@@ -376,14 +421,14 @@ def main(argv=None) -> int:
     p.add_argument("--policy", help="policy file (default: the shipped one)")
     p.add_argument("--n", type=int, default=None,
                    help="episodes of each distribution (default 200; Hockey-v0: executions of each primitive, default 50)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
 
     p = sub.add_parser("render", help="save the last frame of one episode of the shipped policy "
                                       "(tasks without one: of the task's demonstrator)")
     p.add_argument("task")
     p.add_argument("--out", required=True)
     p.add_argument("--policy")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
 
     args = parser.parse_args(argv)
     try:
@@ -400,6 +445,7 @@ def _run(args) -> int:
 
     if args.cmd == "demos":
         env_id = _task(args.task)
+        _writable(args.out)
         demos = collect_demonstrations(env_id, n=args.n, seed=args.seed)
         demos.save(args.out)
         print(f"{len(demos)} demonstrations of {env_id} (seed {args.seed}, demonstrator success "
@@ -408,6 +454,7 @@ def _run(args) -> int:
     if args.cmd == "fit":
         env_id = _task(args.task)
         out = args.out or _policy_path(env_id)
+        _writable(out)
         _, row = fit_task(env_id, demos=args.demos, out=out, eval_episodes=args.eval_episodes, seed=args.seed,
                           n_demos=args.n_demos, n_basis=args.n_basis, width_factor=args.width_factor,
                           regularization=args.regularization)
@@ -419,6 +466,8 @@ def _run(args) -> int:
         out = args.out or _policy_path(env_id).replace(".npz", ".refined.npz")
         algo = args.algo or TASKS[env_id].get("train", {}).get("algorithm", "power")
         out_dir = args.out_dir or os.path.join("runs", f"{env_id.split('/', 1)[1]}-{algo}-{args.seed}")
+        _writable(out)
+        _writable(os.path.join(out_dir, "curve.json"), "--out-dir")
         _, before, after, result = train_task(env_id, algorithm=algo, episodes=args.episodes, seed=args.seed,
                                               n_envs=args.n_envs, out=out, out_dir=out_dir, resume=args.resume,
                                               eval_episodes=args.eval_episodes, progress=not args.no_progress)
@@ -430,6 +479,8 @@ def _run(args) -> int:
         return 0
     if args.cmd == "evaluate":
         tasks = [_task(t) for t in args.tasks] or None
+        if args.json:
+            _writable(args.json, "--json")
         unreadable: list = []
         rows = evaluate_shipped(args.policies, tasks, n_episodes=args.episodes, seed=args.seed, errors=unreadable)
         for path, message in unreadable:
@@ -447,6 +498,7 @@ def _run(args) -> int:
         from .plotting import plot_distributions, rollout_observations
 
         env_id = _task(args.task)
+        _image_out(args.out)
         if env_id == "promp_gym/Hockey-v0":
             # Fig. 2.12: the pucks' resting positions under the five primitives (fitted here, no shipped policy)
             from .experiments.hockey import plot_resting_positions, run_experiments
@@ -490,6 +542,7 @@ def _run(args) -> int:
         from matplotlib.image import imsave
 
         env_id = _task(args.task)
+        _image_out(args.out)
         if args.policy is None and "fit" not in TASKS[env_id]:
             # no shipped policy (goal-conditioned Hockey-v0): show the task's demonstrator instead
             from .demonstrations import make_demonstrator

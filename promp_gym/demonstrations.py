@@ -39,6 +39,10 @@ def atomic_save_npz(path: str, arrays: dict) -> None:
         raise type(exc)(exc.errno, f"cannot write {path!r}: its folder {folder!r} cannot hold a new file "
                                    f"({exc.strerror})") from None
     try:
+        # mkstemp creates the file 0600; give it the permissions a plain open() would (0666 less the umask)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         with os.fdopen(fd, "wb") as fh:
             np.savez(fh, **arrays)
             fh.flush()

@@ -139,6 +139,11 @@ def evaluate_shipped(policies_dir: str = "policies", tasks=None, n_episodes: int
 
     if not os.path.isdir(policies_dir):
         raise ValueError(f"policies_dir {policies_dir!r} is not a folder (run from the repository root or pass --policies)")
+    # checked here, before any file is read, so that a bad argument is not reported as a bad file
+    if seed is None or isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or n_episodes < 1:
+        raise ValueError(f"n_episodes must be a positive integer, got {n_episodes!r}")
     rows = []
     for path in sorted(glob.glob(os.path.join(policies_dir, "*.npz"))):
         try:
@@ -159,7 +164,8 @@ def evaluate_shipped(policies_dir: str = "policies", tasks=None, n_episodes: int
         found = {r["task"] for r in rows}
         missing = [t for t in tasks if t not in found]
         if missing:
-            raise ValueError(f"no shipped policy under {policies_dir!r} for {missing}")
+            skipped = "".join(f"; skipped {path}: {message}" for path, message in (errors or []))
+            raise ValueError(f"no shipped policy under {policies_dir!r} for {missing}{skipped}")
     return rows
 
 

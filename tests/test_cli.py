@@ -222,6 +222,44 @@ def test_bad_input_is_reported_not_raised(tmp_path, capsys):
     assert "no policies" in capsys.readouterr().err
 
 
+def test_bad_arguments_fail_before_any_work(tmp_path, capsys):
+    """A negative seed is an argparse error (it was gymnasium's traceback, or, for evaluate, blamed on
+    every policy file); an image name without an image extension and an output path that cannot be
+    written are refused before demonstrations, fits or rollouts run (they failed at the end, or with
+    a KeyError traceback for render)."""
+    for cmd in (["demos", "ViaPoint-v0", "--out", str(tmp_path / "d.npz")], ["train", "ViaPoint-v0"],
+                ["evaluate"], ["fit", "ViaPoint-v0"]):
+        with pytest.raises(SystemExit) as exc:
+            main(cmd + ["--seed", "-1"])
+        assert exc.value.code == 2
+        assert "argument --seed: expected a non-negative integer, got -1" in capsys.readouterr().err
+    for cmd in ("render", "plot"):
+        assert main([cmd, "ViaPoint-v0", "--policy", SHIPPED, "--out", str(tmp_path / "x.xyz")]) == 2
+        assert "the extension must be an image format" in capsys.readouterr().err
+    blocker = tmp_path / "file"
+    blocker.write_text("a file, not a folder")
+    for cmd in (["fit", "ViaPoint-v0", "--out", str(blocker / "p.npz")],
+                ["train", "ViaPoint-v0", "--out", str(blocker / "p.npz")],
+                ["demos", "ViaPoint-v0", "--out", str(blocker / "d.npz")],
+                ["plot", "ViaPoint-v0", "--policy", SHIPPED, "--out", str(blocker / "x.png")],
+                ["evaluate", "ViaPoint-v0", "--policies", os.path.dirname(SHIPPED), "--json", str(blocker / "r.json")]):
+        assert main(cmd) == 2
+        err = capsys.readouterr().err
+        assert "cannot be written" in err and str(blocker) in err, (cmd, err)
+    assert main(["demos", "ViaPoint-v0", "--out", str(tmp_path)]) == 2
+    assert "is a folder; give a file name" in capsys.readouterr().err
+
+
+def test_evaluate_of_a_named_task_says_why_its_file_was_skipped(tmp_path, capsys):
+    folder = tmp_path / "pol"
+    folder.mkdir()
+    raw = open(SHIPPED, "rb").read()
+    (folder / "ViaPoint-v0.npz").write_bytes(raw[:200])
+    assert main(["evaluate", "ViaPoint-v0", "--policies", str(folder), "--episodes", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "no shipped policy under" in err and "skipped" in err and "truncated or not a promp-gym policy" in err
+
+
 def test_train_regenerates_the_shipped_refined_policy(tmp_path, capsys):
     """The README's main job: imperfect demonstrations -> fit -> 1000 PoWER episodes -> file."""
     out = tmp_path / "ViaPoint-v0.refined.npz"

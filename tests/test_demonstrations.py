@@ -78,4 +78,20 @@ def test_a_file_that_cannot_be_written_names_its_path(demos, tmp_path, capsys):
         demos.save(str(target))
     from promp_gym.cli import main
     assert main(["demos", "ViaPoint-v0", "--n", "1", "--out", str(target)]) == 2
-    assert "cannot write" in capsys.readouterr().err
+    assert "cannot be written: " + repr(str(blocker)) + " is a file, not a folder" in capsys.readouterr().err
+
+
+def test_saved_files_get_the_permissions_of_a_plain_open(tmp_path):
+    """Atomic writes go through mkstemp, which creates files 0600; they are given 0666 less the umask
+    (the shipped policies were 0600, unreadable to other users of a shared checkout)."""
+    import os
+    import stat
+
+    from promp_gym.demonstrations import atomic_save_npz
+
+    umask = os.umask(0o022)
+    try:
+        atomic_save_npz(str(tmp_path / "a.npz"), {"x": np.zeros(2)})
+    finally:
+        os.umask(umask)
+    assert stat.S_IMODE(os.stat(tmp_path / "a.npz").st_mode) == 0o644
