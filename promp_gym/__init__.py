@@ -1,6 +1,7 @@
 """promp-gym: Probabilistic Movement Primitives (Paraschos 2017) as Gymnasium tasks.
 
-Importing the package registers every task as ``promp_gym/<Task>-v0``.
+Importing the package registers every task as ``promp_gym/<Task>-vN`` (``promp_gym.tasks.TASKS``
+lists them; a version is bumped when dynamics, reward or success change).
 
 Headless rendering: MuJoCo picks its OpenGL back end from ``MUJOCO_GL`` when it is first
 imported.  On a Linux machine without a display (no ``DISPLAY`` or ``WAYLAND_DISPLAY``) and

@@ -56,6 +56,7 @@ from .control.mixture import PrimitiveMixture
 from .control.model_based import ModelBasedController
 from .control.model_free import ModelFreeController, ModelFreeProMP
 from .core.basis import basis_from_config, normalised_gaussians
+from .core.learning import check_psd
 from .core.promp import BlendedDistribution, ContextualProMP, ProMP
 from .demonstrations import atomic_save_npz, npz_problem
 
@@ -170,6 +171,27 @@ def _env_id(env) -> str | None:
     return None if spec is None else spec.id
 
 
+def _spec_kwargs(env) -> dict | None:
+    """The task arguments an env object was made with (``gym.make``'s, from its spec; ``render_mode``
+    left out, it is not part of the task), or None for an env built without ``gym.make``."""
+    spec = getattr(env, "spec", None)
+    if spec is None:
+        spec = getattr(getattr(env, "unwrapped", env), "spec", None)
+    if spec is None:
+        return None
+    return {k: v for k, v in dict(spec.kwargs or {}).items() if k != "render_mode"}
+
+
+def _as_json(d) -> object:
+    """``d`` as it reads back from a policy file's JSON (tuples become lists, numpy scalars numbers)."""
+    return json.loads(json.dumps(dict(d), default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
+
+
+#: metadata keys that the policy file's own fields use; user metadata may not set them
+_RESERVED_METADATA = ("format", "format_version", "task", "env_version", "env_kwargs", "n_dof", "duration", "basis",
+                      "controller", "primitives", "context")
+
+
 class ProMPPolicy:
     """A ProMP executed by one of the thesis' stochastic feedback controllers.
 
@@ -188,7 +210,11 @@ class ProMPPolicy:
         ``discretization``, ``speed``; model-free: ``kp``, ``kd``, ``alpha``, ``beta``, ...;
         mixture: also ``offset_mean``, ``offset_std``, ``n_offsets``, ``memory``).  The
         model-free controllers run with the environment's ``dt`` and ``horizon`` unless given.
-    :param metadata: extra provenance stored by :meth:`save`.
+    :param metadata: extra provenance stored by :meth:`save` (not the file's own fields:
+        ``task``, ``env_kwargs``, ``basis``, ``controller``, ...).
+    :param env_kwargs: the arguments of ``gym.make`` when ``env`` is an ID.  For an env object
+        made with ``gym.make`` its own arguments (from its spec) are used and saved; giving
+        other ones is an error.
     :param context_dims: contextual policies only (``promp`` a
         :class:`~promp_gym.core.promp.ContextualProMP`): which components of the observation's
         ``desired_goal`` are the context ``s`` (default: all of them).
@@ -229,6 +255,14 @@ class ProMPPolicy:
         self.env_kwargs = dict(env_kwargs or {})
         if isinstance(env, str):
             env = gym.make(env, **self.env_kwargs)
+        else:
+            made_with = _spec_kwargs(env)
+            if made_with is not None:
+                # the arguments the given env was made with are the ones the policy runs on (and saves)
+                if env_kwargs is not None and _as_json(env_kwargs) != _as_json(made_with):
+                    raise ValueError(f"env_kwargs {dict(env_kwargs)!r} differ from the arguments the given env was "
+                                     f"made with, {made_with!r}; pass one of the two")
+                self.env_kwargs = made_with
         base = getattr(env, "unwrapped", env)
         needed = ("dynamics_model", "state_from_observation", "horizon") if primitives is None else \
             ("state_from_observation", "horizon", "dt")
@@ -271,8 +305,8 @@ class ProMPPolicy:
         if self.contextual:
             pass  # per-episode controllers, built in predict from the episode's context
         elif primitives is None:
-            self.controller = ModelBasedController(promp, base.dynamics_model(), horizon=base.horizon,
-                                                   **controller_kwargs)
+            self.controller = ModelBasedController(promp, base.dynamics_model(),
+                                                   **{"horizon": base.horizon, **controller_kwargs})
         else:
             n_sensor = primitives[0].n_sensor
             if n_sensor:
@@ -389,7 +423,11 @@ class ProMPPolicy:
         if state is None:
             t = np.zeros(n, dtype=int)
         else:
-            t = np.array(state[0] if isinstance(state, tuple) else state, dtype=int).reshape(-1)
+            raw = np.asarray(state[0] if isinstance(state, tuple) else state)
+            if raw.dtype.kind not in "iu" or np.any(raw < 0):
+                raise ValueError(f"state must hold non-negative integer time indices (the state predict returned), "
+                                 f"got {raw.tolist() if raw.size <= 8 else raw.dtype}")
+            t = raw.astype(int).reshape(-1)
             if t.shape != (n,):
                 raise ValueError(f"state must hold one time index per environment ({n}), got shape {t.shape}")
         if episode_start is not None:
@@ -461,6 +499,10 @@ class ProMPPolicy:
                             "pickle-free policy format does not store; save the blended primitives' policies and "
                             "rebuild the blend with promp_gym.blend after loading them")
         meta = {**self.metadata, **(metadata or {})}
+        clash = sorted(k for k in meta if k in _RESERVED_METADATA)
+        if clash:
+            raise ValueError(f"metadata must not set the policy file's own fields {clash}: they are written from the "
+                             f"policy itself (task {self.env_id!r}, its env_kwargs, basis and controller)")
         if self.contextual:
             body = {"format": _FORMAT, "format_version": _CONTEXT_FORMAT_VERSION, "task": self.env_id,
                     "env_version": (self.env_id or "-v?").rsplit("-", 1)[-1], "env_kwargs": _jsonable(self.env_kwargs),
@@ -506,8 +548,18 @@ class ProMPPolicy:
         meta, arrays = _read(path)
         if env is not None:
             eid = _env_id(env)
-            if eid is not None and eid != meta["task"]:
-                raise ValueError(f"policy file {path} is for task {meta['task']!r}, not {eid!r}")
+            if eid is not None and eid != meta.get("task"):
+                raise ValueError(f"policy file {path} is for task {meta.get('task')!r}, not {eid!r}")
+            if eid is None and meta.get("task"):
+                # an env built without gym.make has no ID: compare its class with the task's
+                try:
+                    task_class = gym.envs.registration.load_env_creator(gym.spec(meta["task"]).entry_point)
+                except (gym.error.Error, ImportError, AttributeError, ValueError):
+                    task_class = None
+                base = getattr(env, "unwrapped", env)
+                if isinstance(task_class, type) and not isinstance(base, task_class):
+                    raise ValueError(f"policy file {path} is for task {meta['task']!r} ({task_class.__name__}), "
+                                     f"not a {type(base).__name__}")
         ctrl = dict(meta.get("controller", {}))
         name = ctrl.pop("name", "model_based")
         if name not in _CONTROLLERS:
@@ -523,6 +575,8 @@ class ProMPPolicy:
                 raise ValueError(f"policy file {path} has {len(prims)} primitives; controller 'model_free' needs 1")
             promp = prims[0] if name == "model_free" else prims
         env_kwargs = meta.get("env_kwargs", {})
+        if not isinstance(env_kwargs, dict):
+            raise ValueError(f"policy file {path} has incomplete metadata (env_kwargs is {env_kwargs!r}, not a dict)")
         if env is None:
             if not meta.get("task"):
                 raise ValueError(f"policy file {path} names no task; pass env=")
@@ -534,10 +588,19 @@ class ProMPPolicy:
                                  f"register ({exc}; it has {known}); refit a policy of an older task version "
                                  f"with promp-gym fit") from None
             env = gym.make(meta["task"], **env_kwargs)
-        keep = {k: v for k, v in meta.items() if k not in ("format", "format_version", "task", "env_version",
-                                                          "env_kwargs", "n_dof", "duration", "basis", "controller",
-                                                          "primitives", "context")}
-        return cls(promp, env, controller=name, seed=seed, metadata=keep, env_kwargs=env_kwargs, **context, **ctrl)
+        keep = {k: v for k, v in meta.items() if k not in _RESERVED_METADATA}
+        # an env object given here runs with its own arguments (ProMPPolicy reads them from its spec)
+        given_object = env is not None and not isinstance(env, str)
+        return cls(promp, env, controller=name, seed=seed, metadata=keep,
+                   env_kwargs=None if given_object else env_kwargs, **context, **ctrl)
+
+
+def _check_covariance(path, name: str, cov: np.ndarray) -> None:
+    """A stored covariance must be symmetric positive semi-definite (to rounding); the error names the file."""
+    try:
+        check_psd(cov, name)
+    except ValueError as exc:
+        raise ValueError(f"policy file {path}: {exc}; the file is corrupted or was not written by promp-gym") from None
 
 
 def _model_based_promp(path, meta, arrays) -> ProMP:
@@ -551,6 +614,7 @@ def _model_based_promp(path, meta, arrays) -> ProMP:
         if mean.shape != (dim,) or cov.shape != (dim, dim):
             raise ValueError(f"policy file {path} has weights of shape {mean.shape} / {cov.shape}, expected "
                              f"({dim},) / ({dim}, {dim}) for {meta['n_dof']} DoFs x {basis.n_basis} basis functions")
+        _check_covariance(path, "weight_cov", cov)
         return ProMP(basis, int(meta["n_dof"]), mean, cov, float(meta["duration"]))
     except (KeyError, TypeError) as exc:
         raise ValueError(f"policy file {path} has incomplete metadata ({exc!r})") from None
@@ -571,6 +635,7 @@ def _contextual_promp(path, meta, arrays):
             raise ValueError(f"policy file {path} has context map / covariance of shapes {gain.shape}, {offset.shape}, "
                              f"{cov.shape}, expected ({dim}, n), ({dim},), ({dim}, {dim}) for {meta['n_dof']} DoFs x "
                              f"{basis.n_basis} basis functions")
+        _check_covariance(path, "the conditioned weight covariance", cov)
         return ContextualProMP(basis, int(meta["n_dof"]), gain, offset, cov, float(meta["duration"])), context
     except (KeyError, TypeError) as exc:
         raise ValueError(f"policy file {path} has incomplete metadata ({exc!r})") from None
@@ -614,6 +679,10 @@ def _read(path):
                 need = ["metadata"] + [k for k in ("weight_mean", "weight_cov") if k not in keys]
                 raise ValueError(f"{path} is not a promp-gym policy file (missing {sorted(need)})")
             meta = json.loads(str(data["metadata"]))
+            # the format first: another promp-gym file (demonstrations, a checkpoint) holds arrays that are no weights
+            if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
+                found = meta.get("format") if isinstance(meta, dict) else None
+                raise ValueError(f"{path} is not a promp-gym policy file (format {found!r})")
             arrays = {k: np.array(data[k], dtype=float) for k in sorted(keys - {"metadata"})}
     except FileNotFoundError:
         raise
@@ -626,6 +695,8 @@ def _read(path):
         raise ValueError(f"cannot read policy file {path}: truncated or corrupted ({npz_problem(path) or exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
         raise ValueError(f"{path} is not a promp-gym policy file (format {meta.get('format') if isinstance(meta, dict) else None!r})")
+    if meta.get("task") is not None and not isinstance(meta.get("task"), str):
+        raise ValueError(f"policy file {path} names its task as {meta.get('task')!r}, not an env ID string")
     try:
         version = int(meta.get("format_version", -1))
     except (TypeError, ValueError):

@@ -183,6 +183,72 @@ def test_wrong_shapes_and_other_task_are_clear_errors(policy, tmp_path):
         ProMPPolicy.load(str(tmp_path / "future.npz"))
 
 
+def test_corrupted_covariance_and_foreign_promp_gym_files_are_named(tmp_path):
+    """A negated weight_cov is refused at load, naming the file (it failed later as numpy's
+    LinAlgError "Matrix is not positive definite"); a demonstration file is named as one (its arrays
+    were converted to weights first and the error quoted an info blob); a task that is not a string
+    is refused."""
+    bad = tmp_path / "neg.npz"
+    with np.load(SHIPPED, allow_pickle=False) as data:
+        cov = data["weight_cov"]
+    _rewrite(SHIPPED, bad, weight_cov=-cov)
+    with pytest.raises(ValueError, match=r"policy file .*neg.npz: weight_cov must be symmetric positive "
+                                         r"semi-definite, got smallest eigenvalue"):
+        ProMPPolicy.load(str(bad))
+    demos = promp_gym.collect_demonstrations(ENV_ID, n=2, seed=0)
+    demos.save(str(tmp_path / "demos.npz"))
+    with pytest.raises(ValueError, match=r"demos.npz is not a promp-gym policy file \(format "
+                                         r"'promp-gym-demonstrations'\)"):
+        ProMPPolicy.load(str(tmp_path / "demos.npz"))
+    _rewrite(SHIPPED, tmp_path / "int_task.npz", task=3)
+    with pytest.raises(ValueError, match="names its task as 3, not an env ID string"):
+        ProMPPolicy.load(str(tmp_path / "int_task.npz"))
+
+
+def test_a_policy_keeps_the_arguments_of_the_env_it_was_built_with(promp, tmp_path):
+    """Built from an env object, the policy saves that env's gym.make arguments and runs on them
+    after loading (it saved {} and loaded the default task).  Other env_kwargs beside such an env, user
+    metadata that would overwrite the file's own fields, and a file of another task given an env
+    made without gym.make are refused."""
+    env = gym.make(ENV_ID, noise_std=0.5, via_points=((0.2, 0.5), (0.9, -0.2)), render_mode="rgb_array")
+    pol = ProMPPolicy(promp, env, seed=0)
+    assert pol.env_kwargs == {"noise_std": 0.5, "via_points": ((0.2, 0.5), (0.9, -0.2))}
+    pol.save(str(tmp_path / "kw.npz"))
+    back = ProMPPolicy.load(str(tmp_path / "kw.npz"))
+    assert back.env_kwargs == {"noise_std": 0.5, "via_points": [[0.2, 0.5], [0.9, -0.2]]}
+    made = gym.make(back.env_id, **back.env_kwargs).unwrapped
+    assert made.noise_std == 0.5 and np.allclose(made.via_targets.ravel(), [0.5, -0.2])
+    with pytest.raises(ValueError, match=r"env_kwargs \{'noise_std': 1.0\} differ from the arguments the given env"):
+        ProMPPolicy(promp, env, env_kwargs={"noise_std": 1.0})
+    with pytest.raises(ValueError, match=r"metadata must not set the policy file's own fields \['task'\]"):
+        pol.save(str(tmp_path / "x.npz"), metadata={"task": "promp_gym/BoxPushing-v1"})
+    from promp_gym.tasks.box_pushing.env import BoxPushingEnv
+    quad = os.path.join(os.path.dirname(SHIPPED), "QuadLinkViaPoint-v1.npz")
+    box = BoxPushingEnv()
+    try:
+        with pytest.raises(ValueError, match=r"is for task 'promp_gym/QuadLinkViaPoint-v1' \(QuadLinkViaPointEnv\), "
+                                             r"not a BoxPushingEnv"):
+            ProMPPolicy.load(quad, env=box)
+    finally:
+        box.close()
+
+
+def test_predict_state_must_be_what_predict_returned(policy):
+    obs, _ = gym.make(ENV_ID).reset(seed=0)
+    for bad in ((np.array([-1]),), (np.array([np.nan]),), (np.array([0.5]),)):
+        with pytest.raises(ValueError, match="state must hold non-negative integer time indices"):
+            policy.predict(obs, state=bad)
+    _, state = policy.predict(obs)
+    policy.predict(obs, state=state)
+
+
+def test_controller_settings_may_override_the_env_horizon(promp):
+    """horizon=... for the model-based controller overrides the env's (it was a TypeError: "got
+    multiple values for keyword argument 'horizon'")."""
+    pol = ProMPPolicy(promp, ENV_ID, horizon=50)
+    assert pol.controller.horizon == 50
+
+
 def test_save_is_atomic_and_keeps_the_old_file_on_failure(policy, tmp_path, monkeypatch):
     path = tmp_path / "p.npz"
     policy.save(str(path))

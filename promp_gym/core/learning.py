@@ -74,6 +74,19 @@ def check_spd(a, name: str) -> np.ndarray:
     return symmetrize(a)
 
 
+def check_psd(a: np.ndarray, name: str, rtol: float = 1e-9) -> None:
+    """``ValueError`` naming ``name`` unless the square matrix ``a`` is symmetric and positive
+    semi-definite to rounding (smallest eigenvalue ``>= -rtol * max(1, max |a|)``).  Singular
+    matrices pass: a ProMP conditioned exactly on a via-point has one."""
+    scale = max(1.0, float(np.abs(a).max()))
+    if not np.allclose(a, a.T, rtol=1e-8, atol=1e-12 * scale):
+        raise ValueError(f"{name} must be symmetric positive semi-definite, got a non-symmetric matrix "
+                         f"(largest asymmetry {float(np.abs(a - a.T).max()):.3g})")
+    smallest = float(np.linalg.eigvalsh(symmetrize(a))[0])
+    if smallest < -rtol * scale:
+        raise ValueError(f"{name} must be symmetric positive semi-definite, got smallest eigenvalue {smallest:.3g}")
+
+
 def fit_weights(phi: np.ndarray, y: np.ndarray, ridge: float = 1e-12,
                 jerk: np.ndarray | None = None, jerk_weight: float = 0.0) -> np.ndarray:
     """Regularised least squares for one demonstration (Eq. 2.11 / 2.12).

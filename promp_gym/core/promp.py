@@ -27,7 +27,8 @@ from scipy import linalg, optimize
 from scipy.linalg import lapack
 
 from .basis import Basis, GaussianBasis, VonMisesBasis, basis_from_config
-from .learning import check_spd, em_weight_distribution, fit_weights, nearest_spd, symmetrize, weight_distribution
+from .learning import (check_psd, check_spd, em_weight_distribution, fit_weights, nearest_spd, symmetrize,
+                       weight_distribution)
 
 __all__ = ["ProMP", "ContextualProMP", "BlendedDistribution", "blend"]
 
@@ -73,6 +74,11 @@ def _as_demo_list(demos, dt):
     return out, dt
 
 
+def _is_number(x) -> bool:
+    """A real scalar (not a bool, not a string)."""
+    return not isinstance(x, bool) and isinstance(x, (int, float, np.integer, np.floating))
+
+
 class ProMP:
     """A multi-DoF ProMP: a Gaussian over basis weights (Eq. 2.8-2.10).
 
@@ -98,7 +104,9 @@ class ProMP:
             raise ValueError(f"weight_cov must have shape ({dim}, {dim}), got {cov.shape}")
         if not np.all(np.isfinite(mean)) or not np.all(np.isfinite(cov)):
             raise ValueError("weight_mean and weight_cov must be finite")
-        if not np.isfinite(duration) or duration <= 0:
+        check_psd(cov, "weight_cov")
+        if isinstance(duration, bool) or not isinstance(duration, (int, float, np.integer, np.floating)) \
+                or not np.isfinite(duration) or duration <= 0:
             raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
         self.basis = basis
         self.n_dof = int(n_dof)
@@ -117,7 +125,7 @@ class ProMP:
         return self.n_dof * self.basis.n_basis
 
     def _phase_speed(self, speed: float) -> float:
-        if not np.isfinite(speed) or speed <= 0:
+        if not _is_number(speed) or not np.isfinite(speed) or speed <= 0:
             raise ValueError(f"speed must be a positive number, got {speed!r}")
         return float(speed) / self.duration
 
@@ -134,12 +142,14 @@ class ProMP:
         if velocity not in _VELOCITY_MODES:
             raise ValueError(f"velocity must be one of {_VELOCITY_MODES}, got {velocity!r}")
         z = np.atleast_1d(self.basis.check_phase(z) if check else np.asarray(z, float))
+        if z.ndim != 1:
+            raise ValueError(f"z must be a scalar phase or a 1-D array of phases (T,), got shape {z.shape}")
         zd = self._phase_speed(speed)
         phi = self.basis(z, 0, check=False)
         if velocity == "analytic":
             vel = self.basis(z, 1, check=False) * zd
         else:
-            if dt is None or not np.isfinite(dt) or dt <= 0:
+            if dt is None or not _is_number(dt) or not np.isfinite(dt) or dt <= 0:
                 raise ValueError(f"dt must be a positive step in seconds for velocity={velocity!r}, got {dt!r}")
             if velocity == "forward":
                 vel = (self.basis(z + zd * dt, 0, check=False) - phi) / dt
@@ -206,6 +216,8 @@ class ProMP:
 
     def sample_weights(self, n: int, rng=None) -> np.ndarray:
         """``n`` weight vectors ``(n, d*K)`` from ``N(mu_w, Sigma_w)``."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise ValueError(f"n must be a non-negative integer number of samples, got {n!r}")
         rng = np.random.default_rng(rng)
         chol = np.linalg.cholesky(nearest_spd(self.weight_cov))
         return self.weight_mean + rng.standard_normal((int(n), self.dim)) @ chol.T
@@ -245,6 +257,8 @@ class ProMP:
             dofs = np.atleast_1d(np.asarray(dofs))
             if dofs.dtype.kind not in "iu" or dofs.min() < 0 or dofs.max() >= self.n_dof:
                 raise ValueError(f"dofs must be integer indices in [0, {self.n_dof}), got {dofs.tolist()}")
+            if len(np.unique(dofs)) != len(dofs):
+                raise ValueError(f"dofs must not repeat a DoF (one target per DoF), got {dofs.tolist()}")
             all_dofs = len(dofs) == self.n_dof and bool(np.all(dofs == np.arange(self.n_dof)))
         need_vel = qd is not None
         if need_vel:
@@ -332,7 +346,11 @@ class ProMP:
 
         For Gaussians sharing one basis the product is Gaussian with precision
         ``sum_i alpha_i Sigma_i^-1`` and mean ``Sigma (sum_i alpha_i Sigma_i^-1 mu_i)``.
-        Primitives with activation 0 drop out.
+        Primitives with activation 0 drop out.  No precision is formed: the factors
+        ``N(mu_i, Sigma_i / alpha_i)`` are multiplied pairwise, ``Sigma = A (A + B)^-1 B`` and
+        ``mu = mu_A + A (A + B)^-1 (mu_B - mu_A)``, with one Cholesky solve of ``A + B`` each.  A
+        tightly conditioned primitive (condition number 6e12) times itself came out shifted by
+        0.43 standard deviations with explicit inverses, and exact this way.
 
         :param promps: ProMPs with the same basis, DoF count and duration.
         :param activations: ``alpha_i`` in ``[0, 1]``; default all 1.
@@ -343,26 +361,33 @@ class ProMP:
         acts = np.ones(len(promps)) if activations is None else np.asarray(activations, dtype=float)
         if acts.shape != (len(promps),):
             raise ValueError(f"activations must have one value per primitive ({len(promps)}), got {acts.shape}")
-        if np.any(acts < 0) or np.any(acts > 1) or not np.any(acts > 0):
+        if not np.all(np.isfinite(acts)) or np.any(acts < 0) or np.any(acts > 1) or not np.any(acts > 0):
             raise ValueError(f"activations must lie in [0, 1] with at least one > 0, got {acts.tolist()}")
         ref = promps[0]
         for i, p in enumerate(promps[1:], 1):
             if p.basis != ref.basis or p.n_dof != ref.n_dof or not np.isclose(p.duration, ref.duration):
                 raise ValueError(f"primitive {i} has a different basis, DoF count or duration than primitive 0")
-        prec = np.zeros((ref.dim, ref.dim))
-        info = np.zeros(ref.dim)
+        mean = cov = None
+        first = None
         for i, (p, a) in enumerate(zip(promps, acts)):
             if a == 0:
                 continue
             try:
-                cf = linalg.cho_factor(p.weight_cov)
+                linalg.cho_factor(p.weight_cov)
             except linalg.LinAlgError:
                 raise ValueError(f"weight_cov of primitive {i} is not positive definite") from None
-            prec += a * linalg.cho_solve(cf, np.eye(ref.dim))
-            info += a * linalg.cho_solve(cf, p.weight_mean)
-        cf = linalg.cho_factor(symmetrize(prec))
-        cov = symmetrize(linalg.cho_solve(cf, np.eye(ref.dim)))
-        return ProMP(ref.basis, ref.n_dof, cov @ info, cov, ref.duration)
+            scaled = p.weight_cov / a                     # N(mu, Sigma)^a is proportional to N(mu, Sigma / a)
+            if cov is None:
+                mean, cov, first = p.weight_mean.copy(), scaled, i
+                continue
+            try:
+                cf = linalg.cho_factor(symmetrize(cov + scaled))
+            except linalg.LinAlgError:
+                raise ValueError(f"the covariances of primitives {first}..{i} sum to a matrix that is not positive "
+                                 "definite") from None
+            mean = mean + cov @ linalg.cho_solve(cf, p.weight_mean - mean)
+            cov = symmetrize(cov @ linalg.cho_solve(cf, scaled))
+        return ProMP(ref.basis, ref.n_dof, mean, cov, ref.duration)
 
     # ---------------------------------------------------------------- learning
     @classmethod
@@ -397,10 +422,12 @@ class ProMP:
             raise ValueError(
                 f"fewer than two demonstrations ({len(ys)}) and no prior: pass alpha (> 0) for "
                 "the prior covariance alpha*I (thesis footnote 2)")
-        if not np.isfinite(ridge) or ridge < 0:
-            raise ValueError(f"ridge must be >= 0, got {ridge!r}")
-        if not np.isfinite(jerk_weight) or jerk_weight < 0:
-            raise ValueError(f"jerk_weight must be >= 0, got {jerk_weight!r}")
+        if not _is_number(ridge) or not np.isfinite(ridge) or ridge < 0:
+            raise ValueError(f"ridge must be a number >= 0, got {ridge!r}")
+        if not _is_number(jerk_weight) or not np.isfinite(jerk_weight) or jerk_weight < 0:
+            raise ValueError(f"jerk_weight must be a number >= 0, got {jerk_weight!r}")
+        if dt is not None and (not _is_number(dt) or not np.isfinite(dt) or dt <= 0):
+            raise ValueError(f"dt must be a positive number of seconds or None, got {dt!r}")
         kinds = {"gaussian": GaussianBasis, "von_mises": VonMisesBasis}
         if basis not in kinds:
             raise ValueError(f"basis must be one of {sorted(kinds)}, got {basis!r}")
@@ -423,7 +450,7 @@ class ProMP:
     @classmethod
     def fit_periodic(cls, trajectory, dt: float, n_basis: int = 10, width: float | None = None,
                      width_factor: float = 1.0, period: float | None = None, n_segments: int | None = None,
-                     segment_length=(0.3, 0.7), ridge: float = 1e-2, obs_noise: float = 1e-6,
+                     segment_length=(0.3, 0.7), ridge: float = 1e-2, obs_noise: float | None = None,
                      max_iter: int = 200, tol: float = 1e-6, seed=None) -> "ProMP":
         """Learn a rhythmic ProMP from one trajectory of several periods (Alg. 2, Eq. 2.15-2.19).
 
@@ -451,7 +478,16 @@ class ProMP:
           segments with ``ridge`` = 1e-2 (a segment covers only part of the period, so a smaller
           penalty lets the weights of the basis functions it does not reach run off);
         * EM: observation noise ``obs_noise`` (variance per sample), at most ``max_iter``
-          iterations, stopping when the log-likelihood gains less than ``tol`` (relative).
+          iterations, stopping when the log-likelihood gains less than ``tol`` (relative).  The
+          default (None) estimates it from the data: the residual variance of separate ridge fits
+          of every whole period (each period's own weights, so the variation between periods, which
+          belongs to ``Sigma_w``, is not counted as noise), divided by the residual degrees of
+          freedom, pooled over the DoFs, with a floor of 1e-10 times the trajectory's variance.  A
+          fixed tiny value lets EM fit the noise: each segment covers part of the period, and the
+          weights of the basis functions it barely reaches run off (sine and cosine, 20 s, period
+          1.3 s, noise std 0.05: with ``obs_noise=1e-6`` the mean was off by up to 57 and the std
+          reached 338; with the estimate the mean is right to 0.006 and the std 0.015,
+          ``tests/core/test_promp.py -k periodic_noisy``).
 
         :param trajectory: ``(T, n_dof)`` (or ``(T,)``) positions sampled every ``dt`` seconds,
             covering at least two periods.  A drift or trend is not removed: the model is
@@ -525,6 +561,10 @@ class ProMP:
         lengths = rng.integers(min_len, max_len + 1, size=int(n_segments))
         starts = np.array([rng.integers(0, n_t - n + 1) for n in lengths])
         mean0 = fit_weights(phi_all, y, ridge=ridge).reshape(-1)
+        if obs_noise is None:
+            obs_noise = _periodic_noise_variance(phi_all, y, per, ridge)
+        elif isinstance(obs_noise, bool) or not np.isfinite(obs_noise) or obs_noise <= 0:
+            raise ValueError(f"obs_noise must be a positive variance or None (estimate it), got {obs_noise!r}")
         seg_w, phis, ys = [], [], []
         eye = np.eye(d)
         for s0, n in zip(starts, lengths):
@@ -536,8 +576,8 @@ class ProMP:
         mean, cov, ll = em_weight_distribution(phis, ys, mean0, cov0, obs_noise=obs_noise, max_iter=max_iter, tol=tol)
         promp = cls(b, d, mean, cov, period)
         promp.fit_info = {"period": period, "frequency": frequency, "n_periods": n_periods,
-                          "segment_starts": starts.tolist(), "segment_lengths": lengths.tolist(),
-                          "log_likelihoods": ll.tolist(), "iterations": int(len(ll))}
+                          "obs_noise": float(obs_noise), "segment_starts": starts.tolist(),
+                          "segment_lengths": lengths.tolist(), "log_likelihoods": ll.tolist(), "iterations": int(len(ll))}
         return promp
 
     # ---------------------------------------------------------- serialisation
@@ -553,6 +593,23 @@ class ProMP:
 
     def __repr__(self) -> str:
         return f"ProMP(n_dof={self.n_dof}, basis={self.basis!r}, duration={self.duration:g})"
+
+
+def _periodic_noise_variance(phi_all: np.ndarray, y: np.ndarray, samples_per_period: float, ridge: float) -> float:
+    """Observation-noise variance of a rhythmic trajectory (:meth:`ProMP.fit_periodic`): the pooled
+    residual variance of ridge fits of each whole period on its own, over the residual degrees of
+    freedom; at least 1e-10 times the trajectory's variance."""
+    n_t, d = y.shape
+    k = phi_all.shape[1]
+    per = int(np.floor(samples_per_period))
+    rss, dof = 0.0, 0
+    for s0 in range(0, n_t - per + 1, per):
+        phi, seg = phi_all[s0:s0 + per], y[s0:s0 + per]
+        w = fit_weights(phi, seg, ridge=ridge)
+        rss += float(np.sum((seg - phi @ w.T) ** 2))
+        dof += d * max(per - k, 1)
+    floor = 1e-10 * max(float(np.var(y)), 1e-300)
+    return max(rss / max(dof, 1), floor)
 
 
 class ContextualProMP:
@@ -578,11 +635,15 @@ class ContextualProMP:
         """:param contexts: ``(N, n_context)`` task parameters of the demonstrations.
         :param context_ridge: ridge factor of the map from contexts to weights.
         :param fit_kwargs: passed to :meth:`ProMP.fit` (basis, regularisation, ...)."""
+        if not _is_number(context_ridge) or not np.isfinite(context_ridge) or context_ridge < 0:
+            raise ValueError(f"context_ridge must be a number >= 0, got {context_ridge!r}")
         base = ProMP.fit(demos, **fit_kwargs)
         w = base.demo_weights
         s = np.asarray(contexts, dtype=float)
         if s.ndim == 1:
             s = s[:, None]
+        if s.ndim != 2:
+            raise ValueError(f"contexts must be (N,) or (N, n_context), got shape {s.shape}")
         if s.shape[0] != w.shape[0]:
             raise ValueError(f"contexts must have one row per demonstration ({w.shape[0]}), got {s.shape[0]}")
         if not np.all(np.isfinite(s)):
@@ -638,8 +699,8 @@ class BlendedDistribution:
         z = np.atleast_1d(z)
         if a.shape != (len(z), len(self.promps)):
             raise ValueError(f"activations(z) must return shape ({len(z)}, {len(self.promps)}), got {a.shape}")
-        if np.any(a < 0) or np.any(a > 1) or np.any(a.sum(axis=1) <= 0):
-            raise ValueError("activations must lie in [0, 1] with at least one > 0 at every phase")
+        if not np.all(np.isfinite(a)) or np.any(a < 0) or np.any(a > 1) or np.any(a.sum(axis=1) <= 0):
+            raise ValueError("activations must lie in [0, 1] (finite) with at least one > 0 at every phase")
         return a
 
     def _combine(self, moments, acts):

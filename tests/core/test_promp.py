@@ -127,6 +127,10 @@ def test_periodic_promp_accepts_phases_beyond_one():
     ({"weight_cov": np.eye(15)}, ValueError, r"weight_cov must have shape \(16, 16\)"),
     ({"weight_mean": np.full(16, np.nan)}, ValueError, "finite"),
     ({"duration": -1.0}, ValueError, "duration"),
+    ({"duration": "1"}, ValueError, "duration"),
+    ({"weight_cov": -0.1 * np.eye(16)}, ValueError, r"weight_cov must be symmetric positive semi-definite, got "
+                                                    r"smallest eigenvalue -0.1"),
+    ({"weight_cov": np.eye(16) + np.triu(np.ones((16, 16)), 1)}, ValueError, "non-symmetric"),
 ])
 def test_constructor_validates(kwargs, err, match):
     args = {"basis": GaussianBasis(8), "n_dof": 2, "weight_mean": np.zeros(16), "weight_cov": np.eye(16),
@@ -248,6 +252,7 @@ def test_condition_with_plant_consistent_velocity_rows():
     ({"qd": [1.0, np.nan]}, r"qd must be finite"),
     ({"q": [1.0], "dofs": [2]}, r"dofs must be integer indices in \[0, 2\)"),
     ({"q": [1.0], "dofs": [0.5]}, r"dofs must be integer indices"),
+    ({"q": [1.0, 0.0], "dofs": [0, 0]}, r"dofs must not repeat a DoF"),
     ({}, r"q and/or qd"),
 ])
 def test_condition_rejects_bad_input(kwargs, match):
@@ -309,6 +314,7 @@ def test_activations_scale_the_precision():
     ("p12", (1.0, 2.0), ValueError, "activations must lie in"),
     ("p12", (0.0, 0.0), ValueError, "activations must lie in"),
     ("p12", (1.0,), ValueError, r"activations must have one value per primitive \(2\)"),
+    ("p12", (np.nan, 1.0), ValueError, "activations must lie in"),
     ("other_basis", None, ValueError, "primitive 1 has a different basis"),
     ("not_promp", None, TypeError, "promps must be"),
     ("empty", None, TypeError, "promps must be"),
@@ -319,6 +325,37 @@ def test_product_rejects_bad_input(promps, acts, err, match):
              "not_promp": [p1, "p2"], "empty": []}
     with pytest.raises(err, match=match):
         ProMP.product(lists[promps], activations=acts)
+
+
+def test_product_of_a_tightly_conditioned_promp_with_itself_is_itself():
+    """Conditioned on five via-points with accuracy 1e-12, Sigma_w has a condition number of about
+    1e13: the product with explicit inverses shifted the mean by 0.97 standard deviations here (0.43
+    on the ViaPoint task's ProMP, where this was found); the pairwise form keeps p * p = N(mu, Sigma / 2)."""
+    p = make_promp(seed=40, n_dof=1, n_basis=12)
+    for z in (0.0, 0.25, 0.5, 0.75, 1.0):
+        p = p.condition(z, q=[0.1], qd=[0.0], cov=1e-12)
+    ev = np.linalg.eigvalsh(p.weight_cov)
+    assert ev.max() / max(ev.min(), 1e-300) > 1e8
+    twice = ProMP.product([p, p])
+    z = np.linspace(0, 1, 51)
+    m, c = p.state_distribution(z)
+    m2, c2 = twice.state_distribution(z)
+    sd = np.sqrt(np.einsum("tii->ti", c))[:, 0]
+    assert np.max(np.abs(m2 - m)[:, 0] / sd) < 1e-6
+    np.testing.assert_allclose(twice.weight_cov, p.weight_cov / 2, atol=1e-12 * np.abs(p.weight_cov).max())
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda p: p.sample_weights(-1), "n must be a non-negative integer"),
+    (lambda p: p.sample_weights(2.5), "n must be a non-negative integer"),
+    (lambda p: p.sample_weights("3"), "n must be a non-negative integer"),
+    (lambda p: p.state_distribution(np.zeros((3, 2))), r"z must be a scalar phase or a 1-D array"),
+    (lambda p: p.state_distribution([0.5], speed="1"), "speed must be a positive number"),
+    (lambda p: p.state_distribution([0.5], dt="0.01", velocity="forward"), "dt must be a positive step"),
+])
+def test_numbers_of_the_core_api_are_checked(call, match):
+    with pytest.raises(ValueError, match=match):
+        call(make_promp(seed=41))
 
 
 # ------------------------------------------------------------------ blending (Eq. 2.25-2.26)
@@ -564,7 +601,9 @@ def test_fit_periodic_recovers_the_period_and_the_weight_distribution():
     """Alg. 2 on one 400-period trajectory (seed 0), against the sample statistics of the 401 period
     weights that made it: the FFT-plus-fit period within 1e-4 of 0.8 s (measured 1.5e-5 relative); the
     mean within 0.2 of the weights' standard deviation at every phase (measured 0.13; 0.06 with the
-    period given); the standard deviation within [0.85, 1.05] of theirs (measured 0.91-1.00; the
+    period given); the standard deviation within [0.85, 1.05] of theirs (measured 0.90-0.99 with the
+    estimated observation noise, 7.8e-5, which counts the interpolation within a period as noise;
+    0.91-1.00 with the true 1e-6; the
     interpolation within a period lowers the true spread to 0.93 of it at mid-period, since adjacent
     periods' weights correlate by exp(-1/3)).  EM's log-likelihood never decreases, the same seed
     gives the same ProMP, and the ProMP repeats with period 1 in z."""
@@ -588,6 +627,29 @@ def test_fit_periodic_recovers_the_period_and_the_weight_distribution():
     m1, c1 = p.state_distribution([1.3])
     np.testing.assert_allclose(m1, m0, atol=1e-12)
     np.testing.assert_allclose(c1, c0, atol=1e-12)
+
+
+def test_fit_periodic_noisy_estimates_the_observation_noise():
+    """A sine and a cosine of period 1.3 s over 10 s, the sine with white noise of std 0.05 (seed 0),
+    60 EM iterations.  With the default (the noise variance estimated from per-period fits: measured
+    1.19e-3; pooled over the noisy and the noise-free DoF the truth is 1.25e-3) the mean is within
+    0.05 of the sine and the std below 0.05 at every phase (measured 0.007 and 0.016); a fixed
+    obs_noise=1e-6 lets EM fit the noise (the mean off by 1.19 and the std 4.0 after 60 iterations,
+    by 57 and 338 after 200 on 20 s)."""
+    rng = np.random.default_rng(0)
+    t = np.arange(0, 10, 0.01)
+    y = np.stack([np.sin(2 * np.pi * t / 1.3) + 0.05 * rng.standard_normal(t.size), np.cos(2 * np.pi * t / 1.3)], 1)
+    z = np.linspace(0, 1, 9)
+    p = ProMP.fit_periodic(y, 0.01, n_basis=10, seed=0, period=1.3, max_iter=60)
+    m, c = p.state_distribution(z)
+    assert np.max(np.abs(m[:, 0] - np.sin(2 * np.pi * z))) < 0.05
+    assert np.max(np.sqrt(c[:, 0, 0])) < 0.05
+    assert 0.8e-3 < p.fit_info["obs_noise"] < 1.6e-3
+    bad = ProMP.fit_periodic(y, 0.01, n_basis=10, seed=0, period=1.3, max_iter=60, obs_noise=1e-6)
+    m, _ = bad.state_distribution(z)
+    assert np.max(np.abs(m[:, 0] - np.sin(2 * np.pi * z))) > 1.0
+    with pytest.raises(ValueError, match="obs_noise must be a positive variance or None"):
+        ProMP.fit_periodic(y, 0.01, n_basis=10, period=1.3, obs_noise=-1.0)
 
 
 @pytest.mark.parametrize("kwargs, match", [

@@ -1,5 +1,7 @@
 """Every task env, used directly (without gym.make's order-enforcing wrapper), refuses a step before
-its first reset with a clear error instead of an AttributeError from inside the step."""
+its first reset with a clear error instead of an AttributeError from inside the step; the tasks
+without reset options refuse unknown ones."""
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -28,3 +30,17 @@ def test_hockey_reference_cannot_be_set_before_reset():
     env.reset(seed=0)
     env.set_reference_state(np.zeros(14))
     env.close()
+
+
+@pytest.mark.parametrize("env_id", ["promp_gym/ViaPoint-v0", "promp_gym/QuadLinkViaPoint-v1"])
+def test_tasks_without_reset_options_refuse_unknown_ones(env_id):
+    """Like BoxPushing and Hockey, which name their options: a misspelt option is not silently ignored.
+    None and {} (what gymnasium's and SB3's vector envs pass) are accepted."""
+    env = gym.make(env_id)
+    try:
+        env.reset(seed=0, options=None)
+        env.reset(seed=0, options={})
+        with pytest.raises(ValueError, match="this task has no reset options, got {'box_position': 2.0}"):
+            env.reset(seed=0, options={"box_position": 2.0})
+    finally:
+        env.close()

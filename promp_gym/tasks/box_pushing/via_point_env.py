@@ -62,7 +62,7 @@ class QuadLinkViaPointEnv(PlanarArmEnv):
 
     Joint angles ``QUAD_LINK_START`` = (-1.2, 0.3, 0.3, 0.3) rad (end-effector at (2.76, -2.58) m)
     plus uniform noise in ``[-reset_noise_scale, reset_noise_scale]`` (default 0.01 rad);
-    velocities zero.
+    velocities zero.  ``reset`` takes no options (a non-empty ``options`` dict is an error).
 
     ## Episode End
 
@@ -151,6 +151,11 @@ class QuadLinkViaPointEnv(PlanarArmEnv):
 
     def _get_obs(self):
         return self._base_obs()
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if options:     # None and {} (what vector envs pass) are fine
+            raise ValueError(f"options: this task has no reset options, got {options!r}")
+        return super().reset(seed=seed, options=options)
 
     def reset_model(self):
         n = self.n_dof

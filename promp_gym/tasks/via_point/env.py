@@ -75,7 +75,7 @@ class ViaPointEnv(gym.Env):
     ## Starting State
 
     ``(q, qdot) = (start_position, 0)`` exactly (default 0): all variability comes from
-    the plant noise.
+    the plant noise.  ``reset`` takes no options (a non-empty ``options`` dict is an error).
 
     ## Episode End
 
@@ -184,6 +184,8 @@ class ViaPointEnv(gym.Env):
         return np.concatenate([self._y, [self._t / self.horizon]])
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if options:     # None and {} (what vector envs pass) are fine
+            raise ValueError(f"options: this task has no reset options, got {options!r}")
         super().reset(seed=seed)
         self._y = np.concatenate([self.start_position, np.zeros(self.n_dof)])
         self._t = 0
