@@ -178,8 +178,19 @@ class EpisodicWeightSpace(gym.Env):
             raise ValueError(f"unstable_return must be finite, got {unstable_return!r}")
         if isinstance(env, str):
             env = gym.make(env, **policy.env_kwargs)
+        base = env.unwrapped
+        # the policy's controller was built for its own env; a task of another shape would score
+        # every rollout as a blow-up instead of failing here
+        if getattr(base, "n_dof", policy.promp.n_dof) != policy.promp.n_dof:
+            raise ValueError(f"env has {base.n_dof} DoFs but the policy's ProMP has {policy.promp.n_dof}")
+        if base.action_space.shape != policy.action_space.shape:
+            raise ValueError(f"env's action space {base.action_space.shape} differs from the policy's "
+                             f"{policy.action_space.shape}")
+        if getattr(base, "horizon", None) != getattr(policy.controller, "horizon", getattr(base, "horizon", None)):
+            raise ValueError(f"env's horizon {base.horizon} differs from the policy controller's "
+                             f"{policy.controller.horizon} steps")
         self.task = env
-        self.base = env.unwrapped
+        self.base = base
         self.policy = policy
         self.promp = policy.promp
         self.action_scale = float(action_scale)

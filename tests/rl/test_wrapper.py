@@ -107,3 +107,12 @@ def test_bad_arguments(policy):
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action must have shape"):
         env.step(np.zeros(3))
+
+
+def test_a_task_of_another_shape_is_refused_at_construction(policy):
+    """A 1-DoF, 100-step policy on a 2-DoF or a 200-step ViaPoint task: refused here (every rollout
+    was scored as a blow-up, -1e7, and training went on)."""
+    with pytest.raises(ValueError, match="env has 2 DoFs but the policy's ProMP has 1"):
+        EpisodicWeightSpace(gym.make(ENV_ID, n_dof=2), policy)
+    with pytest.raises(ValueError, match="env's horizon 200 differs from the policy controller's 100 steps"):
+        EpisodicWeightSpace(gym.make(ENV_ID, duration=2.0), policy)
