@@ -21,7 +21,13 @@ from the observation's ``desired_goal`` (the components ``context_dims``), the p
 conditioned on the context features ``phi(s)`` (``context_features``: ``"linear"``,
 ``phi(s) = s``, ``"quadratic"``, ``phi(s) = [s, s_j s_k (j <= k)]``, or ``"rbf"``,
 ``phi(s) = [s, b(s)]``, below) and that episode's controller is built from
-``N(O phi(s) + o, Sigma_w)``.
+``N(O phi(s) + o, Sigma_w)``.  The controller closes its loop on the state in the observation, the
+measured arm state: that is all an SB3 predictor sees.  The hockey experiments of Fig. 2.12
+(:func:`promp_gym.experiments.hockey.execute`, default ``feedback="reference"``) close it on the
+reference the arm's inverse-dynamics loop tracks, started at a sample of the ProMP's start
+distribution through the env's ``set_reference_state``, which the policy interface cannot call;
+``scripts/bench_hockey.py --feedback measured`` runs the experiments this policy's way (its
+docstring has the pilot that compared the two).
 
 ``"rbf"`` features are *localised*: ``b(s)`` are normalised Gaussian radial bases
 (:func:`~promp_gym.core.basis.normalised_gaussians`) with ``n_centres`` centres spread evenly over
