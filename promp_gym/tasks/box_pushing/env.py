@@ -119,8 +119,8 @@ class BoxPushingEnv(PlanarArmEnv):
     minimum-jerk profile to ``x = 3.3 m`` in 1.6 s; the fingertip (radius 0.05 m) then holds
     the box (a 0.3 m cube, 1 kg by default) at its target centre ``x* = 3.5 m``
     (Fig. 3.2(c)).  A box at 2 m is touched after about 0.53 s (Fig. 3.2(a)) and pushed
-    along, one at 3 m is hit at about 1.0 s at 1.6 m/s (Fig. 3.2(b)), then pushed to the
-    target.
+    along, one at 3 m is hit at about 1.0 s at 2.0 m/s, the reference's speed there (Fig. 3.2(b)),
+    then pushed to the target.
 
     Physics step 2 ms (``implicitfast``), control step ``dt`` = 10 ms (frame skip 5),
     episode 2.0 s = 200 steps.
@@ -164,9 +164,12 @@ class BoxPushingEnv(PlanarArmEnv):
       0.05 m), and it ends within ``path_tolerance`` of the path's end.
 
     The demonstrator meets this in 100% of 100 episodes each with the box at 3 m and with the
-    box uniform in [2, 3] m, and in 20 of 20 at 2 m and without a box (box errors: mean
-    -0.004 to 0.001 m, std 0.007-0.009 m, worst 0.024 m; largest distance from the path
-    0.023 m); ``tests/tasks/test_box_pushing.py`` checks >= 90%.
+    box uniform in [2, 3] m, and in 20 of 20 at 2 m and without a box (``collect_demonstrations``
+    seed 0; box errors: mean -0.004 to 0.000 m, std 0.007-0.008 m, worst 0.029 m; largest
+    distance from the path 0.040 m); ``tests/tasks/test_box_pushing.py`` checks >= 90%.  The
+    largest distance from the path falls on the first steps: the reset's joint noise puts the
+    fingertip 0.013 m off the path on average, 0.027 m at the 95th percentile and 0.048 m at most
+    (200 resets, seeds 0-199), which uses up most of the tolerance before the push begins.
 
     A heavy box (``box_mass=HEAVY_BOX_MASS``) never succeeds: it does not move.
 

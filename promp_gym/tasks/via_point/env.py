@@ -98,6 +98,8 @@ class ViaPointEnv(gym.Env):
 
     ``via_points`` is a sequence of ``(time, position)`` pairs; a position may be a scalar
     (all DoFs) or a sequence of ``n_dof`` values.  Times must be multiples of ``dt``.
+    ``render_mode="rgb_array"``: :meth:`render` returns a 240 x 320 (height x width) RGB plot of
+    the positions so far and the via-points (matplotlib, no display needed).
 
     ## Version History
 
@@ -114,11 +116,14 @@ class ViaPointEnv(gym.Env):
                  max_action: float = 1e4, render_mode: str | None = None):
         if isinstance(n_dof, bool) or not isinstance(n_dof, (int, np.integer)) or n_dof < 1:
             raise ValueError(f"n_dof must be a positive integer, got {n_dof!r}")
+        def real(v):
+            return not isinstance(v, bool) and isinstance(v, (int, float, np.integer, np.floating)) and np.isfinite(v)
+
         for name, val in (("dt", dt), ("duration", duration), ("max_action", max_action), ("tolerance", tolerance)):
-            if not np.isfinite(val) or val <= 0:
+            if not real(val) or val <= 0:
                 raise ValueError(f"{name} must be a positive number, got {val!r}")
         for name, val in (("noise_std", noise_std), ("via_weight", via_weight), ("action_cost", action_cost)):
-            if not np.isfinite(val) or val < 0:
+            if not real(val) or val < 0:
                 raise ValueError(f"{name} must be a non-negative number, got {val!r}")
         horizon = duration / dt
         if abs(horizon - round(horizon)) > 1e-6:
