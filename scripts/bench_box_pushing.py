@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Box pushing and the quad-link via-points with model-free ProMPs (thesis Sec. 3.4.2-3.4.4; issue 4, acceptance 2-5).
 
-``python scripts/bench_box_pushing.py --json out/bench_box_pushing.json`` fits every policy with
+``python scripts/bench_box_pushing.py --json scripts/results/bench_box_pushing.json`` fits every policy with
 the settings of ``promp_gym.tasks.TASKS`` from the demonstration sets recorded with
 ``--demo-seed`` (default 0, the seed of the shipped policies; set ``k`` of a task uses seeds
 ``seed + 1000 k + i``), then measures:
@@ -101,7 +101,9 @@ everywhere (mixture in band 87-96% against 81-90%; via-point correction 10.7% ag
   default is 0.3): a Gaussian over joint trajectories fitted to the 0.3-rad set puts only
   55-65% of its own samples within 5 cm of both via-points (the demonstrations themselves are
   within 1 cm), so no controller that reproduces it can reach 95%; fitted to the 0.15-rad set,
-  99.6% (joint spread still 0.08-0.16 rad against 1-2 mm in task space).  The
+  99.6% (joint spread still 0.08-0.16 rad against 1-2 mm in task space).  (Pilot: demonstration
+  sets 1-2 with torque noise 1 N m.  On seed 0 with the shipped 5 N m this script measures 46.6%
+  and 98.0%, ``promp_samples_meeting_via_points`` of ``quad_link_wide`` and ``quad_link``.)  The
   ``quad_link_wide`` row measures the 0.3-rad set (``TASKS`` set ``wide``) with the same settings;
 * for the via-point task, demonstrations with a torque noise of 5 N m (the demonstrator's
   default is 1; the pilot above used 1): the controller's gains are the demonstrations'

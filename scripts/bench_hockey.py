@@ -38,8 +38,13 @@ number of bases moves the distance: the demonstrations are measured joint trajec
 record the arm's yield when the blade meets the puck; a finer basis reproduces that yield in the
 commanded motion (the reproduction then yields twice and shoots short), a coarser one smooths the
 downswing (the impact differs the other way).  The angle is reproduced to within about 0.5 degrees
-for any of these.  (This pilot ran the earlier execution, feedback on the measured arm state; the
-number of bases was not re-piloted.)
+for any of these.  (This pilot ran the earlier execution, feedback on the measured arm state.)
+Re-piloted with the current execution on demonstration seed 1, 30 target angles, 20 executions per
+primitive (``OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json OUT --seed 1 --n-basis N
+--episodes 20 --conditioned-episodes 30 --teacher-episodes 5 --no-diagnosis``; the four JSONs are
+in ``scripts/results/hockey_n_basis_pilot/``): (f) shot at distance errors of +0.13 +- 0.05 m
+with 10 bases (27 % success), +0.07 +- 0.07 m with 12 (67 %), -0.000 +- 0.05 m with 15 (93 %)
+and -0.08 +- 0.04 m with 20 (60 %), so 15 stays.
 
 Executions of (b)-(e) are scored against the combination task's goal, straight at 1.5 m (so their
 ``success_rate`` says how often they solve both tasks at once); (f) against (target angle, 1.5 m).
@@ -100,7 +105,7 @@ the iterations (largest 11,000 -> 44,000 s^-2 at 3 / 30, regularized 3,600), and
 
 Results (demonstration seed 0, 50 executions per primitive, 100 target angles, 100 teacher shots
 and 200 playbacks per diagnosis row per set; 261-311 s on the 2-core machine;
-``OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json out/bench_hockey.json``), mean +- std:
+``OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json scripts/results/bench_hockey.json``), mean +- std:
 
 =======================  ==============  ==============  ================  ===================================
                          distance cost   angle cost      combination cost  resting angle / distance
@@ -171,7 +176,7 @@ Why (1) is missed, from the reference rows (seed 0):
 Earlier execution (feedback on the measured arm state, regularized gains, the env's (400, 40)):
 ratios 0.67 and 2.55 on seed 0, product 1.44, (f) 95 %; run it with ``--feedback measured
 --covariance-target regularized --tracking-gains 400 40``.  Its diagnosis, measured by
-``OMP_NUM_THREADS=1 python scripts/diagnose_hockey_repro.py --json out/diag.json --seed 1`` (pilot
+``OMP_NUM_THREADS=1 python scripts/diagnose_hockey_repro.py --json OUT --seed 1`` (pilot
 seed 1, 20 executions a row unless stated; one-off controller variants whose code was not kept):
 
 * The controller under-reproduced the distribution: the executed joint angles' standard

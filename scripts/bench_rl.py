@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Imitation, then RL, against learning from scratch on the harder via-point setting (issue 3).
 
-``python scripts/bench_rl.py --json out/bench_rl.json`` puts side by side, at the same budget
+``python scripts/bench_rl.py --json scripts/results/bench_rl.json`` puts side by side, at the same budget
 of 1000 via-point episodes (100,000 environment steps for the step-based methods), median
 over seeds 1-5 (demonstration seed 0 was the pilot on which the per-algorithm settings in
 ``TASKS["promp_gym/ViaPoint-v0"]["train"]`` were chosen, so it is not used here):

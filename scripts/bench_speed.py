@@ -19,8 +19,9 @@ movement_primitives (optional benchmark extra, same data)
   fit_ridge             ``ProMP.weights`` (its per-demonstration ridge regression) for every
                         demonstration, then the sample mean and covariance of the weights and
                         ``from_weight_distribution`` -- the algorithm ``promp_gym.ProMP.fit`` runs
-  fit_imitate           ``ProMP.imitate`` (its EM learner; ~30 s and ~8 GB for this problem,
-                        skipped with ``--quick``)
+  fit_imitate           ``ProMP.imitate`` (its EM learner; 3 repeats, 4.3 s median and up to 21 s
+                        in the shipped JSON, several GB of memory for this problem; skipped with
+                        ``--quick``)
   condition             ``ProMP.condition_position`` on all 7 positions at the same phase
 
 Usage::
@@ -207,7 +208,7 @@ def bench_movement_primitives(demos: np.ndarray, q_star: np.ndarray, repeats: in
         out["fit_imitate"]["what"] = "ProMP.imitate (EM, n_iter<=1000, min_delta=1e-5)"
         out["fit_imitate"]["em_iterations"] = iters
     else:
-        out["fit_imitate"] = {"skipped": "quick mode (EM needs ~30 s and ~8 GB here)"}
+        out["fit_imitate"] = {"skipped": "quick mode (EM needs seconds to tens of seconds and several GB here)"}
 
     checks = {
         "fit_mean_rmse_vs_demo_mean": float(np.sqrt(np.mean((mp.mean_trajectory(phases.copy())

@@ -3,7 +3,7 @@
 
 Usage::
 
-    python scripts/bench_via_point.py --json out/bench_via_point.json \
+    python scripts/bench_via_point.py --json scripts/results/bench_via_point.json \
         [--trials 10] [--reproductions 1000] [--demos 200] [--tuning-rollouts 500] [--seed 0] [--quick]
 
 Per trial ``i`` (``--trials``, default 10):

@@ -27,7 +27,7 @@ reproductions' joint-position spread over the demonstrations' (per joint, mean o
 t >= 0.2 s, as ``bench_box_pushing.joint_spread_ratio``), the offset of their mean joint
 positions from the demonstrations' in demonstrated standard deviations (per joint, the largest
 over t >= 0.2 s and the value at each via-point), and the end-effector's spread at the
-two via-points (the root of the trace of the x-z covariance, mm; the demonstrations': 1-2 mm).
+two via-points (the root of the trace of the x-z covariance, mm; the demonstrations': 9.4 and 11.1 mm).
 
 Usage::
 
@@ -35,7 +35,7 @@ Usage::
 
 Measured (200 episodes, seed 1000; 25 s): see the README's quad-link paragraph.  In short, the
 contraction is the correction's doing, not the learned feedback's: without the correction the
-spread is 0.86-1.09 of the demonstrated, with it 0.55-0.71; the correction dominates only 2.8 %
+spread is 0.86-1.16 of the demonstrated, with it 0.55-0.71; the correction dominates only 2.8 %
 of the steps but pulls exactly the outer rollouts to the mean.  Raising ``alpha`` trades
 success for spread (distance 7: correction 1.0 %, the thesis's "around 1 %", spread 0.82-1.08,
 success 81.5 %): the learned controller reproduces the joint marginals but not the tight

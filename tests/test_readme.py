@@ -35,3 +35,17 @@ def test_quick_start_runs(tmp_path, monkeypatch):
         warnings.simplefilter("error")      # what a user copying it sees: no warning
         exec(compile(code, "README.md", "exec"), {})
     assert (tmp_path / "my_policy.npz").exists()
+
+
+def test_every_result_file_the_readme_cites_is_shipped():
+    """Each `--json scripts/results/X.json` of the README's commands is in the repository and is JSON
+    (two of them were missing: the numbers had no file behind them)."""
+    import json
+
+    cited = sorted(set(re.findall(r"--json\s+(scripts/results/[\w./-]+\.json)", _readme())))
+    assert len(cited) >= 10, cited
+    for rel in cited:
+        path = os.path.join(ROOT, rel)
+        assert os.path.isfile(path), f"README cites {rel}, which is not in the repository"
+        with open(path) as fh:
+            json.load(fh)

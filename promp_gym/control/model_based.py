@@ -10,7 +10,10 @@ Two discretisations are implemented (``discretization=...``):
 ``"continuous"`` -- the thesis literally.  Gains from the continuous Riccati
   equation ``K = B^+ (dPsi Sigma_w Psi^T - A Sigma_t - 0.5 Sigma_s) Sigma_t^-1``
   (Eq. 2.38), feed-forward ``k = B^+ (dmu - (A + B K) mu - c)`` (Eq. 2.40), with the
-  analytic velocity basis; it matches the covariance only to first order in dt.
+  analytic velocity basis; it matches the covariance only to first order in dt (on
+  ViaPoint-v0, dt = 0.01, 1000 rollouts: the mean off by up to 0.69 standard deviations and the
+  position spread 0.84-1.12 of the ProMP's, against 0.05 and 0.93-1.02 with ``"exact"``;
+  ``tests/control/test_model_based.py``).
 
 ``"exact"`` (default) -- the same moment matching done for the discrete step
   the plant actually takes.  The distribution's velocity rows are built as the

@@ -87,7 +87,8 @@ TASKS = {
     # Thesis Sec. 3.4.4: 30 demonstrations (IK, minimum-jerk joint splines, inverse-dynamics tracking),
     # with half the demonstrator's default posture spread: a Gaussian over joint trajectories
     # fitted to the default 0.3-rad set puts only 55-65% of its own samples within 5 cm of both
-    # via-points, to the 0.15-rad set 99.6% (pilot, scripts/bench_box_pushing.py); "wide" is the
+    # via-points, to the 0.15-rad set 99.6% (pilot with 1 N m torque noise, scripts/bench_box_pushing.py;
+    # on seed 0 with the shipped 5 N m: 46.6% and 98.0%); "wide" is the
     # default spread, measured there as well.  Both with torque noise 5 N m instead of the
     # demonstrator's default 1: the controller's gains are the demonstrations' state-action
     # regression, which learns feedback only when the demonstrations deviate and get corrected

@@ -125,11 +125,22 @@ def test_blended_distribution_is_controllable(shipped_promp):
 
 def test_continuous_discretisation_is_the_thesis_formula_and_works(shipped_promp):
     """``discretization="continuous"`` (Eq. 2.38/2.40 literally) reproduces less exactly but still
-    passes the via-points; the issue's note measured about 1.07-1.10 x optimal."""
+    passes the via-points; the issue's note measured about 1.07-1.10 x optimal.  Why the default is
+    ``"exact"``: 1000 rollouts (seeds of the test above) against the ProMP with analytic velocity
+    rows leave a mean offset of up to 0.69 standard deviations in the positions (0.40 in the
+    velocities) and position std ratios of 0.84-1.12; ``"exact"`` has 0.05 / 0.09 and 0.93-1.02."""
     env = gym.make(ENV_ID).unwrapped
-    out, *_ = _rollout_stats(shipped_promp, env, n=500, discretization="continuous")
+    out, z, *_ = _rollout_stats(shipped_promp, env, n=1000, discretization="continuous")
     assert out["success"].mean() >= 0.9
     assert out["costs"].mean() <= 1.3 * LQRDemonstrator(env).expected_cost
+    mean, cov = shipped_promp.state_distribution(z, velocity="analytic")
+    std = np.sqrt(np.einsum("tii->ti", cov))
+    keep = z >= 0.05 - 1e-9
+    x = out["states"]
+    offset = (np.abs(x.mean(axis=0) - mean) / std)[keep, 0]
+    ratio = (x.std(axis=0, ddof=1) / std)[keep, 0]
+    assert 0.4 < offset.max() < 1.0, offset.max()
+    assert ratio.min() < 0.9, ratio.min()
 
 
 def test_two_dof_reproduction():
