@@ -225,7 +225,9 @@ def collect_demonstrations(env_id: str, n: int = 50, seed: int = 0, env_kwargs: 
     """Run the task's demonstrator for ``n`` episodes.
 
     Episode ``i`` is reset with seed ``seed + i``, so the same seed gives the same set and a
-    prefix of a larger set equals a smaller set.
+    prefix of a larger set equals a smaller set.  Two seeds closer than ``n`` share episodes
+    (seeds 0 and 1 share ``n - 1`` of them): for independent sets, e.g. a pilot and a
+    measurement, use seeds at least ``n`` apart.
 
     :param env_id: a registered ``promp_gym/<Task>-v0``.
     :param n: number of episodes (>= 1).
@@ -275,7 +277,10 @@ def collect_demonstration_sets(env_id: str, names=None, seed: int = 0) -> dict:
 
     :param names: the sets to record (default all), e.g. ``["box_2m", "box_3m", "no_box"]``.
     :param seed: base seed; set ``k`` of the task's list uses ``seed + 1000 k`` (its episodes
-        ``seed + 1000 k + i``), whichever sets are asked for.
+        ``seed + 1000 k + i``), whichever sets are asked for.  So base seeds closer than a set's
+        size share episodes (seeds 0 and 1 share all but one of each set); independent
+        recordings need base seeds at least ``len(set)`` apart and off the other sets' ranges,
+        e.g. multiples of 100 000.
     :return: dict name -> :class:`DemonstrationSet` (its metadata also has ``set_name``).
     """
     from .tasks import TASKS

@@ -77,7 +77,10 @@ Definitions the issue leaves open, stated:
   mean, -15 N at 0.8 s at the mean.
 
 Settings (``TASKS``), chosen on pilots with demonstration seed 1 (sets recorded with seeds
-1 + 1000 k + i; this benchmark's default seed 0 was not used to choose them): first 10 episodes
+1 + 1000 k + i; this benchmark's default seed 0 was not used to choose them, but its sets share
+all episodes but one with seed 1's, so the pilot was not independent: ``--demo-seed 100000``,
+which shares none, meets every target as well, ``scripts/results/bench_box_pushing_seed100000.json``
+and the README): first 10 episodes
 per condition, then ``--demo-seed 1`` at full size to choose between switching the correction at
 a Mahalanobis distance of 4 (``alpha = 8``, the controller's default) and at the 99.9% quantile
 of chi^2 with 8 degrees of freedom (``alpha = 13.06``): the default was as good or better

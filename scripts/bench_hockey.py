@@ -71,6 +71,13 @@ References for acceptance point 1, also in the JSON:
   and the playback lose, (ii) what the Gaussian over the weights shoots, (iii) whether
   interpolating strikes works, and the reproduction against (ii) is what the controller adds.
 
+Independence of the pilots: the sets of seed ``s`` are reset with seeds ``s + 1000 k + i``, so seeds 0
+and 1 share 9 of each set's 10 demonstrations; the pilots below on seed 1 were therefore not
+independent of the measurement on seed 0.  Four recordings that share none (seeds 100000-400000,
+``--no-diagnosis``; ``scripts/results/hockey_seeds/``) give distance-set ratios 0.88 / 0.83 / 0.97 /
+1.22, angle-set ratios 1.11 / 4.34 / 3.07 / 2.67, the product below both single primitives on all,
+and (f) 93 / 79 / 81 / 83 % success (README).
+
 Execution decisions (:mod:`promp_gym.experiments.hockey`; each a parameter and an option here),
 chosen on a pilot with the demonstration sets of seed 1, 100 executions per row ([20]: 20)
 (distance-set ratio / angle-set ratio of reproduction to demonstration cost, i.e. the rows (b)
