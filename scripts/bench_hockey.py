@@ -76,7 +76,10 @@ and 1 share 9 of each set's 10 demonstrations; the pilots below on seed 1 were t
 independent of the measurement on seed 0.  Four recordings that share none (seeds 100000-400000,
 ``--no-diagnosis``; ``scripts/results/hockey_seeds/``) give distance-set ratios 0.88 / 0.83 / 0.97 /
 1.22, angle-set ratios 1.11 / 4.34 / 3.07 / 2.67, the product below both single primitives on all,
-and (f) 93 / 79 / 81 / 83 % success (README).
+and (f) 93 / 79 / 81 / 83 % success (README).  With ``--conditioned-deterministic`` the
+conditioned means succeed in 96 / 100 / 95 / 96 / 99 % (seeds 0, 100000-400000;
+``scripts/results/hockey_seeds/deterministic_seed*.json``): the misses are the conditioned
+distribution's spread in distance, not the context map.
 
 Execution decisions (:mod:`promp_gym.experiments.hockey`; each a parameter and an option here),
 chosen on a pilot with the demonstration sets of seed 1, 100 executions per row ([20]: 20)
@@ -275,6 +278,9 @@ def main(argv=None) -> dict:
                          "(default 200)")
     ap.add_argument("--no-diagnosis", action="store_true",
                     help="skip playing back the demonstrations' own fits and the ProMPs' samples")
+    ap.add_argument("--conditioned-deterministic", action="store_true",
+                    help="also shoot (f)'s targets with the conditioned means (no controller noise, the reference "
+                         "started at the start distribution's mean): a diagnosis row")
     ap.add_argument("--seed", type=int, default=0, help="demonstration and controller seed (default 0)")
     ap.add_argument("--quick", action="store_true", help="3 executions per primitive (smoke test)")
     args = ap.parse_args(argv)
@@ -296,7 +302,8 @@ def main(argv=None) -> dict:
                              covariance_target=args.covariance_target, tracking_gains=tuple(args.tracking_gains),
                              reference_start=args.reference_start,
                              teacher_episodes=n_teacher, diagnose=not args.no_diagnosis,
-                             diagnosis_episodes=3 if args.quick else args.diagnosis_episodes)
+                             diagnosis_episodes=3 if args.quick else args.diagnosis_episodes,
+                             conditioned_deterministic=args.conditioned_deterministic)
     result["settings"]["quick"] = bool(args.quick)
     demo_rows, reps = result["demonstrations"], result["reproductions"]
 
@@ -325,6 +332,8 @@ def main(argv=None) -> dict:
         "3_conditioned_success_rate": reps["conditioned"]["success_rate"],
         "3_at_least_90_percent": bool(reps["conditioned"]["success_rate"] >= 0.9),
     }
+    if "conditioned_deterministic" in reps:
+        result["checks"]["3_conditioned_deterministic_success_rate"] = reps["conditioned_deterministic"]["success_rate"]
     teacher = result["teacher"]
     if teacher:
         keys = {"distance": "distance_cost", "angle": "angle_cost"}

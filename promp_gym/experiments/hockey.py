@@ -112,7 +112,8 @@ def cost_ratio_interval(demo_costs, rep_costs, n_boot: int = 2000, level: float 
 
 
 def execute(env, promp, n, seed, goals=None, promp_for=None, regularization=REGULARIZATION,
-            feedback: str = "reference", covariance_target: str = "closed_loop", reference_start: str = "promp"):
+            feedback: str = "reference", covariance_target: str = "closed_loop", reference_start: str = "promp",
+            deterministic: bool = False):
     """``n`` executions; ``promp_for(goal)`` builds a per-episode ProMP (conditioning).
 
     ``feedback`` (module docstring): ``"reference"`` -- the controller acts on the reference the
@@ -120,6 +121,8 @@ def execute(env, promp, n, seed, goals=None, promp_for=None, regularization=REGU
     ``"measured"`` -- on the measured arm state.  ``reference_start="measured"`` leaves the
     reference at the arm's reset state instead (a pilot row).  Episode ``i`` is reset with seed ``10000 + i``;
     the controller's noise and the reference starts come from ``default_rng(seed)``.
+    ``deterministic=True`` (a diagnosis) starts the reference at the mean of the ProMP's start
+    distribution and switches the controller's noise off: what the primitive's mean shoots.
     """
     if feedback not in FEEDBACK:
         raise ValueError(f"feedback must be one of {FEEDBACK}, got {feedback!r}")
@@ -138,10 +141,11 @@ def execute(env, promp, n, seed, goals=None, promp_for=None, regularization=REGU
         obs, _ = env.reset(seed=10000 + i, options=None if goal is None else {"goal": goal})
         c = ctrl if promp_for is None else controller(promp_for(goal))
         if feedback == "reference" and reference_start == "promp":
-            env.set_reference_state(rng.multivariate_normal(*c.start_distribution()))
+            start_mean, start_cov = c.start_distribution()
+            env.set_reference_state(start_mean if deterministic else rng.multivariate_normal(start_mean, start_cov))
         for t in range(env.horizon):
             y = env.reference_state() if feedback == "reference" else env.state_from_observation(obs)
-            obs, _, term, _, info = env.step(c.act(y, t, rng))
+            obs, _, term, _, info = env.step(c.act(y, t, rng, deterministic=deterministic))
             if term:
                 break
         rows.append(_shot_row(info))
@@ -309,7 +313,7 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
                     n_basis: int = N_BASIS, regularization=REGULARIZATION, feedback: str = "reference",
                     covariance_target: str = "closed_loop", tracking_gains=TRACKING_GAINS,
                     teacher_episodes: int = 50, diagnose: bool = True, reference_start: str = "promp",
-                    diagnosis_episodes: int = 200) -> dict:
+                    diagnosis_episodes: int = 200, conditioned_deterministic: bool = False) -> dict:
     """Demonstrations, the five primitives and their executions (module docstring).
 
     Demonstration sets recorded with ``collect_demonstration_sets(..., seed=seed)``; execution
@@ -328,6 +332,8 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
     sample mean and covariance only (no prior; drawn in this order from
     ``default_rng([seed, 2, k])`` for set ``k``), as ``result["diagnosis"][set]``, with
     :func:`impact_speed_diagnosis` of the fits and the ProMP samples as its ``"impact_speed"``.
+    ``conditioned_deterministic``: also execute (f)'s targets with ``deterministic=True``
+    (:func:`execute`) as ``reproductions["conditioned_deterministic"]``: the conditioned means.
     """
     if feedback not in FEEDBACK:
         raise ValueError(f"feedback must be one of {FEEDBACK}, got {feedback!r}")
@@ -386,9 +392,17 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
     reps["conditioned"] = stats(execute(env, None, int(conditioned_episodes), seed, goals=goals,
                                         promp_for=lambda g: contextual.promp([g[0]]), **run))
     reps["conditioned"]["target_angles"] = targets.tolist()
-    errs = np.array([r[0] for r in reps["conditioned"]["rest_positions"]]) - targets
-    reps["conditioned"]["angle_error"] = {"mean": float(errs.mean()), "std": float(errs.std()),
-                                          "abs_max": float(np.abs(errs).max())}
+    variants = ["conditioned"]
+    if conditioned_deterministic:
+        reps["conditioned_deterministic"] = stats(execute(env, None, int(conditioned_episodes), seed, goals=goals,
+                                                          promp_for=lambda g: contextual.promp([g[0]]),
+                                                          deterministic=True, **run))
+        reps["conditioned_deterministic"]["target_angles"] = targets.tolist()
+        variants.append("conditioned_deterministic")
+    for key in variants:
+        errs = np.array([r[0] for r in reps[key]["rest_positions"]]) - targets
+        reps[key]["angle_error"] = {"mean": float(errs.mean()), "std": float(errs.std()),
+                                    "abs_max": float(np.abs(errs).max())}
     diagnosis = {}
     if diagnose:
         # what the representation itself shoots (no controller): (i) each demonstration's own
@@ -409,7 +423,7 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
                 "fit": fit, "controller": "model_based", "regularization": list(reg), "feedback": feedback,
                 "reference_start": reference_start, "covariance_target": covariance_target, "tracking_gains": list(gains),
                 "teacher_episodes": int(teacher_episodes), "diagnose": bool(diagnose),
-                "diagnosis_episodes": int(diagnosis_episodes),
+                "diagnosis_episodes": int(diagnosis_episodes), "conditioned_deterministic": bool(conditioned_deterministic),
                 "cost_scales": {"angle_deg": ANGLE_SCALE, "distance_m": DISTANCE_SCALE},
                 "angle_set_distance": ANGLE_SET_DISTANCE, "conditioned_context_range": [lo, hi]}
     return {"env_id": ENV_ID, "settings": settings, "demonstrations": demo_rows, "teacher": teacher_rows,

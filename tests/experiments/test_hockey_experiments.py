@@ -107,6 +107,25 @@ def test_reference_feedback_starts_the_reference_in_the_promp_and_tracks_it():
         hx.execute(env, promp, 1, 0, feedback="state")
 
 
+def test_deterministic_execution_shoots_the_mean():
+    """``execute(deterministic=True)``: the reference starts at the ProMP's start mean and the
+    controller adds no noise, so the shot does not depend on the seed; the stochastic one does."""
+    from promp_gym.core.promp import ProMP
+    from promp_gym.demonstrations import collect_demonstration_sets
+    from promp_gym.tasks.hockey.env import HockeyEnv
+
+    ds = collect_demonstration_sets(hx.ENV_ID, names=["distance"], seed=0)["distance"]
+    promp = ProMP.fit(ds.positions(), n_basis=hx.N_BASIS, dt=ds.dt)
+    env = HockeyEnv(kp=hx.TRACKING_GAINS[0], kd=hx.TRACKING_GAINS[1])
+    try:
+        det = [hx.execute(env, promp, 1, s, deterministic=True)[0]["distance"] for s in (0, 1)]
+        sto = [hx.execute(env, promp, 1, s)[0]["distance"] for s in (0, 1)]
+    finally:
+        env.close()
+    assert det[0] == det[1]
+    assert sto[0] != sto[1]
+
+
 def test_cost_ratio_interval():
     # constant samples: every resample has the same ratio
     assert hx.cost_ratio_interval([1.0, 1.0, 1.0], [2.0, 2.0]) == pytest.approx([2.0, 2.0], rel=1e-12)
