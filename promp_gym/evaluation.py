@@ -19,6 +19,8 @@ import time
 import gymnasium as gym
 import numpy as np
 
+from .core.checks import count
+
 __all__ = ["wilson_interval", "evaluate", "evaluate_shipped", "format_table", "thesis_comparison", "correction_fraction"]
 
 
@@ -52,8 +54,7 @@ def evaluate(policy, env_id: str | None = None, n_episodes: int = 100, seed: int
         controllers), ``correction_fraction``: the fraction of steps at which the correction
         controller of Eq. 3.23-3.25 dominated.
     """
-    if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or n_episodes < 1:
-        raise ValueError(f"n_episodes must be a positive integer, got {n_episodes!r}")
+    count("n_episodes", n_episodes)
     env_id = env_id or getattr(policy, "env_id", None)
     if env_id is None:
         raise ValueError("env_id is needed: the policy names no task (only a ProMPPolicy does)")
@@ -140,10 +141,8 @@ def evaluate_shipped(policies_dir: str = "policies", tasks=None, n_episodes: int
     if not os.path.isdir(policies_dir):
         raise ValueError(f"policies_dir {policies_dir!r} is not a folder (run from the repository root or pass --policies)")
     # checked here, before any file is read, so that a bad argument is not reported as a bad file
-    if seed is None or isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or n_episodes < 1:
-        raise ValueError(f"n_episodes must be a positive integer, got {n_episodes!r}")
+    count("seed", seed, minimum=0)
+    count("n_episodes", n_episodes)
     rows = []
     for path in sorted(glob.glob(os.path.join(policies_dir, "*.npz"))):
         try:

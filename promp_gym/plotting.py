@@ -15,9 +15,11 @@ __all__ = ["rollout_states", "rollout_observations", "plot_distributions"]
 
 
 def rollout_observations(policy, env_id: str, n: int, seed: int = 0, env_kwargs: dict | None = None,
-                         env=None) -> np.ndarray:
+                         env=None, deterministic: bool = False, infos: list | None = None) -> np.ndarray:
     """Observations ``(n, T+1, obs_dim)`` of ``n`` episodes of ``policy`` (episode ``i`` seeded ``seed + i``),
-    in ``env`` if given (it is closed afterwards), else in ``gym.make(env_id, **env_kwargs)``."""
+    in ``env`` if given (it is closed afterwards), else in ``gym.make(env_id, **env_kwargs)``.
+    ``deterministic`` is passed to ``predict``; each episode's final ``info`` is appended to ``infos``
+    if given."""
     env = gym.make(env_id, **dict(env_kwargs or {})) if env is None else env
     policy.seed(seed)
     out = []
@@ -26,11 +28,13 @@ def rollout_observations(policy, env_id: str, n: int, seed: int = 0, env_kwargs:
             obs, _ = env.reset(seed=seed + i)
             seen, state, done = [np.asarray(obs, dtype=float)], None, False
             while not done:
-                act, state = policy.predict(obs, state=state)
-                obs, _, term, trunc, _ = env.step(act)
+                act, state = policy.predict(obs, state=state, deterministic=deterministic)
+                obs, _, term, trunc, info = env.step(act)
                 seen.append(np.asarray(obs, dtype=float))
                 done = term or trunc
             out.append(np.array(seen))
+            if infos is not None:
+                infos.append(info)
     finally:
         env.close()
     return np.array(out)

@@ -168,21 +168,23 @@ _PRIMITIVE_SETTINGS = ("n_dof", "n_control", "n_sensor", "position_basis", "cont
                        "duration", "dt", "velocity")
 
 
+def _spec(env):
+    """The ``EnvSpec`` of an env object (wrapped or not), None for one built without ``gym.make``."""
+    spec = getattr(env, "spec", None)
+    return getattr(getattr(env, "unwrapped", env), "spec", None) if spec is None else spec
+
+
 def _env_id(env) -> str | None:
     if isinstance(env, str):
         return env
-    spec = getattr(env, "spec", None)
-    if spec is None:
-        spec = getattr(getattr(env, "unwrapped", env), "spec", None)
+    spec = _spec(env)
     return None if spec is None else spec.id
 
 
 def _spec_kwargs(env) -> dict | None:
     """The task arguments an env object was made with (``gym.make``'s, from its spec; ``render_mode``
     left out, it is not part of the task), or None for an env built without ``gym.make``."""
-    spec = getattr(env, "spec", None)
-    if spec is None:
-        spec = getattr(getattr(env, "unwrapped", env), "spec", None)
+    spec = _spec(env)
     if spec is None:
         return None
     return {k: v for k, v in dict(spec.kwargs or {}).items() if k != "render_mode"}

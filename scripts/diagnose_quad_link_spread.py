@@ -56,6 +56,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 import gymnasium as gym  # noqa: E402
 
 from promp_gym.demonstrations import collect_demonstration_sets, collect_demonstrations  # noqa: E402
+from promp_gym.plotting import rollout_observations  # noqa: E402
 from promp_gym.policy import ProMPPolicy  # noqa: E402
 from promp_gym.robots.planar_arm import forward_kinematics  # noqa: E402
 from promp_gym.tasks import TASKS  # noqa: E402
@@ -71,24 +72,10 @@ FRESH_DEMO_SEED = 50_000        # reset seeds of the demonstrator's fresh episod
 
 def run_policy(policy, episodes, seed, deterministic=False):
     """Joint positions ``(episodes, T + 1, 4)`` and final infos of ``episodes`` episodes."""
-    env = gym.make(ENV_ID)
-    policy.seed(seed)
     policy.reset_statistics()
-    paths, infos = [], []
-    try:
-        for i in range(episodes):
-            obs, _ = env.reset(seed=seed + i)
-            state, done, q = None, False, [obs[:N_DOF]]
-            while not done:
-                act, state = policy.predict(obs, state=state, deterministic=deterministic)
-                obs, _, term, trunc, info = env.step(act)
-                q.append(obs[:N_DOF])
-                done = term or trunc
-            paths.append(np.array(q))
-            infos.append(info)
-    finally:
-        env.close()
-    return np.array(paths), infos
+    infos: list = []
+    obs = rollout_observations(policy, ENV_ID, episodes, seed, deterministic=deterministic, infos=infos)
+    return obs[..., :N_DOF], infos
 
 
 def ee_spread_at(q_paths, steps):

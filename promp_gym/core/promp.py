@@ -27,6 +27,7 @@ from scipy import linalg, optimize
 from scipy.linalg import lapack
 
 from .basis import Basis, GaussianBasis, VonMisesBasis, basis_from_config
+from .checks import count, is_number
 from .learning import (check_psd, check_spd, em_weight_distribution, fit_weights, nearest_spd, symmetrize,
                        weight_distribution)
 
@@ -72,11 +73,6 @@ def _as_demo_list(demos, dt):
     if dt is not None and (not np.isfinite(dt) or dt <= 0):
         raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
     return out, dt
-
-
-def _is_number(x) -> bool:
-    """A real scalar (not a bool, not a string)."""
-    return not isinstance(x, bool) and isinstance(x, (int, float, np.integer, np.floating))
 
 
 class ProMP:
@@ -125,7 +121,7 @@ class ProMP:
         return self.n_dof * self.basis.n_basis
 
     def _phase_speed(self, speed: float) -> float:
-        if not _is_number(speed) or not np.isfinite(speed) or speed <= 0:
+        if not is_number(speed) or speed <= 0:
             raise ValueError(f"speed must be a positive number, got {speed!r}")
         return float(speed) / self.duration
 
@@ -149,7 +145,7 @@ class ProMP:
         if velocity == "analytic":
             vel = self.basis(z, 1, check=False) * zd
         else:
-            if dt is None or not _is_number(dt) or not np.isfinite(dt) or dt <= 0:
+            if dt is None or not is_number(dt) or dt <= 0:
                 raise ValueError(f"dt must be a positive step in seconds for velocity={velocity!r}, got {dt!r}")
             if velocity == "forward":
                 vel = (self.basis(z + zd * dt, 0, check=False) - phi) / dt
@@ -216,11 +212,10 @@ class ProMP:
 
     def sample_weights(self, n: int, rng=None) -> np.ndarray:
         """``n`` weight vectors ``(n, d*K)`` from ``N(mu_w, Sigma_w)``."""
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
-            raise ValueError(f"n must be a non-negative integer number of samples, got {n!r}")
+        n = count("n", n, minimum=0)
         rng = np.random.default_rng(rng)
         chol = np.linalg.cholesky(nearest_spd(self.weight_cov))
-        return self.weight_mean + rng.standard_normal((int(n), self.dim)) @ chol.T
+        return self.weight_mean + rng.standard_normal((n, self.dim)) @ chol.T
 
     def sample_trajectories(self, z, n: int, rng=None, speed: float = 1.0, dt=None,
                             velocity: str = "analytic") -> np.ndarray:
@@ -422,11 +417,11 @@ class ProMP:
             raise ValueError(
                 f"fewer than two demonstrations ({len(ys)}) and no prior: pass alpha (> 0) for "
                 "the prior covariance alpha*I (thesis footnote 2)")
-        if not _is_number(ridge) or not np.isfinite(ridge) or ridge < 0:
+        if not is_number(ridge) or ridge < 0:
             raise ValueError(f"ridge must be a number >= 0, got {ridge!r}")
-        if not _is_number(jerk_weight) or not np.isfinite(jerk_weight) or jerk_weight < 0:
+        if not is_number(jerk_weight) or jerk_weight < 0:
             raise ValueError(f"jerk_weight must be a number >= 0, got {jerk_weight!r}")
-        if dt is not None and (not _is_number(dt) or not np.isfinite(dt) or dt <= 0):
+        if dt is not None and (not is_number(dt) or dt <= 0):
             raise ValueError(f"dt must be a positive number of seconds or None, got {dt!r}")
         kinds = {"gaussian": GaussianBasis, "von_mises": VonMisesBasis}
         if basis not in kinds:
@@ -635,7 +630,7 @@ class ContextualProMP:
         """:param contexts: ``(N, n_context)`` task parameters of the demonstrations.
         :param context_ridge: ridge factor of the map from contexts to weights.
         :param fit_kwargs: passed to :meth:`ProMP.fit` (basis, regularisation, ...)."""
-        if not _is_number(context_ridge) or not np.isfinite(context_ridge) or context_ridge < 0:
+        if not is_number(context_ridge) or context_ridge < 0:
             raise ValueError(f"context_ridge must be a number >= 0, got {context_ridge!r}")
         base = ProMP.fit(demos, **fit_kwargs)
         w = base.demo_weights

@@ -55,6 +55,7 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 
+from ..core.checks import count
 from ..core.promp import ProMP
 from .checkpoint import load_state, save_state
 from .wrapper import DEFAULT_UNSTABLE_RETURN, EpisodicWeightSpace, require_weight_vector
@@ -272,24 +273,17 @@ def _write_curve(out_dir, curve, title):
     os.replace(tmp, os.path.join(out_dir, "curve.png"))
 
 
-def _check_positive_int(value, name):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
 def _check_loop_args(seed, batch_size, eval_every, eval_episodes, checkpoint_every, target_success,
                      action_scale, min_batch: int = 1):
     """The loop settings every algorithm shares, validated: ``(batch or None, eval_every, eval_episodes,
     checkpoint_every, action_scale or None)``; a ``ValueError`` names the argument otherwise."""
-    if seed is None or isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    batch = None if batch_size is None else _check_positive_int(batch_size, "batch_size")
+    count("seed", seed, minimum=0)
+    batch = None if batch_size is None else count("batch_size", batch_size)
     if batch is not None and batch < min_batch:
         raise ValueError(f"batch_size must be >= {min_batch} for this algorithm's update, got {batch}")
-    eval_every = _check_positive_int(eval_every, "eval_every")
-    eval_episodes = _check_positive_int(eval_episodes, "eval_episodes")
-    checkpoint_every = _check_positive_int(checkpoint_every, "checkpoint_every")
+    eval_every = count("eval_every", eval_every)
+    eval_episodes = count("eval_episodes", eval_episodes)
+    checkpoint_every = count("checkpoint_every", checkpoint_every)
     if action_scale is not None:
         if isinstance(action_scale, bool) or not isinstance(action_scale, (int, float, np.integer, np.floating)) \
                 or not math.isfinite(float(action_scale)) or action_scale <= 0:

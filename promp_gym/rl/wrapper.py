@@ -186,9 +186,9 @@ class EpisodicWeightSpace(gym.Env):
         if base.action_space.shape != policy.action_space.shape:
             raise ValueError(f"env's action space {base.action_space.shape} differs from the policy's "
                              f"{policy.action_space.shape}")
-        if getattr(base, "horizon", None) != getattr(policy.controller, "horizon", getattr(base, "horizon", None)):
-            raise ValueError(f"env's horizon {base.horizon} differs from the policy controller's "
-                             f"{policy.controller.horizon} steps")
+        planned = getattr(policy.controller, "horizon", None)     # None: a contextual policy, per-episode controllers
+        if planned is not None and base.horizon != planned:
+            raise ValueError(f"env's horizon {base.horizon} differs from the policy controller's {planned} steps")
         self.task = env
         self.base = base
         self.policy = policy

@@ -7,6 +7,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ...core.checks import is_number
 from ...core.dynamics import LinearDynamics
 
 __all__ = ["ViaPointEnv", "DEFAULT_VIA_POINTS", "COMBINATION_VIA_POINTS", "UNSTABLE_COST"]
@@ -116,14 +117,11 @@ class ViaPointEnv(gym.Env):
                  max_action: float = 1e4, render_mode: str | None = None):
         if isinstance(n_dof, bool) or not isinstance(n_dof, (int, np.integer)) or n_dof < 1:
             raise ValueError(f"n_dof must be a positive integer, got {n_dof!r}")
-        def real(v):
-            return not isinstance(v, bool) and isinstance(v, (int, float, np.integer, np.floating)) and np.isfinite(v)
-
         for name, val in (("dt", dt), ("duration", duration), ("max_action", max_action), ("tolerance", tolerance)):
-            if not real(val) or val <= 0:
+            if not is_number(val) or val <= 0:
                 raise ValueError(f"{name} must be a positive number, got {val!r}")
         for name, val in (("noise_std", noise_std), ("via_weight", via_weight), ("action_cost", action_cost)):
-            if not real(val) or val < 0:
+            if not is_number(val) or val < 0:
                 raise ValueError(f"{name} must be a non-negative number, got {val!r}")
         horizon = duration / dt
         if abs(horizon - round(horizon)) > 1e-6:
