@@ -11,8 +11,10 @@ recorded with :func:`promp_gym.demonstrations.collect_demonstration_sets`, seed 
 (d) ``union``     -- ``ProMP.fit`` of both sets together;
 (e) ``product``   -- ``ProMP.product([b, c])``, both activations 1 (Eq. 2.24);
 (f) ``conditioned`` -- ``ContextualProMP.fit`` of the angle set with the demonstrations' resting
-    angles as the context (Eq. 2.23), evaluated at target angles uniform in the demonstrated
-    range (the goal's distance: the angle set's 1.5 m).
+    angles ``a`` as the context (Eq. 2.23; ``--context-features``: the context vector ``[a, a^2]``
+    by default, the thesis's ``a`` with ``linear``; the decision and its pilot are in
+    :mod:`promp_gym.experiments.hockey`'s docstring), evaluated at target angles uniform in the
+    demonstrated range (the goal's distance: the angle set's 1.5 m).
 
 Each is executed ``--episodes`` times (``--conditioned-episodes`` for (f)) by the model-based
 stochastic feedback controller (:class:`promp_gym.control.model_based.ModelBasedController`,
@@ -76,10 +78,12 @@ and 1 share 9 of each set's 10 demonstrations; the pilots below on seed 1 were t
 independent of the measurement on seed 0.  Four recordings that share none (seeds 100000-400000,
 ``--no-diagnosis``; ``scripts/results/hockey_seeds/``) give distance-set ratios 0.88 / 0.83 / 0.97 /
 1.22, angle-set ratios 1.11 / 4.34 / 3.07 / 2.67, the product below both single primitives on all,
-and (f) 93 / 79 / 81 / 83 % success (README).  With ``--conditioned-deterministic`` the
-conditioned means succeed in 96 / 100 / 95 / 96 / 99 % (seeds 0, 100000-400000;
-``scripts/results/hockey_seeds/deterministic_seed*.json``): the misses are the conditioned
-distribution's spread in distance, not the context map.
+and (f) 88 / 97 / 95 / 93 % success (README; seed 0: 93 %) with the default context ``[a, a^2]``.
+The thesis's linear context (``--context-features linear``,
+``scripts/results/hockey_seeds/linear_seed*.json``) gets 93 / 93 / 79 / 81 / 83 % (seeds 0,
+100000-400000), while its conditioned means (``--conditioned-deterministic``) succeed in 96 / 100 /
+95 / 96 / 99 %: the linear map's means already spread the distance 0.019-0.050 m (0.003-0.032 m
+with ``[a, a^2]``), and the residual covariance adds the rest.
 
 Execution decisions (:mod:`promp_gym.experiments.hockey`; each a parameter and an option here),
 chosen on a pilot with the demonstration sets of seed 1, 100 executions per row ([20]: 20)
@@ -115,7 +119,8 @@ the iterations (largest 11,000 -> 44,000 s^-2 at 3 / 30, regularized 3,600), and
 
 Results (demonstration seed 0, 50 executions per primitive, 100 target angles, 100 teacher shots
 and 200 playbacks per diagnosis row per set; 261-311 s on the 2-core machine;
-``OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json scripts/results/bench_hockey.json``), mean +- std:
+``OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json scripts/results/bench_hockey.json
+--figure scripts/results/bench_hockey.png --conditioned-deterministic``), mean +- std:
 
 =======================  ==============  ==============  ================  ===================================
                          distance cost   angle cost      combination cost  resting angle / distance
@@ -128,7 +133,7 @@ teacher, angle set       --              0.224           --                1.505
 (c) angle                15.2            0.718           15.9              -6.65 +- 9.61 deg, 1.508 +- 0.084 m
 (d) union                6.81            5.14            11.9
 (e) product (b)x(c)      0.026           0.387           **0.414**         -0.49 +- 0.02 deg, 1.562 +- 0.005 m
-(f) conditioned          --              0.386           --                93 / 100 succeed
+(f) conditioned          --              0.267           --                93 / 100 succeed, 1.524 +- 0.046 m
 =======================  ==============  ==============  ================  ===================================
 
 Checks: (1) **not met** -- reproduction / demonstration cost 0.85 on the distance set (95 %
@@ -166,7 +171,8 @@ Why (1) is missed, from the reference rows (seed 0):
   speeds, a nearly linear family) the remainder is 0.0005 m/s against a 0.25 m/s spread, which is
   why that set's samples keep their shots (1.24).  A Gaussian over joint-space weights cannot
   represent this curved family; the conditioned primitive (f) sidesteps it by removing the angle
-  from the spread (93 % success).
+  from the spread and, with the context ``[a, a^2]``, by following the curve with its mean (93 %
+  success).
 * The miss grows with the demonstrated spread of angles, as the chord deficit says it should
   (``OMP_NUM_THREADS=1 python scripts/diagnose_hockey_angle_spread.py --json OUT``, 88 s: the
   task's angle-set seeds with targets in [-h, h] degrees, 200 ProMP samples played back per row,
@@ -212,6 +218,7 @@ Usage::
         [--episodes 50] [--conditioned-episodes 100] [--seed 0] [--regularization 1e-5 1e-3]
         [--feedback reference] [--reference-start promp] [--covariance-target closed_loop] [--tracking-gains 10000 200]
         [--teacher-episodes 100] [--diagnosis-episodes 200] [--no-diagnosis] [--quick]
+        [--context-features quadratic] [--conditioned-deterministic]
 
 ``--quick`` runs 3 executions per primitive (smoke test).
 """
@@ -228,7 +235,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from promp_gym.control.model_based import COVARIANCE_TARGETS  # noqa: E402
-from promp_gym.experiments.hockey import (FEEDBACK, N_BASIS, REGULARIZATION, TRACKING_GAINS,  # noqa: E402
+from promp_gym.experiments.hockey import (CONTEXT_FEATURES, FEEDBACK, N_BASIS, REGULARIZATION, TRACKING_GAINS,  # noqa: E402
                                           cost_ratio_interval, costs, plot_resting_positions, run_experiments)
 
 
@@ -281,6 +288,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--conditioned-deterministic", action="store_true",
                     help="also shoot (f)'s targets with the conditioned means (no controller noise, the reference "
                          "started at the start distribution's mean): a diagnosis row")
+    ap.add_argument("--context-features", choices=CONTEXT_FEATURES, default=CONTEXT_FEATURES[0],
+                    help="(f)'s context vector from the target angle a: [a, a^2] (default quadratic) or the thesis's a "
+                         "(linear)")
     ap.add_argument("--seed", type=int, default=0, help="demonstration and controller seed (default 0)")
     ap.add_argument("--quick", action="store_true", help="3 executions per primitive (smoke test)")
     args = ap.parse_args(argv)
@@ -303,7 +313,8 @@ def main(argv=None) -> dict:
                              reference_start=args.reference_start,
                              teacher_episodes=n_teacher, diagnose=not args.no_diagnosis,
                              diagnosis_episodes=3 if args.quick else args.diagnosis_episodes,
-                             conditioned_deterministic=args.conditioned_deterministic)
+                             conditioned_deterministic=args.conditioned_deterministic,
+                             context_features=args.context_features)
     result["settings"]["quick"] = bool(args.quick)
     demo_rows, reps = result["demonstrations"], result["reproductions"]
 

@@ -39,12 +39,25 @@ def test_quick_start_runs(tmp_path, monkeypatch):
 
 def test_every_result_file_the_readme_cites_is_shipped():
     """Each `--json scripts/results/X.json` of the README's commands is in the repository and is JSON
-    (two of them were missing: the numbers had no file behind them)."""
+    (two of them were missing: the numbers had no file behind them).  A path with a loop variable
+    (`seed$S.json` in `for S in A B; do ...`) stands for one file per value of the loop."""
     import json
 
-    cited = sorted(set(re.findall(r"--json\s+(scripts/results/[\w./-]+\.json)", _readme())))
+    text = _readme()
+    cited = sorted(set(re.findall(r"--json\s+(scripts/results/[\w./$-]+\.json)", text)))
     assert len(cited) >= 10, cited
+    paths = []
     for rel in cited:
+        names = set(re.findall(r"\$(\w+)", rel))
+        if not names:
+            paths.append(rel)
+            continue
+        assert len(names) == 1, rel
+        name, = names
+        loops = [m.split() for m in re.findall(rf"for {name} in ([^;]+); do(?:(?!done).)*?{re.escape(rel)}", text, re.S)]
+        assert loops, f"README cites {rel} outside a `for {name} in ...` loop"
+        paths += [rel.replace(f"${name}", v) for v in loops[0]]
+    for rel in paths:
         path = os.path.join(ROOT, rel)
         assert os.path.isfile(path), f"README cites {rel}, which is not in the repository"
         with open(path) as fh:

@@ -59,7 +59,8 @@ def conditioned_policy(seed: int = 0, angle_range=TABLE_ANGLE_RANGE, distance: f
     ``scripts/bench_hockey.py`` for that seed), the first ``n_demos`` of them if given.  The
     context is the desired goal's angle (``context_dims=(0,)``); with ``"quadratic"`` features the
     fitted linear map (Eq. 2.23) gets a zero column for ``s^2``, so the policy is exactly the
-    conditioned ProMP of ``bench_hockey.py`` until the refinement changes it; likewise ``"rbf"``
+    conditioned ProMP of ``bench_hockey.py --context-features linear`` (the thesis's map; that
+    script's default fits the ``s^2`` column too) until the refinement changes it; likewise ``"rbf"``
     gets zero columns for its ``rbf_centres`` radial bases (centres evenly over ``angle_range``,
     standard deviation ``rbf_width`` centre spacings).
 

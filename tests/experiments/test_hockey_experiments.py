@@ -60,6 +60,14 @@ def test_execution_settings_are_checked_and_recorded(result):
         assert row["episodes"] == 2 and row["rest_positions"] != result["demonstrations"][name]["rest_positions"][:2]
 
 
+def test_context_features_are_checked_and_recorded(result):
+    """(f)'s context vector: ``[a, a^2]`` by default, the thesis's ``a`` on request; anything else is named."""
+    with pytest.raises(ValueError, match="context_features"):
+        hx.run_experiments(context_features="rbf")
+    assert result["settings"]["context_features"] == hx.CONTEXT_FEATURES[0] == "quadratic"
+    assert len(result["reproductions"]["conditioned"]["rest_positions"]) == 2
+
+
 def test_playing_back_a_demonstrations_own_fit_repeats_its_shot(result):
     """The diagnosis rows: each demonstration's 15-basis fit, played back through the stiff reference
     loop, lands where the demonstration did (seed 0, measured: worst 0.41 deg and 0.056 m over the 20,

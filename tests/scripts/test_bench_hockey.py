@@ -51,6 +51,7 @@ def test_quick_run_writes_every_part(tmp_path):
         speed = checks["1_impact_speed_std"][name]
         assert set(speed) == {"demo_fits", "promp_samples"} and all(v["speed"] > 0 for v in speed.values())
     assert (data["settings"]["feedback"], data["settings"]["covariance_target"]) == ("reference", "closed_loop")
+    assert data["settings"]["context_features"] == "quadratic"
     assert fig.stat().st_size > 10_000
 
 
@@ -61,3 +62,6 @@ def test_rejects_bad_arguments(tmp_path):
     proc = subprocess.run([sys.executable, SCRIPT, "--json", str(tmp_path / "x.json"), "--tracking-gains", "-1", "2"],
                           capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert proc.returncode != 0 and "--tracking-gains" in proc.stderr
+    proc = subprocess.run([sys.executable, SCRIPT, "--json", str(tmp_path / "x.json"), "--context-features", "rbf"],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert proc.returncode != 0 and "--context-features" in proc.stderr
