@@ -444,6 +444,10 @@ class ProMPPolicy:
                 raise ValueError(f"episode_start must have shape ({n},), got {start.shape}")
             t = np.where(start, 0, t)
         y = self.observable_state(obs)
+        bad = ~np.all(np.isfinite(y), axis=1)
+        if np.any(bad):
+            raise ValueError(f"observation holds non-finite values in the state the controller reads "
+                             f"(environment(s) {np.flatnonzero(bad).tolist()}): {y[bad][0].tolist()}")
         if self.contextual:
             actions = self._contextual_act(obs, y, t, deterministic)
         else:

@@ -94,6 +94,19 @@ def test_predict_rejects_bad_shapes(policy):
         policy.predict(np.zeros((2, 3)), episode_start=np.array([True]))
 
 
+def test_predict_names_a_non_finite_observation(policy):
+    """A NaN or inf in the state the controller reads is an error naming the environment; before, it
+    came back as a NaN action."""
+    obs = np.stack([gym.make(ENV_ID).reset(seed=i)[0] for i in range(3)])
+    actions, _ = policy.predict(obs)
+    assert np.all(np.isfinite(actions))
+    for bad in (np.nan, np.inf):
+        broken = obs.copy()
+        broken[1, 0] = bad
+        with pytest.raises(ValueError, match=r"non-finite values in the state the controller reads \(environment\(s\) \[1\]\)"):
+            policy.predict(broken)
+
+
 def test_dof_mismatch_is_a_clear_error():
     basis = promp_gym.GaussianBasis(5)
     two = promp_gym.ProMP(basis, 2, np.zeros(10), np.eye(10))

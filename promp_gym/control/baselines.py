@@ -46,18 +46,12 @@ import numpy as np
 
 from ..core.learning import symmetrize
 from .model_based import state_regularization
-from ._checks import positive as _positive
+from ..core.checks import count as _positive_int, positive as _positive
 
 __all__ = ["DMPController", "InverseCovarianceController", "ModelFreeGaussianController"]
 
 
 # ----------------------------------------------------------------- helpers
-
-def _positive_int(name, value, minimum=1):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
 
 def _finite_array(name, value, ndim):
     a = np.asarray(value, dtype=float)

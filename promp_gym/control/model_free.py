@@ -106,7 +106,7 @@ from scipy.special import expit
 
 from ..core.basis import Basis, GaussianBasis, basis_from_config
 from ..core.learning import check_spd, fit_weights, symmetrize, weight_distribution
-from ._checks import positive as _positive
+from ..core.checks import count as _count, positive as _positive
 from .model_based import state_regularization
 
 __all__ = ["ModelFreeProMP", "ModelFreeController", "observation_regularization"]
@@ -117,12 +117,6 @@ _FORMAT = "model_free_promp"
 
 def _t(a):
     return np.swapaxes(a, -1, -2)
-
-
-def _count(name, value, minimum=0):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
 
 
 def _psd_root(cov):

@@ -3,11 +3,16 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["is_number", "count"]
+__all__ = ["is_number", "count", "positive"]
 
 
 def is_number(x) -> bool:
-    """A finite real scalar: not a bool, not a string, not NaN or inf."""
+    """A finite real scalar (a Python or numpy number, or a 0-d real array): not a bool, not a
+    string, not NaN or inf."""
+    if isinstance(x, np.ndarray):
+        if x.ndim != 0 or x.dtype.kind not in "iuf":
+            return False
+        x = x.item()
     return (not isinstance(x, bool) and isinstance(x, (int, float, np.integer, np.floating))
             and bool(np.isfinite(x)))
 
@@ -19,3 +24,11 @@ def count(name: str, value, minimum: int = 1) -> int:
         what = {0: "a non-negative integer", 1: "a positive integer"}.get(minimum, f"an integer >= {minimum}")
         raise ValueError(f"{name} must be {what}, got {value!r}")
     return int(value)
+
+
+def positive(name: str, value, allow_zero: bool = False) -> float:
+    """``value`` as a float, raising ``ValueError`` naming ``name`` unless it is a finite real number
+    (:func:`is_number`) > 0, or >= 0 with ``allow_zero`` ("a positive number" / "a non-negative number")."""
+    if not is_number(value) or value < 0 or (value == 0 and not allow_zero):
+        raise ValueError(f"{name} must be a {'non-negative' if allow_zero else 'positive'} number, got {value!r}")
+    return float(value)

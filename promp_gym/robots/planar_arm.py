@@ -52,6 +52,8 @@ from typing import Sequence
 
 import numpy as np
 
+from ..core.checks import count, positive
+
 __all__ = ["planar_arm_xml", "forward_kinematics", "joint_positions", "jacobian", "inverse_kinematics",
            "TORQUE_LIMITS", "LINK_LENGTH", "LINK_MASS", "JOINT_DAMPING", "ARMATURE", "TIMESTEP",
            "TIP_RADIUS"]
@@ -104,15 +106,12 @@ def planar_arm_xml(n_links: int = 4, link_length: float = LINK_LENGTH, link_mass
     :param extra_xml: MJCF inserted at the top level after the actuators (sensors, contact pairs).
     :param model_name: the model's name.
     """
-    if isinstance(n_links, bool) or not isinstance(n_links, (int, np.integer)) or n_links < 1:
-        raise ValueError(f"n_links must be a positive integer, got {n_links!r}")
+    count("n_links", n_links)
     for name, val in (("link_length", link_length), ("link_mass", link_mass), ("timestep", timestep),
                       ("tip_radius", tip_radius)):
-        if not np.isfinite(val) or val <= 0:
-            raise ValueError(f"{name} must be a positive number, got {val!r}")
+        positive(name, val)
     for name, val in (("joint_damping", joint_damping), ("armature", armature), ("tip_friction", tip_friction)):
-        if not np.isfinite(val) or val < 0:
-            raise ValueError(f"{name} must be a non-negative number, got {val!r}")
+        positive(name, val, allow_zero=True)
     if torque_limits is None:
         torque_limits = TORQUE_LIMITS if n_links == 4 else 300.0 * (1.0 - np.arange(n_links) / (n_links + 1))
     limits = np.broadcast_to(np.asarray(torque_limits, dtype=float), (n_links,)) \

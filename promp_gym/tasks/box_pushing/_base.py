@@ -6,27 +6,14 @@ import mujoco
 from gymnasium import spaces
 from gymnasium.envs.mujoco import MujocoEnv
 
+from ...core.checks import count
 from ...robots import planar_arm
 
-__all__ = ["PlanarArmEnv", "check_positive", "check_nonnegative"]
+__all__ = ["PlanarArmEnv"]
 
 #: MuJoCo warnings that mean the simulation blew up (MuJoCo resets the state on BADQACC).
 _UNSTABLE_WARNINGS = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
                                             mujoco.mjtWarning.mjWARN_BADQPOS))
-
-
-def check_positive(name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not np.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a positive number, got {value!r}")
-    return float(value)
-
-
-def check_nonnegative(name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not np.isfinite(value) or value < 0:
-        raise ValueError(f"{name} must be a non-negative number, got {value!r}")
-    return float(value)
 
 
 class PlanarArmEnv(MujocoEnv):
@@ -44,9 +31,7 @@ class PlanarArmEnv(MujocoEnv):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
-        for name, val in (("width", width), ("height", height)):
-            if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < 1:
-                raise ValueError(f"{name} must be a positive integer, got {val!r}")
+        width, height = count("width", width), count("height", height)
         self._xml = xml
         observation_space = spaces.Box(-np.inf, np.inf, (obs_dim,), np.float64)
         # the model is generated, not read from a file: _initialize_simulation builds it from

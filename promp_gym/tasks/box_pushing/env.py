@@ -5,8 +5,9 @@ from functools import lru_cache
 
 import numpy as np
 
+from ...core.checks import positive
 from ...robots import planar_arm
-from ._base import PlanarArmEnv, check_nonnegative, check_positive
+from ._base import PlanarArmEnv
 
 __all__ = ["BoxPushingEnv", "ee_reference", "HEAVY_BOX_MASS", "BOX_TARGET", "DEMO_BOX_POSITIONS",
            "BOX_POSITION_LIMITS", "TABLE_TOP", "PUSH_HEIGHT", "EE_START", "EE_FINAL_X", "MOVE_TIME",
@@ -230,16 +231,16 @@ class BoxPushingEnv(PlanarArmEnv):
                  path_tolerance: float = 0.05, reset_noise_scale: float = 0.01, contact_solref=(0.02, 2.0),
                  contact_solimp=(0.9, 0.95, 0.002), render_mode: str | None = None, width: int = 480,
                  height: int = 480):
-        self.box_mass = check_positive("box_mass", box_mass)
-        self.box_friction = check_nonnegative("box_friction", box_friction)
+        self.box_mass = positive("box_mass", box_mass)
+        self.box_friction = positive("box_friction", box_friction, allow_zero=True)
         if not isinstance(no_box, (bool, np.bool_)):
             raise ValueError(f"no_box must be True or False, got {no_box!r}")
         self.no_box = bool(no_box)
         self.box_position_range = self._check_range(box_position_range)
         self.box_position = None if box_position is None else self._check_box_position("box_position", box_position)
-        self.box_tolerance = check_positive("box_tolerance", box_tolerance)
-        self.path_tolerance = check_positive("path_tolerance", path_tolerance)
-        self.reset_noise_scale = check_nonnegative("reset_noise_scale", reset_noise_scale)
+        self.box_tolerance = positive("box_tolerance", box_tolerance)
+        self.path_tolerance = positive("path_tolerance", path_tolerance)
+        self.reset_noise_scale = positive("reset_noise_scale", reset_noise_scale, allow_zero=True)
         solref = self._check_params("contact_solref", contact_solref, 2)
         solimp = self._check_params("contact_solimp", contact_solimp, 3)
         if not (0 < solimp[0] <= solimp[1] < 1):

@@ -3,8 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...core.checks import positive
 from ...robots import planar_arm
-from ._base import PlanarArmEnv, check_nonnegative, check_positive
+from ._base import PlanarArmEnv
 
 __all__ = ["QuadLinkViaPointEnv", "QUAD_LINK_VIA_POINTS", "QUAD_LINK_START", "QUAD_LINK_END"]
 
@@ -95,8 +96,8 @@ class QuadLinkViaPointEnv(PlanarArmEnv):
 
     def __init__(self, via_points=QUAD_LINK_VIA_POINTS, tolerance: float = 0.05, reset_noise_scale: float = 0.01,
                  render_mode: str | None = None, width: int = 480, height: int = 480):
-        self.tolerance = check_positive("tolerance", tolerance)
-        self.reset_noise_scale = check_nonnegative("reset_noise_scale", reset_noise_scale)
+        self.tolerance = positive("tolerance", tolerance)
+        self.reset_noise_scale = positive("reset_noise_scale", reset_noise_scale, allow_zero=True)
         xml = planar_arm.planar_arm_xml(model_name="quad_link_via_point",
                                         extra_worldbody=self._via_sites(via_points))
         camera = {"lookat": np.array([1.2, 0.0, -1.0]), "distance": 9.0, "azimuth": 90.0, "elevation": 0.0}

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...core.checks import positive
 from ...robots import panda
 from . import scene
 
@@ -167,9 +168,7 @@ class HockeyDemonstrator:
             raise TypeError(f"env must be an (unwrapped) HockeyEnv, got {type(env).__name__}")
         for name, val in (("angle_noise_std", angle_noise_std), ("speed_noise_std", speed_noise_std),
                           ("posture_noise_std", posture_noise_std), ("kp", kp), ("kd", kd)):
-            if isinstance(val, bool) or not isinstance(val, (int, float, np.integer, np.floating)) \
-                    or not np.isfinite(val) or val < 0:
-                raise ValueError(f"{name} must be a non-negative number, got {val!r}")
+            positive(name, val, allow_zero=True)
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
             raise ValueError(f"seed must be None or a non-negative integer, got {seed!r}")
         self.env = env

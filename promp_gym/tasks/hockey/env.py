@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.mujoco import MujocoEnv
 
+from ...core.checks import count, positive
 from ...core.dynamics import LinearDynamics
 from ...robots import panda
 from . import scene
@@ -38,14 +39,6 @@ def _start_posture(puck_position: tuple) -> tuple:
 def start_posture(puck_position=scene.PUCK_START) -> np.ndarray:
     """The arm's nominal start: the blade 12 cm behind the puck, 2 cm above the strike height, face along +x."""
     return np.array(_start_posture(tuple(float(v) for v in puck_position)))
-
-
-def _number(name, value, allow_zero=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not np.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
-        kind = "non-negative" if allow_zero else "positive"
-        raise ValueError(f"{name} must be a {kind} number, got {value!r}")
-    return float(value)
 
 
 def _pair(name, value, unit):
@@ -200,9 +193,7 @@ class HockeyEnv(MujocoEnv, GoalEnv):
                  width: int = 480, height: int = 480):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        for name, val in (("width", width), ("height", height)):
-            if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < 1:
-                raise ValueError(f"{name} must be a positive integer, got {val!r}")
+        width, height = count("width", width), count("height", height)
         self.goal_angle_range = _pair("goal_angle_range", goal_angle_range, "degrees")
         if not -90.0 <= self.goal_angle_range[0] <= self.goal_angle_range[1] <= 90.0:
             raise ValueError(f"goal_angle_range must lie in [-90, 90] degrees (in front of the arm), "
@@ -211,15 +202,15 @@ class HockeyEnv(MujocoEnv, GoalEnv):
         if self.goal_distance_range[0] <= 0:
             raise ValueError(f"goal_distance_range must be positive distances (m), got {goal_distance_range!r}")
         self.goal = None if goal is None else self._check_goal("goal", goal)
-        self.angle_tolerance = _number("angle_tolerance", angle_tolerance)
-        self.distance_tolerance = _number("distance_tolerance", distance_tolerance)
-        self.movement_duration = _number("movement_duration", movement_duration)
-        self.max_settle_time = _number("max_settle_time", max_settle_time, allow_zero=True)
-        self.stop_speed = _number("stop_speed", stop_speed)
-        self.acceleration_limit = _number("acceleration_limit", acceleration_limit)
-        self.kp = _number("kp", kp, allow_zero=True)
-        self.kd = _number("kd", kd, allow_zero=True)
-        self.reset_noise_scale = _number("reset_noise_scale", reset_noise_scale, allow_zero=True)
+        self.angle_tolerance = positive("angle_tolerance", angle_tolerance)
+        self.distance_tolerance = positive("distance_tolerance", distance_tolerance)
+        self.movement_duration = positive("movement_duration", movement_duration)
+        self.max_settle_time = positive("max_settle_time", max_settle_time, allow_zero=True)
+        self.stop_speed = positive("stop_speed", stop_speed)
+        self.acceleration_limit = positive("acceleration_limit", acceleration_limit)
+        self.kp = positive("kp", kp, allow_zero=True)
+        self.kd = positive("kd", kd, allow_zero=True)
+        self.reset_noise_scale = positive("reset_noise_scale", reset_noise_scale, allow_zero=True)
         try:
             pp = tuple(float(v) for v in puck_position)
         except (TypeError, ValueError):
@@ -228,10 +219,10 @@ class HockeyEnv(MujocoEnv, GoalEnv):
             raise ValueError(f"puck_position must be (x, y) with x in [0.55, 0.8] m and |y| <= 0.15 m (within the "
                              f"arm's strike zone), got {puck_position!r}")
         self.puck_position = np.array(pp)
-        self.puck_mass = _number("puck_mass", puck_mass)
-        self.puck_friction = _number("puck_friction", puck_friction, allow_zero=True)
-        self.puck_damping = _number("puck_damping", puck_damping, allow_zero=True)
-        self.timestep = _number("timestep", timestep)
+        self.puck_mass = positive("puck_mass", puck_mass)
+        self.puck_friction = positive("puck_friction", puck_friction, allow_zero=True)
+        self.puck_damping = positive("puck_damping", puck_damping, allow_zero=True)
+        self.timestep = positive("timestep", timestep)
         if self.timestep > 0.005:
             raise ValueError(f"timestep must be at most 0.005 s (the strike needs a fine step), got {timestep!r}")
         horizon = self.movement_duration / self.timestep

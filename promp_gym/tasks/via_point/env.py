@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ...core.checks import is_number
+from ...core.checks import count, positive
 from ...core.dynamics import LinearDynamics
 
 __all__ = ["ViaPointEnv", "DEFAULT_VIA_POINTS", "COMBINATION_VIA_POINTS", "UNSTABLE_COST"]
@@ -115,14 +115,11 @@ class ViaPointEnv(gym.Env):
                  via_points: Sequence = DEFAULT_VIA_POINTS, via_weight: float = 1e6,
                  action_cost: float = 0.5, tolerance: float = 0.1, start_position=0.0,
                  max_action: float = 1e4, render_mode: str | None = None):
-        if isinstance(n_dof, bool) or not isinstance(n_dof, (int, np.integer)) or n_dof < 1:
-            raise ValueError(f"n_dof must be a positive integer, got {n_dof!r}")
+        count("n_dof", n_dof)
         for name, val in (("dt", dt), ("duration", duration), ("max_action", max_action), ("tolerance", tolerance)):
-            if not is_number(val) or val <= 0:
-                raise ValueError(f"{name} must be a positive number, got {val!r}")
+            positive(name, val)
         for name, val in (("noise_std", noise_std), ("via_weight", via_weight), ("action_cost", action_cost)):
-            if not is_number(val) or val < 0:
-                raise ValueError(f"{name} must be a non-negative number, got {val!r}")
+            positive(name, val, allow_zero=True)
         horizon = duration / dt
         if abs(horizon - round(horizon)) > 1e-6:
             raise ValueError(f"duration ({duration}) must be a multiple of dt ({dt})")
