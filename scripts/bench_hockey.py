@@ -235,8 +235,9 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from promp_gym.control.model_based import COVARIANCE_TARGETS  # noqa: E402
-from promp_gym.experiments.hockey import (CONTEXT_FEATURES, FEEDBACK, N_BASIS, REGULARIZATION, TRACKING_GAINS,  # noqa: E402
-                                          cost_ratio_interval, costs, plot_resting_positions, run_experiments)
+from promp_gym.experiments.hockey import (CONTEXT_FEATURES, FEEDBACK, N_BASIS, REGULARIZATION,  # noqa: E402
+                                          TRACKING_GAINS, cost_ratio_interval, costs, plot_resting_positions,
+                                          run_experiments)
 
 
 def perfect_reproduction_pass_probability(pools: dict, n_demos: dict, n_reproductions: int, n_draws: int = 20000,

@@ -103,7 +103,8 @@ def test_predict_names_a_non_finite_observation(policy):
     for bad in (np.nan, np.inf):
         broken = obs.copy()
         broken[1, 0] = bad
-        with pytest.raises(ValueError, match=r"non-finite values in the state the controller reads \(environment\(s\) \[1\]\)"):
+        with pytest.raises(ValueError, match=r"non-finite values in the state the controller reads "
+                                             r"\(environment\(s\) \[1\]\)"):
             policy.predict(broken)
 
 

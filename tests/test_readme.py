@@ -54,7 +54,8 @@ def test_every_result_file_the_readme_cites_is_shipped():
             continue
         assert len(names) == 1, rel
         name, = names
-        loops = [m.split() for m in re.findall(rf"for {name} in ([^;]+); do(?:(?!done).)*?{re.escape(rel)}", text, re.S)]
+        loop = rf"for {name} in ([^;]+); do(?:(?!done).)*?{re.escape(rel)}"
+        loops = [m.split() for m in re.findall(loop, text, re.S)]
         assert loops, f"README cites {rel} outside a `for {name} in ...` loop"
         paths += [rel.replace(f"${name}", v) for v in loops[0]]
     for rel in paths:

@@ -35,25 +35,25 @@ cost penalises the angle's deviation from straight, ``(angle / 3 deg)^2``; the a
 distance's deviation from 1.5 m, ``((d - 1.5 m) / 0.1 m)^2`` (both normalised by the env's success
 tolerances); the combination cost is their sum.
 
-The context of (f) (a decision, ``context_features``).  Eq. 2.23 maps the task parameter
-``s`` linearly to the mean weights, ``w | s ~ N(O s + o, Sigma_w)``, with ``{O, o}`` from ridge
+The context of (f) (a decision, ``context_features``).  Eq. 2.23 maps the task parameter ``s``
+linearly to the mean weights, ``w | s ~ N(O s + o, Sigma_w)``, with ``{O, o}`` from ridge
 regression and ``Sigma_w`` the covariance of the regression's residuals.  The angle set is a
 curved family of strikes in joint space (turning the swing moves the joints nonlinearly, see
 :func:`impact_speed_diagnosis`).  With ``s = a``, the target angle (``"linear"``, the thesis's
 map), the conditioned means cut across that curve: their blade speed at the planned impact
 (:func:`impact_speeds`) varies with the angle, U-shaped, by 0.06-0.11 m/s over the demonstrated
 angles on the five measured demonstration seeds (0, 100000-400000), although the teacher swings
-at one speed for 1.5 m; and the part of the demonstrations that is quadratic in ``a`` ends up in ``Sigma_w``.  The
-default takes the context vector ``s = [a, a^2]`` (``"quadratic"``,
+at one speed for 1.5 m; and the part of the demonstrations that is quadratic in ``a`` ends up in
+``Sigma_w``.  The default takes the context vector ``s = [a, a^2]`` (``"quadratic"``,
 :func:`promp_gym.policy.context_feature_vector`): the map stays linear in ``s`` and is fitted
 the same way (Eq. 2.23 with that ``s``; the joint-Gaussian reading of Eq. 2.23 no longer
-applies, the ridge regression does).  Its means' impact speeds vary by 0.01-0.08 m/s (``OMP_NUM_THREADS=1 python
-scripts/diagnose_hockey_context_map.py --json scripts/results/hockey_context/impact_speeds.json
---seeds 0 100000 200000 300000 400000 500000``, 20 s).  Chosen on
-a pilot with the angle set of demonstration seed 500000 (which shares no episode with the
-measured seeds), 60 target angles: the conditioned shots' distances spread 0.063 m with the
-linear map (88 % success) and 0.044 m with the quadratic one (93 %; the teacher's fresh shots
-spread 0.047 m), the conditioned means' 0.046 m and 0.025 m
+applies, the ridge regression does).  Its means' impact speeds vary by 0.01-0.08 m/s
+(``OMP_NUM_THREADS=1 python scripts/diagnose_hockey_context_map.py --json
+scripts/results/hockey_context/impact_speeds.json --seeds 0 100000 200000 300000 400000
+500000``, 20 s).  Chosen on a pilot with the angle set of demonstration seed 500000 (which
+shares no episode with the measured seeds), 60 target angles: the conditioned shots' distances
+spread 0.063 m with the linear map (88 % success) and 0.044 m with the quadratic one (93 %; the
+teacher's fresh shots spread 0.047 m), the conditioned means' 0.046 m and 0.025 m
 (``scripts/results/hockey_context/pilot_seed500000_*.json``; the commands and the five measured
 seeds' results are in the README).
 """
@@ -70,8 +70,9 @@ from ..tasks.hockey import scene
 from ..tasks.hockey.demonstrator import IMPACT_TIME
 from ..tasks.hockey.env import HockeyEnv
 
-__all__ = ["CONTEXT_FEATURES", "run_experiments", "plot_resting_positions", "costs", "cost_ratio_interval", "execute", "PRIMITIVES",
-           "N_BASIS", "REGULARIZATION", "FEEDBACK", "TRACKING_GAINS", "playback", "impact_speeds",
+__all__ = ["CONTEXT_FEATURES", "run_experiments", "plot_resting_positions", "costs", "cost_ratio_interval",
+           "execute", "PRIMITIVES", "N_BASIS", "REGULARIZATION", "FEEDBACK", "TRACKING_GAINS", "playback",
+           "impact_speeds",
            "impact_speed_diagnosis", "own_fits", "fits_and_samples", "episode_rows", "stats"]
 
 #: the primitives of Fig. 2.12 (b)-(f), in the figure's order.
@@ -407,7 +408,8 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
               "union": ProMP.fit(sets["distance"].positions() + sets["angle"].positions(), **fit)}
     promps["product"] = ProMP.product([promps["distance"], promps["angle"]])
     contexts = np.array([[ep["infos"]["rest_angle"]] for ep in sets["angle"].episodes])
-    contextual = ContextualProMP.fit(sets["angle"].positions(), context_feature_vector(contexts, context_features), **fit)
+    contextual = ContextualProMP.fit(sets["angle"].positions(), context_feature_vector(contexts, context_features),
+                                     **fit)
 
     def conditioned(goal):
         return contextual.promp(context_feature_vector([goal[0]], context_features))
@@ -457,7 +459,8 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
                 "reference_start": reference_start, "covariance_target": covariance_target, "tracking_gains": list(gains),
                 "teacher_episodes": int(teacher_episodes), "diagnose": bool(diagnose),
                 "diagnosis_episodes": int(diagnosis_episodes), "conditioned_deterministic": bool(conditioned_deterministic),
-                "context_features": context_features, "cost_scales": {"angle_deg": ANGLE_SCALE, "distance_m": DISTANCE_SCALE},
+                "context_features": context_features,
+                "cost_scales": {"angle_deg": ANGLE_SCALE, "distance_m": DISTANCE_SCALE},
                 "angle_set_distance": ANGLE_SET_DISTANCE, "conditioned_context_range": [lo, hi]}
     return {"env_id": ENV_ID, "settings": settings, "demonstrations": demo_rows, "teacher": teacher_rows,
             "reproductions": reps, "diagnosis": diagnosis}

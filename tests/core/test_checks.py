@@ -29,6 +29,7 @@ def test_positive_names_the_argument_and_returns_a_float():
 def test_count():
     assert count("n", np.int32(3)) == 3 and count("n", 0, minimum=0) == 0
     for bad, minimum, what in ((0, 1, "a positive integer"), (-1, 0, "a non-negative integer"),
-                               (1, 2, "an integer >= 2"), (2.0, 1, "a positive integer"), (True, 1, "a positive integer")):
+                               (1, 2, "an integer >= 2"), (2.0, 1, "a positive integer"),
+                               (True, 1, "a positive integer")):
         with pytest.raises(ValueError, match=f"n must be {what}"):
             count("n", bad, minimum)
