@@ -40,10 +40,12 @@ number of bases moves the distance: the demonstrations are measured joint trajec
 record the arm's yield when the blade meets the puck; a finer basis reproduces that yield in the
 commanded motion (the reproduction then yields twice and shoots short), a coarser one smooths the
 downswing (the impact differs the other way).  The angle is reproduced to within about 0.5 degrees
-for any of these.  (This pilot ran the earlier execution, feedback on the measured arm state.)
+for any of these.  (This pilot ran the earlier execution, feedback on the measured arm state; it
+and the re-pilot below conditioned (f) with the thesis's linear context, then the only one.)
 Re-piloted with the current execution on demonstration seed 1, 30 target angles, 20 executions per
 primitive (``OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json OUT --seed 1 --n-basis N
---episodes 20 --conditioned-episodes 30 --teacher-episodes 5 --no-diagnosis``; the four JSONs are
+--episodes 20 --conditioned-episodes 30 --teacher-episodes 5 --no-diagnosis --context-features linear``;
+the four JSONs are
 in ``scripts/results/hockey_n_basis_pilot/``): (f) shot at distance errors of +0.13 +- 0.05 m
 with 10 bases (27 % success), +0.07 +- 0.07 m with 12 (67 %), -0.000 +- 0.05 m with 15 (93 %)
 and -0.08 +- 0.04 m with 20 (60 %), so 15 stays.
@@ -115,7 +117,8 @@ and 0.95-1.02 / 0.82-0.95 after 30 (regularized: 0.63-0.92 / 0.56-0.72), but the
 the iterations (largest 11,000 -> 44,000 s^-2 at 3 / 30, regularized 3,600), and at regularisation
 (1e-6, 1e-4) 30 iterations blow the spread up after the impact (2-38 times the ProMP's at step
 700).  The full script on seed 1
-(50 executions): ratios 0.78 / 1.01, product combination cost 0.41, (f) 94 % success.
+(50 executions): ratios 0.78 / 1.01, product combination cost 0.41, (f) 94 % success (linear
+context, ``--context-features linear``).
 
 Results (demonstration seed 0, 50 executions per primitive, 100 target angles, 100 teacher shots
 and 200 playbacks per diagnosis row per set; 261-311 s on the 2-core machine;
@@ -190,8 +193,8 @@ Why (1) is missed, from the reference rows (seed 0):
   2.8 and 6.1 for two streams.
 
 Earlier execution (feedback on the measured arm state, regularized gains, the env's (400, 40)):
-ratios 0.67 and 2.55 on seed 0, product 1.44, (f) 95 %; run it with ``--feedback measured
---covariance-target regularized --tracking-gains 400 40``.  Its diagnosis, measured by
+ratios 0.67 and 2.55 on seed 0, product 1.44, (f) 95 % (linear context); run it with ``--feedback measured
+--covariance-target regularized --tracking-gains 400 40 --context-features linear``.  Its diagnosis, measured by
 ``OMP_NUM_THREADS=1 python scripts/diagnose_hockey_repro.py --json OUT --seed 1`` (pilot
 seed 1, 20 executions a row unless stated; one-off controller variants whose code was not kept):
 
