@@ -39,7 +39,10 @@ episodes with ``n_envs=1`` and ``n_envs=N`` (and whether both give the same numb
 
 SAC is slow on this 2-core machine (about 60-75 environment steps per second with one torch
 thread, ~25 min per 100k-step run), so the full run trains it on ``--sac-seeds`` (default 1 2)
-at the full budget; the JSON and the table say which seeds were run.
+at the full budget; the JSON and the table say which seeds were run.  Seeds 3-5 were run
+separately (``--methods sb3-sac --sac-seeds 3 4 5 --n-envs 3``,
+``scripts/results/bench_rl_sac_seeds345.json``, 36 min): none reaches 95 % and all end at 0 %,
+as seeds 1-2 do.
 
 Jobs run in ``--n-envs`` worker processes (default 2, one thread each), longest first; the
 JSON is rewritten after every finished job (``"complete": false`` until the end).
