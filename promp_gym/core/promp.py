@@ -101,8 +101,7 @@ class ProMP:
         if not np.all(np.isfinite(mean)) or not np.all(np.isfinite(cov)):
             raise ValueError("weight_mean and weight_cov must be finite")
         check_psd(cov, "weight_cov")
-        if isinstance(duration, bool) or not isinstance(duration, (int, float, np.integer, np.floating)) \
-                or not np.isfinite(duration) or duration <= 0:
+        if not is_number(duration) or duration <= 0:
             raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
         self.basis = basis
         self.n_dof = int(n_dof)
@@ -548,8 +547,7 @@ class ProMP:
         min_len, max_len = max(2, int(round(lo * per))), max(2, int(round(hi * per)))
         if n_segments is None:
             n_segments = max(10, int(round(2 * n_periods)))
-        if isinstance(n_segments, bool) or not isinstance(n_segments, (int, np.integer)) or n_segments < 2:
-            raise ValueError(f"n_segments must be an integer >= 2, got {n_segments!r}")
+        count("n_segments", n_segments, minimum=2)
         z = np.mod(np.arange(n_t) * dt / period, 1.0)
         phi_all = b(z)
         rng = np.random.default_rng(seed)
@@ -558,7 +556,7 @@ class ProMP:
         mean0 = fit_weights(phi_all, y, ridge=ridge).reshape(-1)
         if obs_noise is None:
             obs_noise = _periodic_noise_variance(phi_all, y, per, ridge)
-        elif isinstance(obs_noise, bool) or not np.isfinite(obs_noise) or obs_noise <= 0:
+        elif not is_number(obs_noise) or obs_noise <= 0:
             raise ValueError(f"obs_noise must be a positive variance or None (estimate it), got {obs_noise!r}")
         seg_w, phis, ys = [], [], []
         eye = np.eye(d)

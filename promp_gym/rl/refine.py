@@ -55,7 +55,7 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 
-from ..core.checks import count
+from ..core.checks import count, is_number, positive
 from ..core.promp import ProMP
 from .checkpoint import load_state, save_state
 from .wrapper import DEFAULT_UNSTABLE_RETURN, EpisodicWeightSpace, require_weight_vector
@@ -285,13 +285,9 @@ def _check_loop_args(seed, batch_size, eval_every, eval_episodes, checkpoint_eve
     eval_episodes = count("eval_episodes", eval_episodes)
     checkpoint_every = count("checkpoint_every", checkpoint_every)
     if action_scale is not None:
-        if isinstance(action_scale, bool) or not isinstance(action_scale, (int, float, np.integer, np.floating)) \
-                or not math.isfinite(float(action_scale)) or action_scale <= 0:
-            raise ValueError(f"action_scale must be a positive number, got {action_scale!r}")
-        action_scale = float(action_scale)
+        action_scale = positive("action_scale", action_scale)
     if target_success is not None:
-        if isinstance(target_success, bool) or not isinstance(target_success, (int, float, np.integer, np.floating)) \
-                or not 0.0 <= float(target_success) <= 1.0:
+        if not is_number(target_success) or not 0.0 <= float(target_success) <= 1.0:
             raise ValueError(f"target_success must be None or a success rate in [0, 1], got {target_success!r}")
     return batch, eval_every, eval_episodes, checkpoint_every, action_scale
 
@@ -623,9 +619,7 @@ def _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_
         seed, batch_size, eval_every, eval_episodes, checkpoint_every, target_success, action_scale, min_batch=2)
     batch = DEFAULT_BATCH if batch is None else batch
     scale = 1.0 if scale is None else scale
-    std0 = 1.0 if initial_std is None else float(initial_std)
-    if not math.isfinite(std0) or std0 <= 0:
-        raise ValueError(f"initial_std must be a positive number, got {initial_std!r}")
+    std0 = 1.0 if initial_std is None else positive("initial_std", initial_std)
     okw = dict(optimizer_kwargs or {})
     if "n_context" in okw:
         raise ValueError("optimizer_kwargs must not set n_context: it is the length of the policy's context "

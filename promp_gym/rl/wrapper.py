@@ -44,6 +44,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..control.model_based import ModelBasedController
+from ..core.checks import positive
 from ..core.learning import nearest_spd
 from ..core.promp import ContextualProMP, ProMP
 
@@ -172,8 +173,7 @@ class EpisodicWeightSpace(gym.Env):
             raise ValueError(f"policy must use the model-based controller (weight-space refinement of "
                              f"model-free ProMPs is not implemented), got controller={policy.controller_name!r}")
         require_weight_vector(policy)
-        if not math.isfinite(action_scale) or action_scale <= 0:
-            raise ValueError(f"action_scale must be a positive number, got {action_scale!r}")
+        action_scale = positive("action_scale", action_scale)
         if not math.isfinite(unstable_return):
             raise ValueError(f"unstable_return must be finite, got {unstable_return!r}")
         if isinstance(env, str):
