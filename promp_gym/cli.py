@@ -327,17 +327,28 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
                eval_episodes: int = 100, progress: bool = True, demonstrator_kwargs: dict | None = None):
     """Demonstrations -> ProMP -> refinement by RL -> evaluation, with the task's ``train`` settings.
 
+    ``TASKS[env_id]["train"]`` makes the task harder than the one demonstrated in one of two ways:
+    ``demonstrator_kwargs`` (an imperfect demonstrator, e.g. ViaPoint-v0's ``bias``) and
+    ``env_kwargs`` (the task the imitation policy is refined and evaluated on differs from the one
+    the demonstrations were recorded on, e.g. a moved via-point).  Model-based tasks fit a ProMP to
+    ``fit["n_demos"]`` demonstrations recorded with ``seed``; model-free tasks (``fit["kind"] ==
+    "model_free"``) fit their one primitive to their demonstration set recorded with ``seed``
+    (:func:`build_model_free_policy`).  A mixture of primitives has no single weight vector: a
+    ``ValueError``.
+
     :return: ``(refined policy, imitation row, refined row, refine result)``.
     """
     from .demonstrations import collect_demonstrations
     from .evaluation import evaluate
+    from .policy import ProMPPolicy
     from .rl import refine
 
     spec = TASKS[env_id]
     _check_fittable(env_id, spec)
-    if spec.get("fit", {}).get("kind", "model_based") != "model_based":
-        raise ValueError(f"promp-gym train refines model-based policies; {env_id} has a model-free policy "
-                         "(weight-space refinement of model-free ProMPs is not implemented)")
+    kind = spec.get("fit", {}).get("kind", "model_based")
+    if kind not in ("model_based", "model_free"):
+        raise ValueError(f"promp-gym train refines one primitive's weights; {env_id} runs a {kind} of primitives "
+                         "(Sec. 3.3.7), which has one weight vector per primitive and picks one online")
     cfg = dict(spec.get("train", {}))
     algorithm = algorithm or cfg.get("algorithm", "power")
     if episodes is None:
@@ -346,21 +357,38 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
         raise ValueError(f"episodes must be a positive integer (or None for the task's budget), got {episodes!r}")
     episodes = int(episodes)
     demo_kwargs = dict(cfg.get("demonstrator_kwargs", {}) if demonstrator_kwargs is None else demonstrator_kwargs)
-    n_demos = int(spec.get("fit", {}).get("n_demos", 50))
-    demos = collect_demonstrations(env_id, n=n_demos, seed=seed, demonstrator_kwargs=demo_kwargs)
-    imitation, before = fit_task(env_id, demos=demos, eval_episodes=eval_episodes, seed=seed)
+    if kind == "model_based":
+        n_demos = int(spec.get("fit", {}).get("n_demos", 50))
+        demos = collect_demonstrations(env_id, n=n_demos, seed=seed, demonstrator_kwargs=demo_kwargs)
+        n_recorded, demonstrator = len(demos), demos.metadata.get("demonstrator")
+        imitation, before = fit_task(env_id, demos=demos, eval_episodes=eval_episodes, seed=seed)
+    else:
+        if demo_kwargs:
+            raise ValueError(f"demonstrator_kwargs: {env_id} records its named demonstration set with the "
+                             f"arguments in TASKS (got {demo_kwargs!r})")
+        imitation, sets, _, _ = build_model_free_policy(env_id, seed=seed)
+        n_recorded, demonstrator = sum(len(d) for d in sets), sets[0].metadata.get("demonstrator")
+    task_kwargs = dict(cfg.get("env_kwargs", {}))
+    if task_kwargs or kind != "model_based":
+        imitation = ProMPPolicy(imitation.promp, env_id, controller=imitation.controller_name,
+                                env_kwargs={**imitation.env_kwargs, **task_kwargs}, seed=seed,
+                                metadata=imitation.metadata, **imitation.controller_kwargs)
+        before = evaluate(imitation, n_episodes=eval_episodes, seed=10_000_000 + seed)
     opt_kwargs = dict(cfg.get("optimizer_kwargs", {}).get(algorithm, {}))
     batch = cfg.get("batch_size", {}).get(algorithm)
     result = refine(imitation, env_id, algorithm=algorithm, episodes=episodes, n_envs=n_envs, seed=seed,
                     out_dir=out_dir, resume=resume, progress=progress, optimizer_kwargs=opt_kwargs,
-                    batch_size=batch)
+                    batch_size=batch, n_components=cfg.get("n_components"))
     policy = result.policy
     after = evaluate(policy, n_episodes=eval_episodes, seed=10_000_000 + seed)
     command = f"promp-gym train {env_id} --algo {algorithm} --episodes {episodes} --seed {seed}"
     policy.metadata = {
-        "training": {"method": "imitation+rl", "demonstrations": len(demos), "demo_seed": seed,
-                     "demonstrator": demos.metadata.get("demonstrator"), "demonstrator_kwargs": demo_kwargs,
+        "training": {"method": "imitation+rl", "demonstrations": n_recorded, "demo_seed": seed,
+                     "demonstrator": demonstrator, "demonstrator_kwargs": demo_kwargs,
                      "fit": imitation.metadata["training"]["fit"],
+                     **({"demonstration_sets": imitation.metadata["training"]["demonstration_sets"]}
+                        if kind != "model_based" else {}),
+                     **({"task_env_kwargs": task_kwargs} if task_kwargs else {}),
                      # wall time stays out of the file so that the same command rewrites it byte for byte
                      "refinement": {k: v for k, v in result.provenance.items() if k != "wall_time_s"},
                      "imitation_success_rate": before["success_rate"], "command": command},
@@ -371,6 +399,11 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
     if out:
         policy.save(out)
     return policy, before, after, result
+
+
+def _jsonable_provenance(provenance: dict) -> dict:
+    """``provenance`` with tuples and numpy values made JSON-ready."""
+    return json.loads(json.dumps(provenance, default=lambda v: v.tolist() if hasattr(v, "tolist") else str(v)))
 
 
 def main(argv=None) -> int:
@@ -407,6 +440,7 @@ def main(argv=None) -> int:
     p.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out-dir")
     p.add_argument("--eval-episodes", type=int, default=100)
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--json", help="also write the two evaluation rows and the refinement's provenance as JSON")
 
     p = sub.add_parser("evaluate", help="success rate of every shipped policy")
     p.add_argument("tasks", nargs="*")
@@ -468,13 +502,19 @@ def _run(args) -> int:
         out_dir = args.out_dir or os.path.join("runs", f"{env_id.split('/', 1)[1]}-{algo}-{args.seed}")
         _writable(out)
         _writable(os.path.join(out_dir, "curve.json"), "--out-dir")
-        _, before, after, result = train_task(env_id, algorithm=algo, episodes=args.episodes, seed=args.seed,
-                                              n_envs=args.n_envs, out=out, out_dir=out_dir, resume=args.resume,
-                                              eval_episodes=args.eval_episodes, progress=not args.no_progress)
+        if args.json:
+            _writable(args.json, "--json")
+        refined, before, after, result = train_task(
+            env_id, algorithm=algo, episodes=args.episodes, seed=args.seed, n_envs=args.n_envs, out=out,
+            out_dir=out_dir, resume=args.resume, eval_episodes=args.eval_episodes, progress=not args.no_progress)
         before["policy"], after["policy"] = "imitation", f"imitation + {algo}"
         print(format_table([before, after]))
         print(f"refinement: {result.provenance['episodes_used']} episodes, "
               f"{result.provenance['unstable_rollouts']} unstable; curve in {out_dir}/curve.png")
+        if args.json:
+            with open(args.json, "w") as fh:
+                json.dump({"command": refined.metadata["training"]["command"], "imitation": before, "refined": after,
+                           "refinement": _jsonable_provenance(result.provenance)}, fh, indent=2)
         print(f"-> {out}")
         return 0
     if args.cmd == "evaluate":

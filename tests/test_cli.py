@@ -339,3 +339,29 @@ def test_fit_model_free_rejects_model_based_options(tmp_path):
     assert not (tmp_path / "x.npz").exists()
     assert main(["train", "BoxPushing-v1", "--out", str(tmp_path / "y.npz"), "--no-progress"]) == 2
     assert not (tmp_path / "y.npz").exists()
+
+
+def test_train_refines_a_model_free_primitive_for_its_moved_via_point(tmp_path, capsys):
+    """``promp-gym train QuadLinkViaPoint-v1``: the task's demonstration set -> model-free ProMP -> CMA-ES
+    in its 29 principal directions on the task of TASKS' ``train`` (second via-point 6 cm up).  Both rows
+    are evaluated on that moved task, and the file records it; a mixture (BoxPushing-v1) is refused by
+    name."""
+    out = tmp_path / "q.npz"
+    assert main(["train", "QuadLinkViaPoint-v1", "--episodes", "28", "--eval-episodes", "10", "--seed", "1",
+                 "--out", str(out), "--out-dir", str(tmp_path / "run"), "--no-progress",
+                 "--json", str(tmp_path / "rows.json")]) == 0
+    printed = capsys.readouterr().out
+    assert "imitation + cmaes" in printed
+    rows = json.loads((tmp_path / "rows.json").read_text())
+    assert rows["command"] == "promp-gym train promp_gym/QuadLinkViaPoint-v1 --algo cmaes --episodes 28 --seed 1"
+    assert rows["imitation"]["episodes"] == rows["refined"]["episodes"] == 10
+    assert rows["refinement"]["n_components"] == 29 and rows["refinement"]["env_id"] == "promp_gym/QuadLinkViaPoint-v1"
+    policy = ProMPPolicy.load(str(out))
+    assert policy.controller_name == "model_free"
+    assert policy.env_kwargs["via_points"][1][1] == [2.6, -0.74] and policy.env_kwargs["via_weight"] == 1e5
+    meta = policy.metadata["training"]
+    assert meta["task_env_kwargs"]["via_weight"] == 1e5 and meta["demonstration_sets"][0]["name"] == "default"
+    assert meta["demonstrations"] == 30 and meta["refinement"]["n_components"] == 29
+    assert meta["refinement"]["algorithm"] == "cmaes" and meta["refinement"]["episodes_used"] == 28
+    with pytest.raises(ValueError, match="runs a mixture of primitives"):
+        train_task("promp_gym/BoxPushing-v1", episodes=4, progress=False)

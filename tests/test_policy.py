@@ -440,7 +440,6 @@ def test_model_free_construction_errors(box_primitives, promp):
 
 def test_evaluation_rows_report_the_correction_fraction(box_primitives, policy):
     from promp_gym.evaluation import evaluate, format_table
-    from promp_gym.rl import refine
 
     mf = ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", env_kwargs={"no_box": True})
     row = evaluate(mf, n_episodes=2, seed=0)
@@ -449,8 +448,6 @@ def test_evaluation_rows_report_the_correction_fraction(box_primitives, policy):
     assert "correction_fraction" not in evaluate(policy, n_episodes=2, seed=0)
     assert policy.correction_fraction is None
     assert "correction" in format_table([row])
-    with pytest.raises(ValueError, match="model-based controller"):
-        refine(mf, algorithm="power", episodes=2)
     # the thesis gives a correction fraction for the quad-link task (Sec. 3.4.4), no number for box pushing
     assert "thesis" not in row and "measured vs thesis" not in format_table([row])
     quad = evaluate(ProMPPolicy.load(os.path.join(os.path.dirname(SHIPPED), "QuadLinkViaPoint-v1.npz")),

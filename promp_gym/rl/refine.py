@@ -42,7 +42,11 @@ returned (the caller saves it; :func:`promp_gym.cli` writes it under ``policies/
 
 The refined policy executes ``N(mu_w + L m, Sigma_w)``, ``m`` the optimiser's mean in
 whitened coordinates: the improved mean with the demonstrated covariance, which the
-model-based controller turns into the demonstrated feedback gains.
+policy's controller turns into the demonstrated feedback gains (model-based, Sec. 2.4.4, or
+model-free, Sec. 3.3: there the covariance couples the state and action weights, so the gains
+``K_t`` of Eq. 3.22 stay the demonstrations' and the mean moves the reference and the feed-forward
+``k_t`` together).  A mixture of primitives (Sec. 3.3.7) has no single weight vector and is
+refused.
 """
 from __future__ import annotations
 
@@ -94,10 +98,11 @@ def _env_factory(spec: dict):
 
         if "context" in spec:
             return _contextual_env(spec)
-        promp = ProMP.from_dict(spec["promp"])
-        policy = ProMPPolicy(promp, spec["env_id"], env_kwargs=spec["env_kwargs"], **spec["controller_kwargs"])
+        policy = ProMPPolicy(_promp_from_dict(spec), spec["env_id"], env_kwargs=spec["env_kwargs"],
+                             controller=spec["controller"], **spec["controller_kwargs"])
         return EpisodicWeightSpace(gym.make(spec["env_id"], **spec["env_kwargs"]), policy,
-                                   action_scale=spec["action_scale"], unstable_return=spec["unstable_return"])
+                                   action_scale=spec["action_scale"], unstable_return=spec["unstable_return"],
+                                   n_components=spec.get("n_components"))
 
     return make
 
@@ -227,18 +232,28 @@ class _Runner:
 # ------------------------------------------------------------------ the loop
 def _spec_of(policy, env_id, action_scale, unstable_return):
     return {"promp": policy.promp.to_dict(), "env_id": env_id, "env_kwargs": dict(policy.env_kwargs),
-            "controller_kwargs": dict(policy.controller_kwargs), "action_scale": float(action_scale),
-            "unstable_return": float(unstable_return)}
+            "controller": policy.controller_name, "controller_kwargs": dict(policy.controller_kwargs),
+            "action_scale": float(action_scale), "unstable_return": float(unstable_return)}
 
 
-def _refined_policy(policy, env_id, mean_action, action_scale, metadata):
+def _promp_from_dict(spec: dict):
+    """The (model-based or model-free) ProMP of a worker spec."""
+    if spec["controller"] == "model_free":
+        from ..control.model_free import ModelFreeProMP
+
+        return ModelFreeProMP.from_dict(spec["promp"])
+    return ProMP.from_dict(spec["promp"])
+
+
+def _refined_policy(policy, env_id, mean_action, action_scale, metadata, n_components=None):
     from ..policy import ProMPPolicy
-    from .wrapper import whitening_factor
+    from .wrapper import principal_factor, whitening_factor, with_mean
 
-    chol, _ = whitening_factor(policy.promp.weight_cov)
-    w = policy.promp.weight_mean + chol @ (action_scale * np.asarray(mean_action, dtype=float))
-    promp = ProMP(policy.promp.basis, policy.promp.n_dof, w, policy.promp.weight_cov, policy.promp.duration)
-    return ProMPPolicy(promp, env_id, env_kwargs=policy.env_kwargs, metadata=metadata, **policy.controller_kwargs)
+    factor = (whitening_factor(policy.promp.weight_cov)[0] if n_components is None
+              else principal_factor(policy.promp.weight_cov, int(n_components)))
+    w = policy.promp.weight_mean + factor @ (action_scale * np.asarray(mean_action, dtype=float))
+    return ProMPPolicy(with_mean(policy.promp, w), env_id, env_kwargs=policy.env_kwargs, metadata=metadata,
+                       controller=policy.controller_name, **policy.controller_kwargs)
 
 
 def _write_curve(out_dir, curve, title):
@@ -340,9 +355,10 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
         controller's expected return is -32k).  Default (``None``): ``True``, except for
         ``"contextual_reps"``, where every rollout needs its own context and only ``False`` is
         allowed.
-    :param n_components: ``"contextual_reps"`` only: search the leading ``n_components``
-        principal directions of the conditioned weight covariance
-        (:class:`~promp_gym.rl.wrapper.EpisodicWeightSpace`); ``None``: all ``d*K`` whitened weights.
+    :param n_components: search the leading ``n_components`` principal directions of the
+        (conditioned) weight covariance (:class:`~promp_gym.rl.wrapper.EpisodicWeightSpace`), e.g. its
+        rank, the number of demonstrations minus one; ``None`` (default): all ``d*K`` whitened weights.
+        The refined policy's mean is ``mu_w + B m`` with ``B`` that principal factor.
     :param initial_std: ``"contextual_reps"`` only: the initial search standard deviation in
         whitened units (default 1, the demonstrations' spread).
     """
@@ -350,9 +366,6 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
 
     if algorithm not in ALGORITHMS:
         raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
-    if getattr(policy, "controller_name", "model_based") != "model_based":
-        raise ValueError(f"policy must use the model-based controller (weight-space refinement of model-free "
-                         f"ProMPs is not implemented), got controller={policy.controller_name!r}")
     require_weight_vector(policy)
     if isinstance(episodes, bool) or int(episodes) != episodes or episodes < 1:
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
@@ -374,10 +387,9 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     if contextual_policy:
         raise ValueError(f"algorithm must be 'contextual_reps' for a contextual policy (ContextualProMP), got "
                          f"{algorithm!r}")
-    for name, val in (("n_components", n_components), ("initial_std", initial_std)):
-        if val is not None:
-            raise ValueError(f"{name} applies to algorithm='contextual_reps' only, got {name}={val!r} with "
-                             f"algorithm={algorithm!r}")
+    if initial_std is not None:
+        raise ValueError(f"initial_std applies to algorithm='contextual_reps' only, got initial_std={initial_std!r} "
+                         f"with algorithm={algorithm!r}")
     common_random_numbers = True if common_random_numbers is None else common_random_numbers
     batch_size, eval_every, eval_episodes, checkpoint_every, action_scale = _check_loop_args(
         seed, batch_size, eval_every, eval_episodes, checkpoint_every, target_success, action_scale,
@@ -387,9 +399,13 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
                 "eval_every": int(eval_every), "eval_episodes": int(eval_episodes), "action_scale": scale,
                 "unstable_return": float(unstable_return), "optimizer_kwargs": dict(optimizer_kwargs or {}),
                 "start": start, "env_id": env_id, "common_random_numbers": bool(common_random_numbers)}
+    spec = _spec_of(policy, env_id, scale, unstable_return)
+    if n_components is not None:
+        # recorded only when used, so that runs (and their checkpoints and files) without it are unchanged
+        settings["n_components"] = spec["n_components"] = n_components
+        EpisodicWeightSpace(gym.make(env_id, **policy.env_kwargs), policy, n_components=n_components)  # validates
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
-    spec = _spec_of(policy, env_id, scale, unstable_return)
     if algorithm == "ppo":
         return _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, target_success,
                            checkpoint_every, stop_iteration)
@@ -400,7 +416,7 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     if has_context:
         raise ValueError("this task has a context: the loop drives context-free optimisers only so far "
                          "(ContextualREPS exists in promp_gym.rl.optimizers; use algorithm='ppo')")
-    dim = policy.promp.dim
+    dim = policy.promp.dim if n_components is None else int(n_components)
     start_mean = (np.zeros(dim) if start == "imitation"
                   else np.random.default_rng(episode_seed(seed, 7_000_001)).standard_normal(dim))
     ckpt_path = os.path.join(out_dir, "checkpoint.npz") if out_dir else None
@@ -449,7 +465,7 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     provenance = {**settings, "iterations": iteration, "episodes_used": used,
                   "unstable_rollouts": int(sum(c["unstable"] for c in curve)),
                   "wall_time_s": time.perf_counter() - t0, "n_envs": int(n_envs)}
-    refined = _refined_policy(policy, env_id, opt.mean, scale, {"refinement": provenance})
+    refined = _refined_policy(policy, env_id, opt.mean, scale, {"refinement": provenance}, n_components)
     return RefineResult(refined, curve, provenance)
 
 
@@ -595,7 +611,8 @@ def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, targe
     provenance = {**settings, "iterations": int(recorder.rollouts), "episodes_used": int(model.num_timesteps),
                   "wall_time_s": time.perf_counter() - t0, "n_envs": int(n_envs),
                   "unstable_rollouts": int(sum(c["unstable"] for c in curve))}
-    refined = _refined_policy(policy, settings["env_id"], final, settings["action_scale"], {"refinement": provenance})
+    refined = _refined_policy(policy, settings["env_id"], final, settings["action_scale"], {"refinement": provenance},
+                              settings.get("n_components"))
     return RefineResult(refined, curve, provenance)
 
 

@@ -8,9 +8,21 @@ of the primitive in *whitened* coordinates around the imitation distribution,
     w = mu_w + L (action_scale * a),        L L^T = Sigma_w (Cholesky),
 
 so ``a = 0`` is the demonstrated mean and ``a ~ N(0, I / action_scale^2)`` a draw from
-the demonstrations; the task episode is then run by the policy's controller (the
-model-based stochastic feedback controller of Sec. 2.4.4) reproducing
-``N(w, Sigma_w)``: the new mean with the demonstrated feedback structure and spread.
+the demonstrations; the task episode is then run by the policy's controller reproducing
+``N(w, Sigma_w)``: the new mean with the demonstrated feedback structure and spread.  The
+controller is the policy's: the model-based stochastic feedback controller of Sec. 2.4.4, or
+the model-free controller of Sec. 3.3 (Eq. 3.18-3.25), whose ProMP is over
+``[q, qdot, s, u]``; a step in the whitened weights then moves the state and the action
+weights together, along the directions in which the demonstrations varied.
+
+Model-free decision: the moved distribution ``N(w, Sigma_w)`` is what the candidate policy
+*is*, so its correction controller (Eq. 3.23-3.25) measures "outside the distribution"
+against it, not against the demonstrations before the move (``ModelFreeController``'s
+``reference="demonstrated"`` then means the moved ProMP, whose
+:attr:`~promp_gym.control.model_free.ModelFreeProMP.demonstrated` is itself).  Reason: a saved
+refined policy is that moved ProMP and nothing else, so training scores exactly the policy
+it saves; measured against the old demonstrations, a mean moved by a few standard
+deviations would hand every step to the PD correction and lose the learned feedback.
 The reward is the episode's return, ``info`` carries ``is_success`` and the task's
 final-step metrics.  This is the "PPO on weights" set-up of Otto et al. (2022,
 "Deep black-box reinforcement learning with movement primitives", CoRL) and the search
@@ -44,23 +56,48 @@ import numpy as np
 from gymnasium import spaces
 
 from ..control.model_based import ModelBasedController
+from ..control.model_free import ModelFreeController, ModelFreeProMP
 from ..core.checks import positive
 from ..core.learning import nearest_spd
 from ..core.promp import ContextualProMP, ProMP
 
 __all__ = ["EpisodicWeightSpace", "whitening_factor", "principal_factor", "require_weight_vector",
-           "DEFAULT_UNSTABLE_RETURN"]
+           "with_mean", "DEFAULT_UNSTABLE_RETURN"]
+
+#: controllers whose primitive has one weight vector to search over
+SEARCHABLE_CONTROLLERS = ("model_based", "model_free")
 
 #: return given to an episode whose simulation blew up or whose controller failed.
 DEFAULT_UNSTABLE_RETURN = -1e7
 
 
 def require_weight_vector(policy) -> None:
-    """A TypeError unless ``policy.promp`` has one weight vector to search over (a ProMP or a ContextualProMP)."""
+    """A ValueError unless the policy's controller is one of :data:`SEARCHABLE_CONTROLLERS` and a
+    TypeError unless ``policy.promp`` has one weight vector to search over (a ProMP, a ContextualProMP
+    or a ModelFreeProMP)."""
+    name = getattr(policy, "controller_name", "model_based")
+    if name not in SEARCHABLE_CONTROLLERS:
+        raise ValueError(f"policy must use one of the controllers {SEARCHABLE_CONTROLLERS}, got controller={name!r}: "
+                         f"a mixture of primitives (Sec. 3.3.7) has one weight vector per primitive and picks "
+                         f"one online, so it has no single weight vector to search over")
     promp = getattr(policy, "promp", None)
-    if not isinstance(promp, (ProMP, ContextualProMP)):
-        raise TypeError(f"policy.promp must be a ProMP or a ContextualProMP (a weight vector to search over), got "
-                        f"{type(promp).__name__}; a blend of primitives has no single weight vector")
+    if not isinstance(promp, (ProMP, ContextualProMP, ModelFreeProMP)):
+        raise TypeError(f"policy.promp must be a ProMP, a ContextualProMP or a ModelFreeProMP (a weight vector to "
+                        f"search over), got {type(promp).__name__}; a blend of primitives has no single weight vector")
+
+
+def with_mean(promp, weight_mean):
+    """``promp`` with its weight mean replaced by ``weight_mean`` (covariance, bases and settings kept).
+
+    A :class:`~promp_gym.core.promp.ProMP` or a
+    :class:`~promp_gym.control.model_free.ModelFreeProMP`; the model-free one is a new learned
+    distribution (its ``demonstrated`` is itself, module docstring).
+    """
+    if isinstance(promp, ModelFreeProMP):
+        return promp._replace(weight_mean, promp.weight_cov)
+    if isinstance(promp, ProMP):
+        return ProMP(promp.basis, promp.n_dof, weight_mean, promp.weight_cov, promp.duration)
+    raise TypeError(f"promp must be a ProMP or a ModelFreeProMP, got {type(promp).__name__}")
 
 
 def whitening_factor(cov: np.ndarray) -> tuple[np.ndarray, float]:
@@ -141,9 +178,10 @@ class EpisodicWeightSpace(gym.Env):
     ## Arguments
 
     :param env: the task environment or its ID (a promp-gym task: it provides
-        ``dynamics_model()`` and ``state_from_observation``).
-    :param policy: the imitation :class:`~promp_gym.policy.ProMPPolicy`; its ProMP and
-        controller settings define the whitening and the controller.
+        ``state_from_observation``, and ``dynamics_model()`` for a model-based policy).
+    :param policy: the imitation :class:`~promp_gym.policy.ProMPPolicy` with a model-based or a
+        model-free controller (not a mixture); its ProMP and controller settings define the
+        whitening and the controller.
     :param action_scale: whitened offset per unit of action (default 1).
     :param unstable_return: reward of a blown-up episode.
     :param deterministic: switch the controller's injected noise off.
@@ -169,9 +207,6 @@ class EpisodicWeightSpace(gym.Env):
 
         if not isinstance(policy, ProMPPolicy):
             raise TypeError(f"policy must be a ProMPPolicy, got {type(policy).__name__}")
-        if policy.controller_name != "model_based":
-            raise ValueError(f"policy must use the model-based controller (weight-space refinement of "
-                             f"model-free ProMPs is not implemented), got controller={policy.controller_name!r}")
         require_weight_vector(policy)
         action_scale = positive("action_scale", action_scale)
         if not math.isfinite(unstable_return):
@@ -219,7 +254,8 @@ class EpisodicWeightSpace(gym.Env):
                                                 ctx_space.shape, np.float32)
         else:
             self.observation_space = spaces.Box(0.0, 1.0, (1,), np.float32)
-        self._dynamics = self.base.dynamics_model()
+        self.model_free = policy.controller_name == "model_free"
+        self._dynamics = None if self.model_free else self.base.dynamics_model()
         self._obs = None
         self._task_seed = None
         self._ctrl_rng = None
@@ -253,10 +289,22 @@ class EpisodicWeightSpace(gym.Env):
             return np.linalg.lstsq(self.chol, w.T, rcond=None)[0].T / self.action_scale
         return solve_triangular(self.chol, w.T, lower=True).T / self.action_scale
 
-    def promp_for(self, action, context=None) -> ProMP:
-        """The distribution executed for ``action``: ``N(weights(action), Sigma_w)``."""
-        return ProMP(self.promp.basis, self.promp.n_dof, self.weights(action, context), self.promp.weight_cov,
-                     self.promp.duration)
+    def promp_for(self, action, context=None):
+        """The distribution executed for ``action``: ``N(weights(action), Sigma_w)`` (a ProMP, or a
+        ModelFreeProMP for a model-free policy)."""
+        if self.contextual:
+            return ProMP(self.promp.basis, self.promp.n_dof, self.weights(action, context), self.promp.weight_cov,
+                         self.promp.duration)
+        return with_mean(self.promp, self.weights(action, context))
+
+    def controller_for(self, action, context=None):
+        """The controller that runs the task episode of ``action`` (the policy's kind and settings)."""
+        if self.model_free:
+            return ModelFreeController(self.promp_for(action, context),
+                                       **{"dt": float(self.base.dt), "horizon": int(self.base.horizon),
+                                          **self.policy.controller_kwargs})
+        return ModelBasedController(self.promp_for(action, context), self._dynamics, horizon=self.base.horizon,
+                                    **self.policy.controller_kwargs)
 
     def _context_obs(self):
         if self.contextual:
@@ -288,15 +336,14 @@ class EpisodicWeightSpace(gym.Env):
             unstable, info["error"] = True, "non-finite action"
         else:
             try:
-                ctrl = ModelBasedController(self.promp_for(a), self._dynamics, horizon=self.base.horizon,
-                                            **self.policy.controller_kwargs)
+                ctrl = self.controller_for(a)
                 obs, t, done = self._task_obs, 0, False
                 while not done:
                     if isinstance(obs, dict):   # GoalEnv observation
-                        y = self.base.state_from_observation({k: np.asarray(v, dtype=float)[None]
-                                                              for k, v in obs.items()})[0]
-                    else:
-                        y = self.base.state_from_observation(np.asarray(obs, dtype=float)[None])[0]
+                        y = self.policy.observable_state({k: np.asarray(v, dtype=float)[None]
+                                                          for k, v in obs.items()})[0]
+                    else:   # [q, qdot], and the sensor readings a model-free ProMP models
+                        y = self.policy.observable_state(np.asarray(obs, dtype=float)[None])[0]
                     u = ctrl.act(y, t, rng=self._ctrl_rng, deterministic=self.deterministic)
                     obs, r, term, trunc, final = self.task.step(np.asarray(u, dtype=self.base.action_space.dtype))
                     ret += float(r)

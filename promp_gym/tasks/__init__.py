@@ -103,6 +103,19 @@ TASKS = {
                                "wide": {"n_demos": 30, "env_kwargs": {}, "demonstrator_kwargs": {"torque_noise_std": 5.0}}},
         "fit": {"kind": "model_free", "primitives": ["default"], "seed": 0, "n_basis": 20, "velocity": "analytic"},
         "controller": {"kp": QUAD_LINK_KP, "kd": QUAD_LINK_KD},
+        # `promp-gym train`: the demonstrated primitive refined for a task it was not shown, the second
+        # via-point moved 6 cm up (the imitation policy meets both 5-cm tolerances in 12-20% of
+        # episodes), with a via-point weight of 1e5 instead of the env's 100 so that the return ranks
+        # the rollouts by their via-point errors (with 100 a 5-cm miss costs 0.25 against an effort of
+        # about 180).  The search is in the 29 principal directions of Sigma_w (30 demonstrations: its
+        # rank; the other 131 carry the fit's 1e-6 prior).  Pilot on demonstration seed 0 only (the
+        # shipped policy; refinement seed 1, 1000 episodes, final success on 100 episodes), each
+        # optimiser with its defaults: in the 29 directions CMA-ES 100%, REPS 95%, PoWER 42%; in all
+        # 160 whitened weights REPS 100%, CMA-ES 79%, PoWER 44%, REPS's mean ending 46 whitened units
+        # from the demonstrations' (a draw from them: about 13).  CMA-ES in the 29 directions is the
+        # default: as good as the best, and it stays where the demonstrations varied.
+        "train": {"env_kwargs": {"via_points": ((0.3, (2.0, -2.2)), (0.8, (2.6, -0.74))), "via_weight": 1e5},
+                  "algorithm": "cmaes", "episodes": 1000, "n_components": 29},
         "thesis": {"quantity": "correction", "value": 0.01, "format": "percent", "source": "Sec. 3.4.4, approximate",
                    "measure": "promp_gym.evaluation:correction_fraction"},
     },

@@ -158,8 +158,10 @@ def test_refine_rejects_contextual_settings_for_other_algorithms():
     from promp_gym import ProMP, collect_demonstrations
     demos = collect_demonstrations("promp_gym/ViaPoint-v0", n=10, seed=0)
     plain = ProMPPolicy(ProMP.fit(demos, n_basis=10), "promp_gym/ViaPoint-v0")
-    with pytest.raises(ValueError, match="n_components"):
-        refine(plain, algorithm="reps", episodes=4, progress=False, n_components=3)
+    with pytest.raises(ValueError, match=r"n_components must be None or an integer in \[1, 10\], got 0"):
+        refine(plain, algorithm="reps", episodes=4, progress=False, n_components=0)
+    with pytest.raises(ValueError, match="initial_std applies to algorithm='contextual_reps' only"):
+        refine(plain, algorithm="reps", episodes=4, progress=False, initial_std=1.0)
     with pytest.raises(ValueError, match="contextual policy"):
         refine(plain, algorithm="contextual_reps", episodes=4, progress=False)
 

@@ -105,10 +105,34 @@ def test_registered():
     ({"via_points": ((0.3, (2.0,)),)}, "via_points"), ({"via_points": ()}, "via_points"),
     ({"via_points": "abc"}, "via_points"), ({"tolerance": 0.0}, "tolerance"),
     ({"reset_noise_scale": -1.0}, "reset_noise_scale"), ({"render_mode": "human"}, "render_mode"),
+    ({"via_weight": -1.0}, "via_weight"), ({"via_weight": "1e5"}, "via_weight"),
 ])
 def test_bad_env_arguments_name_the_argument(kwargs, name):
     with pytest.raises(ValueError, match=name):
         QuadLinkViaPointEnv(**kwargs)
+
+
+def test_via_weight_scales_only_the_via_point_terms_of_the_reward():
+    """The same episode (seed, actions) with via_weight 100 (default) and 1e5: every step's reward
+    differs by (1e5 - 100) |p_ee - p*|^2 at the via-point steps and not at all elsewhere."""
+    rewards, infos = {}, {}
+    for w in (100.0, 1e5):
+        env = QuadLinkViaPointEnv(via_weight=w)
+        env.reset(seed=4)
+        rs, done, t = [], False, 0
+        while not done:
+            _, r, term, trunc, info = env.step(np.full(4, 5.0 * np.sin(0.1 * t)))
+            rs.append(r)
+            t += 1
+            done = term or trunc
+        rewards[w], infos[w] = np.array(rs), info
+    np.testing.assert_array_equal(infos[100.0]["via_errors"], infos[1e5]["via_errors"])
+    extra = np.zeros(len(rewards[100.0]))
+    env = QuadLinkViaPointEnv()
+    for step, err in zip(env.via_steps, infos[100.0]["via_errors"]):
+        extra[step - 1] = (1e5 - 100.0) * float(err @ err)
+    assert np.all(extra[env.via_steps - 1] > 0)
+    np.testing.assert_allclose(rewards[100.0] - rewards[1e5], extra, rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize("kwargs, name", [

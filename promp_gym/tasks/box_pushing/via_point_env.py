@@ -51,8 +51,11 @@ class QuadLinkViaPointEnv(PlanarArmEnv):
 
     ## Rewards
 
-    ``r_t = -1e-4 ||u_t||^2``, and ``-100 ||p_ee - p*||^2`` on the step that reaches a via-point
-    time (``p_ee`` the end-effector (x, z)).
+    ``r_t = -1e-4 ||u_t||^2``, and ``-via_weight ||p_ee - p*||^2`` on the step that reaches a
+    via-point time (``p_ee`` the end-effector (x, z); ``via_weight`` 100 by default).  With the
+    default a miss by the 0.05 m tolerance costs 0.25 against an effort of about 180 per episode:
+    the return ranks policies by effort.  Episodic RL on this task (``promp-gym train``) raises
+    ``via_weight`` so that the return ranks them by their via-point errors.
 
     ## Success
 
@@ -79,7 +82,7 @@ class QuadLinkViaPointEnv(PlanarArmEnv):
     ## Arguments
 
     ``gym.make("promp_gym/QuadLinkViaPoint-v1", via_points=((0.3, (2.0, -2.2)), (0.8, (2.6, -0.8))),
-    tolerance=0.05, reset_noise_scale=0.01, render_mode=None, width=480, height=480)``
+    tolerance=0.05, reset_noise_scale=0.01, via_weight=100.0, render_mode=None, width=480, height=480)``
 
     Via-point times must be multiples of 0.01 s in (0, 1] s, positions within the arm's reach.
 
@@ -95,8 +98,9 @@ class QuadLinkViaPointEnv(PlanarArmEnv):
     """
 
     def __init__(self, via_points=QUAD_LINK_VIA_POINTS, tolerance: float = 0.05, reset_noise_scale: float = 0.01,
-                 render_mode: str | None = None, width: int = 480, height: int = 480):
+                 via_weight: float = 100.0, render_mode: str | None = None, width: int = 480, height: int = 480):
         self.tolerance = positive("tolerance", tolerance)
+        self.via_weight = positive("via_weight", via_weight, allow_zero=True)
         self.reset_noise_scale = positive("reset_noise_scale", reset_noise_scale, allow_zero=True)
         xml = planar_arm.planar_arm_xml(model_name="quad_link_via_point",
                                         extra_worldbody=self._via_sites(via_points))
@@ -179,7 +183,7 @@ class QuadLinkViaPointEnv(PlanarArmEnv):
         for i in np.flatnonzero(self.via_steps == self._t):
             err = ee - self.via_targets[i]
             self._via_errors[i] = err
-            reward -= 100.0 * float(err @ err)
+            reward -= self.via_weight * float(err @ err)
         terminated = self._t >= self.horizon or unstable
         info = {"phase": self._t / self.horizon, "ee_position": ee}
         if terminated:

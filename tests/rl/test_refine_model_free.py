@@ -1,0 +1,110 @@
+"""Weight-space refinement of a model-free policy (Sec. 3.3 controller) on the quad-link task (issue 3).
+
+The shipped QuadLinkViaPoint-v1 primitive is refined for a task it was not shown (the second via-point
+moved 6 cm up, ``TASKS[...]["train"]``): the episodic wrapper runs the model-free controller of the
+moved distribution, and the loop improves it.
+"""
+import json
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import promp_gym
+from promp_gym.control.model_free import ModelFreeController, ModelFreeProMP
+from promp_gym.evaluation import evaluate
+from promp_gym.policy import ProMPPolicy
+from promp_gym.rl import EpisodicWeightSpace, refine
+from promp_gym.rl.wrapper import principal_factor
+from promp_gym.tasks import TASKS
+
+ENV_ID = "promp_gym/QuadLinkViaPoint-v1"
+MOVED = TASKS[ENV_ID]["train"]["env_kwargs"]
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    return ProMPPolicy.load("policies/QuadLinkViaPoint-v1.npz")
+
+
+@pytest.fixture(scope="module")
+def moved(shipped):
+    """The shipped primitive on the moved via-point task."""
+    return ProMPPolicy(shipped.promp, ENV_ID, controller="model_free", env_kwargs=MOVED, seed=0,
+                       **shipped.controller_kwargs)
+
+
+def test_passes_gymnasium_and_sb3_env_checkers_without_warnings(moved):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(EpisodicWeightSpace(ENV_ID, moved), skip_render_check=True)
+        sb3_check_env(EpisodicWeightSpace(ENV_ID, moved, n_components=29))
+    assert [str(w.message) for w in caught] == []
+
+
+def test_zero_action_is_the_policy_and_a_moved_mean_is_a_new_learned_distribution(moved):
+    """a = 0 gives the return of the policy's own deterministic episode on the same task seed (the
+    wrapper runs the policy's controller and reads the state the policy reads); an action runs the
+    model-free controller of N(mu + L a, Sigma_w), whose correction measures against that moved
+    distribution (its ``demonstrated`` is itself)."""
+    env = EpisodicWeightSpace(ENV_ID, moved, deterministic=True)
+    _, info0 = env.reset(seed=5)
+    _, reward, _, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+    task = gym.make(ENV_ID, **MOVED)
+    obs, _ = task.reset(seed=info0["task_seed"])
+    state, ret, done = None, 0.0, False
+    while not done:
+        act, state = moved.predict(obs, state=state, deterministic=True)
+        obs, r, term, trunc, last = task.step(act)
+        ret += r
+        done = term or trunc
+    assert reward == pytest.approx(ret, rel=1e-12) and info["is_success"] == last["is_success"]
+    assert "max_via_error" in info and not info["unstable"]
+
+    a = np.random.default_rng(0).standard_normal(env.action_space.shape)
+    promp = env.promp_for(a)
+    assert isinstance(promp, ModelFreeProMP) and promp.demonstrated is promp
+    np.testing.assert_allclose(promp.weight_mean, moved.promp.weight_mean + env.chol @ a)
+    np.testing.assert_array_equal(promp.weight_cov, moved.promp.weight_cov)
+    ctrl = env.controller_for(a)
+    assert isinstance(ctrl, ModelFreeController) and ctrl.horizon == task.unwrapped.horizon
+    # the gains are the demonstrations' (Eq. 3.22 depends on Sigma_w only); the feed-forward moves
+    np.testing.assert_allclose(ctrl.gains["K"], env.controller_for(np.zeros_like(a)).gains["K"])
+    assert not np.allclose(ctrl.gains["k"], env.controller_for(np.zeros_like(a)).gains["k"])
+
+
+def test_a_mixture_has_no_single_weight_vector():
+    box = ProMPPolicy.load("policies/BoxPushing-v1.npz")
+    with pytest.raises(ValueError, match="mixture of primitives .* no single weight vector"):
+        EpisodicWeightSpace("promp_gym/BoxPushing-v1", box)
+    with pytest.raises(ValueError, match="mixture of primitives .* no single weight vector"):
+        refine(box, algorithm="reps", episodes=4, progress=False)
+
+
+def test_refinement_moves_the_primitive_to_the_moved_via_point_in_the_demonstrated_subspace(moved, tmp_path):
+    """300 CMA-ES episodes in the 29 principal directions (seed 1) raise the success of the mean from the
+    imitation's (at most 30%) to at least 60% of 50 evaluation episodes (the pilot run of TASKS, the same
+    seed: 54% after 140 episodes, 92% after 280; a first version of this test stopped at 210 and
+    measured 48%); the refined mean moves only in those directions, and the saved policy runs the
+    same model-free controller on the moved task."""
+    result = refine(moved, algorithm="cmaes", episodes=300, seed=1, eval_every=100, eval_episodes=50,
+                    progress=False, n_components=29)
+    evals = [c["eval_success"] for c in result.curve if c["eval_success"] is not None]
+    start = evaluate(moved, n_episodes=50, seed=123)["success_rate"]
+    assert start <= 0.3 and evals[-1] >= 0.6, (start, evals)
+    refined = result.policy
+    assert refined.controller_name == "model_free" and refined.env_kwargs == moved.env_kwargs
+    assert result.provenance["n_components"] == 29
+    factor = principal_factor(moved.promp.weight_cov, 29)
+    step = refined.promp.weight_mean - moved.promp.weight_mean
+    coeff = np.linalg.lstsq(factor, step, rcond=None)[0]
+    np.testing.assert_allclose(factor @ coeff, step, atol=1e-9 * np.abs(step).max())
+    path = str(tmp_path / "refined.npz")
+    refined.save(path)
+    loaded = ProMPPolicy.load(path)
+    np.testing.assert_array_equal(loaded.promp.weight_mean, refined.promp.weight_mean)
+    assert loaded.controller_name == "model_free"
+    assert json.loads(json.dumps(loaded.env_kwargs)) == json.loads(json.dumps(MOVED))   # tuples come back as lists
