@@ -383,11 +383,13 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
     after = evaluate(policy, n_episodes=eval_episodes, seed=10_000_000 + seed)
     command = f"promp-gym train {env_id} --algo {algorithm} --episodes {episodes} --seed {seed}"
     policy.metadata = {
+        # model-free tasks: the demonstrator's arguments are those of their named set (the plot's fresh
+        # demonstrations read them there, promp_gym.cli.demonstrator_kwargs_of)
         "training": {"method": "imitation+rl", "demonstrations": n_recorded, "demo_seed": seed,
-                     "demonstrator": demonstrator, "demonstrator_kwargs": demo_kwargs,
+                     "demonstrator": demonstrator,
+                     **({"demonstrator_kwargs": demo_kwargs} if kind == "model_based" else
+                        {"demonstration_sets": imitation.metadata["training"]["demonstration_sets"]}),
                      "fit": imitation.metadata["training"]["fit"],
-                     **({"demonstration_sets": imitation.metadata["training"]["demonstration_sets"]}
-                        if kind != "model_based" else {}),
                      **({"task_env_kwargs": task_kwargs} if task_kwargs else {}),
                      # wall time stays out of the file so that the same command rewrites it byte for byte
                      "refinement": {k: v for k, v in result.provenance.items() if k != "wall_time_s"},

@@ -361,6 +361,9 @@ def test_train_refines_a_model_free_primitive_for_its_moved_via_point(tmp_path, 
     assert policy.env_kwargs["via_points"][1][1] == [2.6, -0.74] and policy.env_kwargs["via_weight"] == 1e5
     meta = policy.metadata["training"]
     assert meta["task_env_kwargs"]["via_weight"] == 1e5 and meta["demonstration_sets"][0]["name"] == "default"
+    # the demonstrator the primitive learned from is the set's (what `promp-gym plot` records afresh)
+    from promp_gym.cli import demonstrator_kwargs_of
+    assert demonstrator_kwargs_of(policy.metadata) == {"posture_noise_std": 0.15, "torque_noise_std": 5.0}
     assert meta["demonstrations"] == 30 and meta["refinement"]["n_components"] == 29
     assert meta["refinement"]["algorithm"] == "cmaes" and meta["refinement"]["episodes_used"] == 28
     with pytest.raises(ValueError, match="runs a mixture of primitives"):

@@ -81,7 +81,14 @@ def episode_seed(seed: int, *keys: int) -> int:
 
 @dataclass
 class RefineResult:
-    """The refined policy, the learning curve and the run's provenance."""
+    """The refined policy, the learning curve and the run's provenance.
+
+    ``provenance`` holds the run's settings and what it used (``iterations``, ``episodes_used``,
+    ``unstable_rollouts``, ``wall_time_s``, ``n_envs``) and, for the context-free algorithms,
+    ``mean_offset_whitened``: how far the refined mean lies from the imitation mean, ``||m||`` in
+    whitened units (the demonstrations' standard deviations; a draw from the demonstrations lies
+    about ``sqrt(dim)`` away), so that a refinement that left the demonstrated region shows.
+    """
 
     policy: object
     curve: list = field(default_factory=list)
@@ -464,7 +471,8 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
             bar.close()
     provenance = {**settings, "iterations": iteration, "episodes_used": used,
                   "unstable_rollouts": int(sum(c["unstable"] for c in curve)),
-                  "wall_time_s": time.perf_counter() - t0, "n_envs": int(n_envs)}
+                  "wall_time_s": time.perf_counter() - t0, "n_envs": int(n_envs),
+                  "mean_offset_whitened": float(np.linalg.norm(opt.mean))}
     refined = _refined_policy(policy, env_id, opt.mean, scale, {"refinement": provenance}, n_components)
     return RefineResult(refined, curve, provenance)
 
@@ -610,7 +618,8 @@ def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, targe
             bar.close()
     provenance = {**settings, "iterations": int(recorder.rollouts), "episodes_used": int(model.num_timesteps),
                   "wall_time_s": time.perf_counter() - t0, "n_envs": int(n_envs),
-                  "unstable_rollouts": int(sum(c["unstable"] for c in curve))}
+                  "unstable_rollouts": int(sum(c["unstable"] for c in curve)),
+                  "mean_offset_whitened": float(np.linalg.norm(settings["action_scale"] * np.asarray(final)))}
     refined = _refined_policy(policy, settings["env_id"], final, settings["action_scale"], {"refinement": provenance},
                               settings.get("n_components"))
     return RefineResult(refined, curve, provenance)

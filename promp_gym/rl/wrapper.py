@@ -21,8 +21,14 @@ against it, not against the demonstrations before the move (``ModelFreeControlle
 ``reference="demonstrated"`` then means the moved ProMP, whose
 :attr:`~promp_gym.control.model_free.ModelFreeProMP.demonstrated` is itself).  Reason: a saved
 refined policy is that moved ProMP and nothing else, so training scores exactly the policy
-it saves; measured against the old demonstrations, a mean moved by a few standard
-deviations would hand every step to the PD correction and lose the learned feedback.
+it saves; measured against the old demonstrations, a mean moved by more than the switching
+distance (a Mahalanobis distance of 4, ``ModelFreeController``) would be "outside" at some steps by
+construction, and the PD term would take over there from the learned feedback.  A caveat:
+a mean moved far from the demonstrations is a linear combination of demonstrated state-action
+trajectories, which a non-linear plant need not follow; on the quad-link task refined for a moved
+via-point (README: means 12-16 whitened units away) the correction dominated 8-17 % of the steps
+instead of 2-3 %.
+
 The reward is the episode's return, ``info`` carries ``is_success`` and the task's
 final-step metrics.  This is the "PPO on weights" set-up of Otto et al. (2022,
 "Deep black-box reinforcement learning with movement primitives", CoRL) and the search
