@@ -26,7 +26,8 @@ import numpy as np
 import promp_gym  # noqa: F401  (registers the environments)
 from .tasks import TASKS
 
-__all__ = ["main", "fit_task", "train_task", "fit_primitive", "merge_demonstrations", "build_model_free_policy"]
+__all__ = ["main", "fit_task", "train_task", "check_trainable", "fit_primitive", "merge_demonstrations",
+           "build_model_free_policy"]
 
 
 def _one_blas_thread(fn):
@@ -324,7 +325,8 @@ def _fit_model_free(env_id, kind, demos, out, eval_episodes, seed, n_demos, **ov
 @_one_blas_thread
 def train_task(env_id: str, algorithm: str | None = None, episodes: int | None = None, seed: int = 0,
                n_envs: int = 1, out: str | None = None, out_dir: str | None = None, resume: bool = False,
-               eval_episodes: int = 100, progress: bool = True, demonstrator_kwargs: dict | None = None):
+               eval_episodes: int = 100, progress: bool = True, demonstrator_kwargs: dict | None = None,
+               refine_kwargs: dict | None = None):
     """Demonstrations -> ProMP -> refinement by RL -> evaluation, with the task's ``train`` settings.
 
     ``TASKS[env_id]["train"]`` makes the task harder than the one demonstrated in one of two ways:
@@ -334,8 +336,13 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
     ``fit["n_demos"]`` demonstrations recorded with ``seed``; model-free tasks (``fit["kind"] ==
     "model_free"``) fit their one primitive to their demonstration set recorded with ``seed``
     (:func:`build_model_free_policy`).  A mixture of primitives has no single weight vector: a
-    ``ValueError``.
+    ``ValueError``.  Goal-conditioned tasks (``train["kind"] == "contextual"``, Hockey-v0) build their
+    contextual policy with the function ``train["policy"]`` names (``module:function``, called with
+    ``seed`` and ``context_features``; it records its own demonstrations) and refine it with
+    ``"contextual_reps"``; the rows are evaluated on that policy's task (its ``env_kwargs``).
 
+    :param refine_kwargs: arguments of :func:`promp_gym.rl.refine` replacing the task's (e.g. a smaller
+        ``batch_size`` or ``eval_episodes`` for a quick run); they are recorded in the provenance.
     :return: ``(refined policy, imitation row, refined row, refine result)``.
     """
     from .demonstrations import collect_demonstrations
@@ -344,18 +351,13 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
     from .rl import refine
 
     spec = TASKS[env_id]
-    _check_fittable(env_id, spec)
-    kind = spec.get("fit", {}).get("kind", "model_based")
-    if kind not in ("model_based", "model_free"):
-        raise ValueError(f"promp-gym train refines one primitive's weights; {env_id} runs a {kind} of primitives "
-                         "(Sec. 3.3.7), which has one weight vector per primitive and picks one online")
     cfg = dict(spec.get("train", {}))
-    algorithm = algorithm or cfg.get("algorithm", "power")
-    if episodes is None:
-        episodes = cfg.get("episodes", 1000)
-    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer (or None for the task's budget), got {episodes!r}")
-    episodes = int(episodes)
+    check_trainable(env_id, algorithm)
+    if cfg.get("kind") == "contextual":
+        return _train_contextual(env_id, cfg, algorithm, episodes, seed, n_envs, out, out_dir, resume, eval_episodes,
+                                 progress, demonstrator_kwargs, refine_kwargs)
+    kind = spec.get("fit", {}).get("kind", "model_based")
+    algorithm, episodes = _train_budget(cfg, algorithm, episodes)
     demo_kwargs = dict(cfg.get("demonstrator_kwargs", {}) if demonstrator_kwargs is None else demonstrator_kwargs)
     if kind == "model_based":
         n_demos = int(spec.get("fit", {}).get("n_demos", 50))
@@ -377,8 +379,9 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
     opt_kwargs = dict(cfg.get("optimizer_kwargs", {}).get(algorithm, {}))
     batch = cfg.get("batch_size", {}).get(algorithm)
     result = refine(imitation, env_id, algorithm=algorithm, episodes=episodes, n_envs=n_envs, seed=seed,
-                    out_dir=out_dir, resume=resume, progress=progress, optimizer_kwargs=opt_kwargs,
-                    batch_size=batch, n_components=cfg.get("n_components"))
+                    out_dir=out_dir, resume=resume, progress=progress,
+                    **{"optimizer_kwargs": opt_kwargs, "batch_size": batch, "n_components": cfg.get("n_components"),
+                       **(refine_kwargs or {})})
     policy = result.policy
     after = evaluate(policy, n_episodes=eval_episodes, seed=10_000_000 + seed)
     command = f"promp-gym train {env_id} --algo {algorithm} --episodes {episodes} --seed {seed}"
@@ -392,6 +395,73 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
                      "fit": imitation.metadata["training"]["fit"],
                      **({"task_env_kwargs": task_kwargs} if task_kwargs else {}),
                      # wall time stays out of the file so that the same command rewrites it byte for byte
+                     "refinement": {k: v for k, v in result.provenance.items() if k != "wall_time_s"},
+                     "imitation_success_rate": before["success_rate"], "command": command},
+        "success_rate": after["success_rate"], "success_ci95": after["ci95"], "eval_episodes": after["episodes"],
+        "eval_seed": 10_000_000 + seed, "mean_return": after["mean_return"],
+        "promp_gym_version": promp_gym.__version__,
+    }
+    if out:
+        policy.save(out)
+    return policy, before, after, result
+
+
+def check_trainable(env_id: str, algorithm: str | None = None) -> None:
+    """A ``ValueError`` now, before any work, if ``promp-gym train`` cannot refine this task with
+    ``algorithm`` (None: the task's): a task without fit settings, a mixture of primitives, or a
+    goal-conditioned task with another algorithm than ``"contextual_reps"``."""
+    spec = TASKS[env_id]
+    cfg = spec.get("train", {})
+    if cfg.get("kind") == "contextual":
+        algorithm = algorithm or cfg.get("algorithm", "contextual_reps")
+        if algorithm != "contextual_reps":
+            raise ValueError(f"{env_id} has a contextual policy (goal-conditioned task): --algo must be "
+                             f"contextual_reps, got {algorithm!r}")
+        return
+    _check_fittable(env_id, spec)
+    kind = spec.get("fit", {}).get("kind", "model_based")
+    if kind not in ("model_based", "model_free"):
+        raise ValueError(f"promp-gym train refines one primitive's weights; {env_id} runs a {kind} of primitives "
+                         "(Sec. 3.3.7), which has one weight vector per primitive and picks one online")
+
+
+def _train_budget(cfg: dict, algorithm, episodes):
+    """The algorithm and the budget of a ``train`` run (the task's defaults when None), checked."""
+    algorithm = algorithm or cfg.get("algorithm", "power")
+    if episodes is None:
+        episodes = cfg.get("episodes", 1000)
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer (or None for the task's budget), got {episodes!r}")
+    return algorithm, int(episodes)
+
+
+def _train_contextual(env_id, cfg, algorithm, episodes, seed, n_envs, out, out_dir, resume, eval_episodes, progress,
+                      demonstrator_kwargs, refine_kwargs):
+    """``train_task`` of a goal-conditioned task: its contextual policy refined by contextual REPS."""
+    import importlib
+
+    from .evaluation import evaluate
+    from .rl import refine
+
+    if demonstrator_kwargs:
+        raise ValueError(f"demonstrator_kwargs: {env_id}'s policy builder records its demonstration set with the "
+                         f"arguments in TASKS (got {demonstrator_kwargs!r})")
+    algorithm, episodes = _train_budget(cfg, algorithm, episodes)
+    module, func = cfg["policy"].split(":")
+    imitation, _ = getattr(importlib.import_module(module), func)(seed=seed, context_features=cfg["context_features"])
+    before = evaluate(imitation, n_episodes=eval_episodes, seed=10_000_000 + seed)
+    kwargs = {"batch_size": cfg.get("batch_size", {}).get(algorithm), "eval_every": cfg.get("eval_every", 5),
+              "n_components": cfg.get("n_components"), "initial_std": cfg.get("initial_std"),
+              "optimizer_kwargs": dict(cfg.get("optimizer_kwargs", {}).get(algorithm, {})), **(refine_kwargs or {})}
+    result = refine(imitation, env_id, algorithm=algorithm, episodes=episodes, n_envs=n_envs, seed=seed,
+                    out_dir=out_dir, resume=resume, progress=progress, **kwargs)
+    policy = result.policy
+    after = evaluate(policy, n_episodes=eval_episodes, seed=10_000_000 + seed)
+    command = f"promp-gym train {env_id} --algo {algorithm} --episodes {episodes} --seed {seed}"
+    policy.metadata = {
+        "training": {"method": "imitation+rl", "policy": cfg["policy"], "demo_seed": seed,
+                     "demonstrations": imitation.metadata.get("demonstrations"),
+                     "context_features": imitation.context_features,
                      "refinement": {k: v for k, v in result.provenance.items() if k != "wall_time_s"},
                      "imitation_success_rate": before["success_rate"], "command": command},
         "success_rate": after["success_rate"], "success_ci95": after["ci95"], "eval_episodes": after["episodes"],
@@ -433,7 +503,8 @@ def main(argv=None) -> int:
 
     p = sub.add_parser("train", help="imitation, then RL refinement in weight space; saves the refined policy")
     p.add_argument("task")
-    p.add_argument("--algo", choices=["power", "reps", "cmaes", "ppo"])
+    p.add_argument("--algo", choices=["power", "reps", "cmaes", "ppo", "contextual_reps"],
+                   help="default: the task's (contextual_reps for the goal-conditioned Hockey-v0)")
     p.add_argument("--episodes", type=int, help="training episodes (default: the task's, 1000 for ViaPoint)")
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--n-envs", type=int, default=1, help="worker processes for the rollouts")
@@ -502,6 +573,7 @@ def _run(args) -> int:
         out = args.out or _policy_path(env_id).replace(".npz", ".refined.npz")
         algo = args.algo or TASKS[env_id].get("train", {}).get("algorithm", "power")
         out_dir = args.out_dir or os.path.join("runs", f"{env_id.split('/', 1)[1]}-{algo}-{args.seed}")
+        check_trainable(env_id, args.algo)    # before any folder is made
         _writable(out)
         _writable(os.path.join(out_dir, "curve.json"), "--out-dir")
         if args.json:

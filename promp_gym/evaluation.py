@@ -173,13 +173,14 @@ def format_table(rows: list) -> str:
     corr = any("correction_fraction" in r for r in rows)
     thesis = any(r.get("thesis") for r in rows)
     width = max([24] + [len(r["task"]) for r in rows])
-    head = (f"{'task':<{width}} {'policy':<22} {'episodes':>8} {'success':>8} {'95% CI':>15} {'mean return':>13} "
+    pw = max([22] + [len(str(r.get("policy", "-"))) for r in rows])
+    head = (f"{'task':<{width}} {'policy':<{pw}} {'episodes':>8} {'success':>8} {'95% CI':>15} {'mean return':>13} "
             f"{'episodes/s':>11}" + (f" {'correction':>10}" if corr else "")
             + ("  measured vs thesis" if thesis else ""))
     lines = [head, "-" * len(head)]
     for r in rows:
         lo, hi = r["ci95"]
-        line = (f"{r['task']:<{width}} {r.get('policy', '-'):<22} {r['episodes']:>8d} {100 * r['success_rate']:>7.1f}% "
+        line = (f"{r['task']:<{width}} {str(r.get('policy', '-')):<{pw}} {r['episodes']:>8d} {100 * r['success_rate']:>7.1f}% "
                 f"{f'[{100 * lo:.1f}, {100 * hi:.1f}]':>15} {r['mean_return']:>13.5g} {r['episodes_per_second']:>11.1f}")
         if corr:
             line += f" {100 * r['correction_fraction']:>9.2f}%" if "correction_fraction" in r else f" {'-':>10}"

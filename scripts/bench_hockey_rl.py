@@ -155,6 +155,11 @@ from promp_gym.experiments.hockey_rl import TABLE_ANGLE_RANGE, conditioned_polic
 from promp_gym.policy import RBF_CENTRES, RBF_WIDTH  # noqa: E402
 from promp_gym.rl import refine  # noqa: E402
 from promp_gym.rl.refine import episode_seed  # noqa: E402
+from promp_gym.tasks import TASKS  # noqa: E402
+
+#: the defaults of this script are `promp-gym train promp_gym/Hockey-v0`'s settings (one source)
+TRAIN = TASKS["promp_gym/Hockey-v0"]["train"]
+OPT = TRAIN["optimizer_kwargs"]["contextual_reps"]
 
 
 def _summary(row, contexts, demo_range):
@@ -223,25 +228,32 @@ def main(argv=None) -> dict:
     ap.add_argument("--png", metavar="PNG", help="also draw the learning curve")
     ap.add_argument("--demo-seed", type=int, default=0, help="seed of the angle demonstration set (default 0)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the refinement and its evaluation (default 0)")
-    ap.add_argument("--episodes", type=int, default=2000, help="training episodes (default 2000)")
-    ap.add_argument("--batch-size", type=int, default=40, help="episodes per REPS update (default 40)")
+    ap.add_argument("--episodes", type=int, default=TRAIN["episodes"],
+                    help=f"training episodes (default {TRAIN['episodes']})")
+    ap.add_argument("--batch-size", type=int, default=TRAIN["batch_size"]["contextual_reps"],
+                    help=f"episodes per REPS update (default {TRAIN['batch_size']['contextual_reps']})")
     ap.add_argument("--eval-episodes", type=int, default=100, help="evaluation targets (default 100)")
-    ap.add_argument("--eval-every", type=int, default=10, help="evaluate every this many updates (default 10)")
-    ap.add_argument("--epsilon", type=float, default=0.5, help="REPS KL bound (default 0.5)")
-    ap.add_argument("--n-reuse", type=int, default=2, help="batches reused per REPS update (default 2)")
-    ap.add_argument("--initial-std", type=float, default=1.5, help="initial search std, whitened (default 1.5)")
-    ap.add_argument("--n-components", type=int, default=8, help="principal directions searched (default 8)")
-    ap.add_argument("--context-features", default="rbf", choices=("linear", "quadratic", "rbf"),
-                    help="features phi(s) of the upper-level mean (default rbf)")
+    ap.add_argument("--eval-every", type=int, default=TRAIN["eval_every"],
+                    help=f"evaluate every this many updates (default {TRAIN['eval_every']})")
+    ap.add_argument("--epsilon", type=float, default=OPT["epsilon"], help=f"REPS KL bound (default {OPT['epsilon']:g})")
+    ap.add_argument("--n-reuse", type=int, default=OPT["n_reuse"],
+                    help=f"batches reused per REPS update (default {OPT['n_reuse']})")
+    ap.add_argument("--initial-std", type=float, default=TRAIN["initial_std"],
+                    help=f"initial search std, whitened (default {TRAIN['initial_std']:g})")
+    ap.add_argument("--n-components", type=int, default=TRAIN["n_components"],
+                    help=f"principal directions searched (default {TRAIN['n_components']})")
+    ap.add_argument("--context-features", default=TRAIN["context_features"], choices=("linear", "quadratic", "rbf"),
+                    help=f"features phi(s) of the upper-level mean (default {TRAIN['context_features']})")
     ap.add_argument("--rbf-centres", type=int, default=RBF_CENTRES,
                     help=f"rbf features: centres evenly over the table range (default {RBF_CENTRES})")
     ap.add_argument("--rbf-width", type=float, default=RBF_WIDTH,
                     help=f"rbf features: standard deviation in centre spacings (default {RBF_WIDTH:g})")
-    ap.add_argument("--min-std", type=float, default=1e-3,
-                    help="floor of the search standard deviation, whitened (default 1e-3, the optimiser's)")
-    ap.add_argument("--entropy-gamma", type=float, default=0.99,
-                    help="MORE's entropy bound H_new >= gamma (H_old - H0) + H0 per update (default 0.99; "
-                         "0 switches it off)")
+    ap.add_argument("--min-std", type=float, default=OPT["min_std"],
+                    help=f"floor of the search standard deviation, whitened (default {OPT['min_std']:g}, the "
+                         "optimiser's)")
+    ap.add_argument("--entropy-gamma", type=float, default=OPT["entropy_gamma"],
+                    help=f"MORE's entropy bound H_new >= gamma (H_old - H0) + H0 per update (default "
+                         f"{OPT['entropy_gamma']:g}; 0 switches it off)")
     ap.add_argument("--residual-dof", action="store_true",
                     help="count the regression's coefficients in the unbiased residual covariance")
     ap.add_argument("--n-envs", type=int, default=2, help="worker processes (default 2)")

@@ -287,7 +287,8 @@ def test_train_with_ppo_on_weights(tmp_path, capsys):
 
 def test_train_rejects_a_non_positive_budget(tmp_path, capsys):
     """``--episodes 0`` is an error, not the task's default budget."""
-    assert main(["train", "ViaPoint-v0", "--episodes", "0", "--out", str(tmp_path / "p.npz"), "--no-progress"]) == 2
+    assert main(["train", "ViaPoint-v0", "--episodes", "0", "--out", str(tmp_path / "p.npz"),
+                 "--out-dir", str(tmp_path / "run"), "--no-progress"]) == 2
     assert "episodes" in capsys.readouterr().err
     assert not (tmp_path / "p.npz").exists()
 
@@ -337,8 +338,9 @@ def test_fit_model_free_rejects_model_based_options(tmp_path):
     assert main(["fit", "QuadLinkViaPoint-v1", "--out", str(tmp_path / "x.npz"), "--regularization", "jerk"]) == 2
     assert main(["fit", "QuadLinkViaPoint-v1", "--out", str(tmp_path / "x.npz"), "--n-demos", "5"]) == 2
     assert not (tmp_path / "x.npz").exists()
-    assert main(["train", "BoxPushing-v1", "--out", str(tmp_path / "y.npz"), "--no-progress"]) == 2
-    assert not (tmp_path / "y.npz").exists()
+    assert main(["train", "BoxPushing-v1", "--out", str(tmp_path / "y" / "y.npz"), "--out-dir",
+                 str(tmp_path / "r" / "run"), "--no-progress"]) == 2
+    assert not (tmp_path / "y").exists() and not (tmp_path / "r").exists()   # refused before any folder
 
 
 def test_train_refines_a_model_free_primitive_for_its_moved_via_point(tmp_path, capsys):
@@ -368,3 +370,26 @@ def test_train_refines_a_model_free_primitive_for_its_moved_via_point(tmp_path, 
     assert meta["refinement"]["algorithm"] == "cmaes" and meta["refinement"]["episodes_used"] == 28
     with pytest.raises(ValueError, match="runs a mixture of primitives"):
         train_task("promp_gym/BoxPushing-v1", episodes=4, progress=False)
+
+
+def test_train_refines_the_conditioned_hockey_primitive_by_contextual_reps(tmp_path, capsys):
+    """``train Hockey-v0``: the angle-conditioned ProMP (f) with the rbf context features of TASKS, refined
+    by contextual REPS on targets over the whole table (one update of 4 episodes here), saved as a contextual
+    policy of that task; another algorithm is refused by name."""
+    out = tmp_path / "h.npz"
+    policy, before, after, result = train_task(
+        "promp_gym/Hockey-v0", episodes=4, eval_episodes=2, progress=False, out=str(out),
+        refine_kwargs={"batch_size": 4, "eval_episodes": 2, "eval_every": 1})
+    assert result.provenance["algorithm"] == "contextual_reps" and result.provenance["episodes_used"] == 4
+    assert result.provenance["n_components"] == 8 and result.provenance["batch_size"] == 4
+    assert before["episodes"] == after["episodes"] == 2
+    loaded = ProMPPolicy.load(str(out))
+    assert loaded.contextual and loaded.context_features == "rbf"
+    assert loaded.env_kwargs["goal_angle_range"] == [-30.0, 30.0]
+    meta = loaded.metadata["training"]
+    assert meta["demonstrations"] == {"set": "angle", "seed": 0, "n": 10}
+    assert meta["command"] == "promp-gym train promp_gym/Hockey-v0 --algo contextual_reps --episodes 4 --seed 0"
+    assert main(["train", "Hockey-v0", "--algo", "power", "--out", str(tmp_path / "x.npz"), "--out-dir",
+                 str(tmp_path / "r" / "run"), "--no-progress"]) == 2
+    assert "--algo must be contextual_reps, got 'power'" in capsys.readouterr().err
+    assert not (tmp_path / "x.npz").exists() and not (tmp_path / "r").exists()   # refused before any folder

@@ -23,7 +23,9 @@ against it, not against the demonstrations before the move (``ModelFreeControlle
 refined policy is that moved ProMP and nothing else, so training scores exactly the policy
 it saves; measured against the old demonstrations, a mean moved by more than the switching
 distance (a Mahalanobis distance of 4, ``ModelFreeController``) would be "outside" at some steps by
-construction, and the PD term would take over there from the learned feedback.  A caveat:
+construction, and the PD term would take over there from the learned feedback.  It is not a
+parameter: a policy file stores one ``ModelFreeProMP``, so a refined policy measured against
+another distribution could not be saved as what was trained.  A caveat:
 a mean moved far from the demonstrations is a linear combination of demonstrated state-action
 trajectories, which a non-linear plant need not follow; on the quad-link task refined for a moved
 via-point (README: means 12-16 whitened units away) the correction dominated 8-17 % of the steps

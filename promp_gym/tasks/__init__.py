@@ -130,6 +130,16 @@ TASKS = {
             "distance": {"n_demos": 10, "env_kwargs": {"goal_angle_range": (0.0, 0.0), "goal_distance_range": (1.0, 2.0)}},
             "angle": {"n_demos": 10, "env_kwargs": {"goal_angle_range": (-20.0, 20.0), "goal_distance_range": (1.5, 1.5)}},
         },
+        # `promp-gym train` (and the defaults of scripts/bench_hockey_rl.py, whose docstring has the
+        # pilot): the angle-conditioned ProMP (f) built by `policy` from the angle set, refined by
+        # contextual episodic REPS on targets over the whole table, [-30, 30] degrees at 1.5 m, with
+        # rbf context features, 8 principal directions, 40 episodes per update (two batches reused),
+        # KL bound 0.5, initial search std 1.5 and MORE's entropy bound 0.99.
+        "train": {"kind": "contextual", "policy": "promp_gym.experiments.hockey_rl:conditioned_policy",
+                  "context_features": "rbf", "algorithm": "contextual_reps", "episodes": 2000,
+                  "batch_size": {"contextual_reps": 40}, "eval_every": 10, "n_components": 8, "initial_std": 1.5,
+                  "optimizer_kwargs": {"contextual_reps": {"epsilon": 0.5, "n_reuse": 2, "min_std": 1e-3,
+                                                           "entropy_gamma": 0.99}}},
     },
 }
 
