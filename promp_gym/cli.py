@@ -146,7 +146,7 @@ def _check_fittable(env_id: str, spec: dict) -> None:
     if "fit" not in spec:
         raise ValueError(f"{env_id} has no 'fit' settings in promp_gym.tasks.TASKS and no shipped policy "
                          "(promp_gym/Hockey-v0: its experiments are scripts/bench_hockey.py, its figure "
-                         "promp-gym plot promp_gym/Hockey-v0)")
+                         "promp-gym plot promp_gym/Hockey-v0, its refinement promp-gym train promp_gym/Hockey-v0)")
 
 
 @_one_blas_thread

@@ -188,10 +188,15 @@ def test_plot_command_draws_the_resting_positions(result, tmp_path, capsys, monk
     assert out.stat().st_size > 10_000 and str(out) in capsys.readouterr().out
 
 
-def test_fit_and_train_refuse_the_goal_task_clearly(capsys):
-    for cmd in ("fit", "train"):
-        assert main([cmd, "promp_gym/Hockey-v0"]) == 2
-        assert "no 'fit' settings" in capsys.readouterr().err
+def test_fit_and_train_refuse_the_goal_task_clearly(capsys, tmp_path):
+    """The goal task has no fitted policy to ship; ``train`` refines its conditioned primitive with
+    contextual REPS only (tests/test_cli.py runs it) and names that for another algorithm."""
+    assert main(["fit", "promp_gym/Hockey-v0", "--out", str(tmp_path / "f.npz")]) == 2
+    assert "no 'fit' settings" in capsys.readouterr().err
+    assert main(["train", "promp_gym/Hockey-v0", "--algo", "reps", "--out", str(tmp_path / "t.npz"),
+                 "--out-dir", str(tmp_path / "run")]) == 2
+    assert "--algo must be contextual_reps, got 'reps'" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
 
 
 def test_impact_speed_is_the_strikes_planned_speed():
