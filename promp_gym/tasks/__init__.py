@@ -104,16 +104,18 @@ TASKS = {
         "fit": {"kind": "model_free", "primitives": ["default"], "seed": 0, "n_basis": 20, "velocity": "analytic"},
         "controller": {"kp": QUAD_LINK_KP, "kd": QUAD_LINK_KD},
         # `promp-gym train`: the demonstrated primitive refined for a task it was not shown, the second
-        # via-point moved 6 cm up (the imitation policy meets both 5-cm tolerances in 12-20% of
-        # episodes), with a via-point weight of 1e5 instead of the env's 100 so that the return ranks
-        # the rollouts by their via-point errors (with 100 a 5-cm miss costs 0.25 against an effort of
-        # about 180).  The search is in the 29 principal directions of Sigma_w (30 demonstrations: its
-        # rank; the other 131 carry the fit's 1e-6 prior).  Pilot on demonstration seed 0 only (the
-        # shipped policy; refinement seed 1, 1000 episodes, final success on 100 episodes), each
-        # optimiser with its defaults: in the 29 directions CMA-ES 100%, REPS 95%, PoWER 42%; in all
-        # 160 whitened weights REPS 100%, CMA-ES 79%, PoWER 44%, REPS's mean ending 46 whitened units
-        # from the demonstrations' (a draw from them: about 13).  CMA-ES in the 29 directions is the
-        # default: as good as the best, and it stays where the demonstrations varied.
+        # via-point moved 6 cm up (the imitation policy meets both 5-cm tolerances in 9-25% of episodes
+        # on demonstration seeds 0-5), with a via-point weight of 1e5 instead of the env's 100 so that
+        # the return ranks the rollouts by their via-point errors (with 100 a 5-cm miss costs 0.25
+        # against an effort of about 180).  The search is in the 29 principal directions of Sigma_w
+        # (30 demonstrations: its rank; the other 131 carry the fit's 1e-6 prior).  Pilot
+        # (scripts/pilot_train_quad_link.py: demonstration seed 0, the shipped policy; refinement seed
+        # 1, 1000 episodes, each optimiser with its defaults, success on 100 episodes, imitation 20%):
+        # in the 29 directions CMA-ES 100% (its mean moved 24.6 whitened units), REPS 95% (11.8),
+        # PoWER 42% (4.5); in all 160 whitened weights REPS 100% (32.8), CMA-ES 79% (32.6), PoWER 44%
+        # (13.4); a draw from the demonstrations lies about 5.4 units away in 29 directions.  CMA-ES
+        # in the 29 directions is the default: the best success, searching only where the
+        # demonstrations varied (though far along those directions).
         "train": {"env_kwargs": {"via_points": ((0.3, (2.0, -2.2)), (0.8, (2.6, -0.74))), "via_weight": 1e5},
                   "algorithm": "cmaes", "episodes": 1000, "n_components": 29},
         "thesis": {"quantity": "correction", "value": 0.01, "format": "percent", "source": "Sec. 3.4.4, approximate",
