@@ -505,7 +505,8 @@ def main(argv=None) -> int:
     p.add_argument("task")
     p.add_argument("--algo", choices=["power", "reps", "cmaes", "ppo", "contextual_reps"],
                    help="default: the task's (contextual_reps for the goal-conditioned Hockey-v0)")
-    p.add_argument("--episodes", type=int, help="training episodes (default: the task's, 1000 for ViaPoint)")
+    p.add_argument("--episodes", type=int, help="training episodes (default: the task's; 1000 for the via-point tasks, "
+                                                          "2000 for Hockey-v0)")
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--n-envs", type=int, default=1, help="worker processes for the rollouts")
     p.add_argument("--out", help="policy file (default policies/<Task>-vN.refined.npz)")
