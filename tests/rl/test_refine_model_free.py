@@ -108,3 +108,28 @@ def test_refinement_moves_the_primitive_to_the_moved_via_point_in_the_demonstrat
     np.testing.assert_array_equal(loaded.promp.weight_mean, refined.promp.weight_mean)
     assert loaded.controller_name == "model_free"
     assert json.loads(json.dumps(loaded.env_kwargs)) == json.loads(json.dumps(MOVED))   # tuples come back as lists
+
+
+def test_a_primitive_with_force_sensors_reads_them_in_the_episode():
+    """Box pushing's box-at-2-m primitive models the fingertip force (n_sensor = 2): the wrapper's episode
+    of a = 0 is the policy's own deterministic episode, so the controller saw [q, qdot, s] as the policy
+    reads it."""
+    box = ProMPPolicy.load("policies/BoxPushing-v1.npz")
+    primitive = box.promp[0]
+    assert primitive.n_sensor == 2
+    kwargs = {k: v for k, v in box.controller_kwargs.items() if k in ("kp", "kd", "regularization")}
+    policy = ProMPPolicy(primitive, "promp_gym/BoxPushing-v1", controller="model_free",
+                         env_kwargs={"box_position": 2.0}, seed=0, **kwargs)
+    env = EpisodicWeightSpace("promp_gym/BoxPushing-v1", policy, deterministic=True)
+    _, info0 = env.reset(seed=3)
+    _, reward, _, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+    task = gym.make("promp_gym/BoxPushing-v1", box_position=2.0)
+    obs, _ = task.reset(seed=info0["task_seed"])
+    state, ret, done = None, 0.0, False
+    while not done:
+        act, state = policy.predict(obs, state=state, deterministic=True)
+        obs, r, term, trunc, last = task.step(act)
+        ret += r
+        done = term or trunc
+    assert reward == pytest.approx(ret, rel=1e-12) and info["is_success"] == last["is_success"]
+    assert env.action_space.shape == (primitive.dim,)
