@@ -45,6 +45,18 @@ def test_passes_gymnasium_and_sb3_env_checkers_without_warnings(moved):
     assert [str(w.message) for w in caught] == []
 
 
+def test_sb3_ppo_trains_on_it_without_warnings(moved):
+    from stable_baselines3 import PPO
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model = PPO("MlpPolicy", EpisodicWeightSpace(ENV_ID, moved, action_scale=3.0, n_components=29), n_steps=16,
+                    batch_size=16, n_epochs=2, seed=0, device="cpu", verbose=0)
+        model.learn(32)
+    assert [str(w.message) for w in caught] == []
+    act, _ = model.predict(np.ones(1, dtype=np.float32), deterministic=True)
+    assert act.shape == (29,)
+
+
 def test_zero_action_is_the_policy_and_a_moved_mean_is_a_new_learned_distribution(moved):
     """a = 0 gives the return of the policy's own deterministic episode on the same task seed (the
     wrapper runs the policy's controller and reads the state the policy reads); an action runs the
