@@ -382,28 +382,14 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
                     out_dir=out_dir, resume=resume, progress=progress,
                     **{"optimizer_kwargs": opt_kwargs, "batch_size": batch, "n_components": cfg.get("n_components"),
                        **(refine_kwargs or {})})
-    policy = result.policy
-    after = evaluate(policy, n_episodes=eval_episodes, seed=10_000_000 + seed)
-    command = f"promp-gym train {env_id} --algo {algorithm} --episodes {episodes} --seed {seed}"
-    policy.metadata = {
-        # model-free tasks: the demonstrator's arguments are those of their named set (the plot's fresh
-        # demonstrations read them there, promp_gym.cli.demonstrator_kwargs_of)
-        "training": {"method": "imitation+rl", "demonstrations": n_recorded, "demo_seed": seed,
-                     "demonstrator": demonstrator,
-                     **({"demonstrator_kwargs": demo_kwargs} if kind == "model_based" else
-                        {"demonstration_sets": imitation.metadata["training"]["demonstration_sets"]}),
-                     "fit": imitation.metadata["training"]["fit"],
-                     **({"task_env_kwargs": task_kwargs} if task_kwargs else {}),
-                     # wall time stays out of the file so that the same command rewrites it byte for byte
-                     "refinement": {k: v for k, v in result.provenance.items() if k != "wall_time_s"},
-                     "imitation_success_rate": before["success_rate"], "command": command},
-        "success_rate": after["success_rate"], "success_ci95": after["ci95"], "eval_episodes": after["episodes"],
-        "eval_seed": 10_000_000 + seed, "mean_return": after["mean_return"],
-        "promp_gym_version": promp_gym.__version__,
-    }
-    if out:
-        policy.save(out)
-    return policy, before, after, result
+    # model-free tasks: the demonstrator's arguments are those of their named set (the plot's fresh
+    # demonstrations read them there, promp_gym.cli.demonstrator_kwargs_of)
+    training = {"demonstrations": n_recorded, "demo_seed": seed, "demonstrator": demonstrator,
+                **({"demonstrator_kwargs": demo_kwargs} if kind == "model_based" else
+                   {"demonstration_sets": imitation.metadata["training"]["demonstration_sets"]}),
+                "fit": imitation.metadata["training"]["fit"],
+                **({"task_env_kwargs": task_kwargs} if task_kwargs else {})}
+    return _finish_training(env_id, algorithm, episodes, seed, training, before, result, eval_episodes, out)
 
 
 def check_trainable(env_id: str, algorithm: str | None = None) -> None:
@@ -455,13 +441,22 @@ def _train_contextual(env_id, cfg, algorithm, episodes, seed, n_envs, out, out_d
               "optimizer_kwargs": dict(cfg.get("optimizer_kwargs", {}).get(algorithm, {})), **(refine_kwargs or {})}
     result = refine(imitation, env_id, algorithm=algorithm, episodes=episodes, n_envs=n_envs, seed=seed,
                     out_dir=out_dir, resume=resume, progress=progress, **kwargs)
+    training = {"policy": cfg["policy"], "demo_seed": seed, "demonstrations": imitation.metadata.get("demonstrations"),
+                "context_features": imitation.context_features}
+    return _finish_training(env_id, algorithm, episodes, seed, training, before, result, eval_episodes, out)
+
+
+def _finish_training(env_id, algorithm, episodes, seed, training, before, result, eval_episodes, out):
+    """Both ``train`` paths' end: evaluate the refined policy, record its provenance (``training``: how
+    the imitation policy came about), save it.  :return: ``(policy, before, after, result)``."""
+    from .evaluation import evaluate
+
     policy = result.policy
     after = evaluate(policy, n_episodes=eval_episodes, seed=10_000_000 + seed)
     command = f"promp-gym train {env_id} --algo {algorithm} --episodes {episodes} --seed {seed}"
     policy.metadata = {
-        "training": {"method": "imitation+rl", "policy": cfg["policy"], "demo_seed": seed,
-                     "demonstrations": imitation.metadata.get("demonstrations"),
-                     "context_features": imitation.context_features,
+        "training": {"method": "imitation+rl", **training,
+                     # wall time stays out of the file so that the same command rewrites it byte for byte
                      "refinement": {k: v for k, v in result.provenance.items() if k != "wall_time_s"},
                      "imitation_success_rate": before["success_rate"], "command": command},
         "success_rate": after["success_rate"], "success_ci95": after["ci95"], "eval_episodes": after["episodes"],
@@ -471,11 +466,6 @@ def _train_contextual(env_id, cfg, algorithm, episodes, seed, n_envs, out, out_d
     if out:
         policy.save(out)
     return policy, before, after, result
-
-
-def _jsonable_provenance(provenance: dict) -> dict:
-    """``provenance`` with tuples and numpy values made JSON-ready."""
-    return json.loads(json.dumps(provenance, default=lambda v: v.tolist() if hasattr(v, "tolist") else str(v)))
 
 
 def main(argv=None) -> int:
@@ -589,7 +579,7 @@ def _run(args) -> int:
         if args.json:
             with open(args.json, "w") as fh:
                 json.dump({"command": refined.metadata["training"]["command"], "imitation": before, "refined": after,
-                           "refinement": _jsonable_provenance(result.provenance)}, fh, indent=2)
+                           "refinement": result.provenance}, fh, indent=2)
         print(f"-> {out}")
         return 0
     if args.cmd == "evaluate":

@@ -62,7 +62,7 @@ import numpy as np
 from ..core.checks import count, is_number, positive
 from ..core.promp import ProMP
 from .checkpoint import load_state, save_state
-from .wrapper import DEFAULT_UNSTABLE_RETURN, EpisodicWeightSpace, require_weight_vector
+from .wrapper import DEFAULT_UNSTABLE_RETURN, EpisodicWeightSpace, principal_factor, require_weight_vector
 
 __all__ = ["refine", "RefineResult", "ALGORITHMS", "episode_seed"]
 
@@ -254,7 +254,7 @@ def _promp_from_dict(spec: dict):
 
 def _refined_policy(policy, env_id, mean_action, action_scale, metadata, n_components=None):
     from ..policy import ProMPPolicy
-    from .wrapper import principal_factor, whitening_factor, with_mean
+    from .wrapper import whitening_factor, with_mean
 
     factor = (whitening_factor(policy.promp.weight_cov)[0] if n_components is None
               else principal_factor(policy.promp.weight_cov, int(n_components)))
@@ -410,7 +410,7 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     if n_components is not None:
         # recorded only when used, so that runs (and their checkpoints and files) without it are unchanged
         settings["n_components"] = spec["n_components"] = n_components
-        EpisodicWeightSpace(gym.make(env_id, **policy.env_kwargs), policy, n_components=n_components)  # validates
+        principal_factor(policy.promp.weight_cov, n_components)   # its range and the covariance's rank, now
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
     if algorithm == "ppo":

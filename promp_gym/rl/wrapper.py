@@ -97,15 +97,16 @@ def require_weight_vector(policy) -> None:
 def with_mean(promp, weight_mean):
     """``promp`` with its weight mean replaced by ``weight_mean`` (covariance, bases and settings kept).
 
-    A :class:`~promp_gym.core.promp.ProMP` or a
+    A :class:`~promp_gym.core.promp.ProMP`, a :class:`~promp_gym.core.promp.ContextualProMP` (whose
+    result is the ProMP of one context: that mean with the conditioned covariance) or a
     :class:`~promp_gym.control.model_free.ModelFreeProMP`; the model-free one is a new learned
     distribution (its ``demonstrated`` is itself, module docstring).
     """
     if isinstance(promp, ModelFreeProMP):
         return promp._replace(weight_mean, promp.weight_cov)
-    if isinstance(promp, ProMP):
+    if isinstance(promp, (ProMP, ContextualProMP)):
         return ProMP(promp.basis, promp.n_dof, weight_mean, promp.weight_cov, promp.duration)
-    raise TypeError(f"promp must be a ProMP or a ModelFreeProMP, got {type(promp).__name__}")
+    raise TypeError(f"promp must be a ProMP, a ContextualProMP or a ModelFreeProMP, got {type(promp).__name__}")
 
 
 def whitening_factor(cov: np.ndarray) -> tuple[np.ndarray, float]:
@@ -134,8 +135,13 @@ def whitening_factor(cov: np.ndarray) -> tuple[np.ndarray, float]:
 def principal_factor(cov: np.ndarray, n_components: int) -> np.ndarray:
     """``B = U_r diag(sqrt(lambda_r))`` of the ``n_components`` largest eigenpairs of ``cov``
     (``(D, r)``; columns ordered by decreasing eigenvalue, each eigenvector's sign fixed so that
-    its largest-magnitude entry is positive, for reproducible coordinates)."""
+    its largest-magnitude entry is positive, for reproducible coordinates).  A ``ValueError`` unless
+    ``n_components`` is an integer in ``[1, D]`` and ``cov`` has that many positive eigenvalues."""
     cov = np.asarray(cov, dtype=float)
+    dim = cov.shape[0]
+    if (isinstance(n_components, bool) or not isinstance(n_components, (int, np.integer))
+            or not 1 <= n_components <= dim):
+        raise ValueError(f"n_components must be None or an integer in [1, {dim}], got {n_components!r}")
     vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
     order = np.argsort(vals)[::-1][:n_components]
     vals, vecs = vals[order], vecs[:, order]
@@ -245,10 +251,7 @@ class EpisodicWeightSpace(gym.Env):
             self.chol, self.whitening_jitter = whitening_factor(self.promp.weight_cov)
             dim = weight_dim
         else:
-            if (isinstance(n_components, bool) or not isinstance(n_components, (int, np.integer))
-                    or not 1 <= n_components <= weight_dim):
-                raise ValueError(f"n_components must be None or an integer in [1, {weight_dim}], got {n_components!r}")
-            self.chol, self.whitening_jitter = principal_factor(self.promp.weight_cov, int(n_components)), 0.0
+            self.chol, self.whitening_jitter = principal_factor(self.promp.weight_cov, n_components), 0.0
             dim = int(n_components)
         self.n_components = None if n_components is None else int(n_components)
         self.action_space = spaces.Box(-1.0, 1.0, (dim,), np.float32)
@@ -300,9 +303,6 @@ class EpisodicWeightSpace(gym.Env):
     def promp_for(self, action, context=None):
         """The distribution executed for ``action``: ``N(weights(action), Sigma_w)`` (a ProMP, or a
         ModelFreeProMP for a model-free policy)."""
-        if self.contextual:
-            return ProMP(self.promp.basis, self.promp.n_dof, self.weights(action, context), self.promp.weight_cov,
-                         self.promp.duration)
         return with_mean(self.promp, self.weights(action, context))
 
     def controller_for(self, action, context=None):

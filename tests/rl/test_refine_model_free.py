@@ -35,6 +35,18 @@ def moved(shipped):
                        **shipped.controller_kwargs)
 
 
+def _own_episode(policy, task, seed):
+    """The return and final info of the policy's own deterministic episode on ``task`` reset with ``seed``."""
+    obs, _ = task.reset(seed=seed)
+    state, ret, done = None, 0.0, False
+    while not done:
+        act, state = policy.predict(obs, state=state, deterministic=True)
+        obs, r, term, trunc, last = task.step(act)
+        ret += r
+        done = term or trunc
+    return ret, last
+
+
 def test_passes_gymnasium_and_sb3_env_checkers_without_warnings(moved):
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -66,13 +78,7 @@ def test_zero_action_is_the_policy_and_a_moved_mean_is_a_new_learned_distributio
     _, info0 = env.reset(seed=5)
     _, reward, _, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
     task = gym.make(ENV_ID, **MOVED)
-    obs, _ = task.reset(seed=info0["task_seed"])
-    state, ret, done = None, 0.0, False
-    while not done:
-        act, state = moved.predict(obs, state=state, deterministic=True)
-        obs, r, term, trunc, last = task.step(act)
-        ret += r
-        done = term or trunc
+    ret, last = _own_episode(moved, task, info0["task_seed"])
     assert reward == pytest.approx(ret, rel=1e-12) and info["is_success"] == last["is_success"]
     assert "max_via_error" in info and not info["unstable"]
 
@@ -135,13 +141,6 @@ def test_a_primitive_with_force_sensors_reads_them_in_the_episode():
     env = EpisodicWeightSpace("promp_gym/BoxPushing-v1", policy, deterministic=True)
     _, info0 = env.reset(seed=3)
     _, reward, _, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
-    task = gym.make("promp_gym/BoxPushing-v1", box_position=2.0)
-    obs, _ = task.reset(seed=info0["task_seed"])
-    state, ret, done = None, 0.0, False
-    while not done:
-        act, state = policy.predict(obs, state=state, deterministic=True)
-        obs, r, term, trunc, last = task.step(act)
-        ret += r
-        done = term or trunc
+    ret, last = _own_episode(policy, gym.make("promp_gym/BoxPushing-v1", box_position=2.0), info0["task_seed"])
     assert reward == pytest.approx(ret, rel=1e-12) and info["is_success"] == last["is_success"]
     assert env.action_space.shape == (primitive.dim,)
