@@ -196,6 +196,20 @@ class DemonstrationSet:
             # numpy's own ValueErrors: object arrays (pickle), bad headers
             raise ValueError(f"cannot read demonstrations from {path}: truncated or not a promp-gym "
                              f"demonstration file ({npz_problem(path) or exc})") from None
+        missing = [k for k in ("env_id", "dt", "n_dof") if k not in meta]
+        if missing:
+            raise ValueError(f"demonstration file {path} has incomplete metadata (missing {missing})")
+        widths = set()
+        for i, ep in enumerate(episodes):
+            obs, act, rew = (np.asarray(ep[k]) for k in ("observations", "actions", "rewards"))
+            if obs.ndim != 2 or act.ndim != 2 or obs.shape[0] != act.shape[0] + 1 or rew.shape != (act.shape[0],):
+                raise ValueError(f"demonstration file {path}: episode {i} has observations {obs.shape}, actions "
+                                 f"{act.shape} and rewards {rew.shape}; an episode of T steps has T + 1 observation "
+                                 f"rows, T action rows and T rewards (the file is corrupted)")
+            widths.add((obs.shape[1], act.shape[1]))
+        if len(widths) > 1:
+            raise ValueError(f"demonstration file {path}: its episodes have different observation/action widths "
+                             f"{sorted(widths)} (the file is corrupted)")
         extra = {k: v for k, v in meta.items() if k not in ("format", "version", "env_id", "dt", "n_dof", "n_episodes")}
         return cls(episodes, meta["env_id"], float(meta["dt"]), int(meta["n_dof"]), extra)
 

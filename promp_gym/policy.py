@@ -438,8 +438,13 @@ class ProMPPolicy:
             t = raw.astype(int).reshape(-1)
             if t.shape != (n,):
                 raise ValueError(f"state must hold one time index per environment ({n}), got shape {t.shape}")
+        if not isinstance(deterministic, (bool, np.bool_)):
+            raise TypeError(f"deterministic must be True or False, got {deterministic!r}")
         if episode_start is not None:
-            start = np.asarray(episode_start, dtype=bool).reshape(-1)
+            raw_start = np.asarray(episode_start)
+            if raw_start.dtype.kind not in "biu" or (raw_start.dtype.kind in "iu" and not np.isin(raw_start, (0, 1)).all()):
+                raise ValueError(f"episode_start must be booleans (or 0/1) per environment, got {episode_start!r}")
+            start = raw_start.astype(bool).reshape(-1)
             if start.shape != (n,):
                 raise ValueError(f"episode_start must have shape ({n},), got {start.shape}")
             t = np.where(start, 0, t)
@@ -599,12 +604,33 @@ class ProMPPolicy:
                 raise ValueError(f"policy file {path} is for task {meta['task']!r}, which this promp-gym does not "
                                  f"register ({exc}; it has {known}); refit a policy of an older task version "
                                  f"with promp-gym fit") from None
-            env = gym.make(meta["task"], **env_kwargs)
+            try:
+                env = gym.make(meta["task"], **env_kwargs)
+            except TypeError as exc:   # an argument the task does not take
+                raise ValueError(f"policy file {path} stores env arguments {env_kwargs!r} that {meta['task']} does "
+                                 f"not take ({exc})") from None
         keep = {k: v for k, v in meta.items() if k not in _RESERVED_METADATA}
         # an env object given here runs with its own arguments (ProMPPolicy reads them from its spec)
         given_object = env is not None and not isinstance(env, str)
+        unknown = sorted(set(ctrl) - _controller_settings(name))
+        if unknown:
+            raise ValueError(f"policy file {path} stores controller settings this promp-gym does not know for "
+                             f"controller {name!r}: {unknown}")
         return cls(promp, env, controller=name, seed=seed, metadata=keep,
                    env_kwargs=None if given_object else env_kwargs, **context, **ctrl)
+
+
+def _controller_settings(name: str) -> set:
+    """The keyword arguments the controller ``name`` takes (what a policy file's ``controller`` may store)."""
+    import inspect
+
+    classes = {"model_based": [ModelBasedController], "model_free": [ModelFreeController],
+               "mixture": [PrimitiveMixture, ModelFreeController]}[name]
+    names = set()
+    for c in classes:
+        names |= {p.name for p in inspect.signature(c.__init__).parameters.values()
+                  if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+    return names - {"self", "distribution", "promp", "primitives", "dynamics"}
 
 
 def _check_covariance(path, name: str, cov: np.ndarray) -> None:
@@ -668,10 +694,16 @@ def _model_free_primitives(path, meta, arrays) -> list:
             raise ValueError(f"policy file {path} has incomplete metadata (primitive {j} is {cfg!r})")
         d = dict(cfg, **{k: arrays[f"p{j}_{k}"] for k in _PRIMITIVE_ARRAYS + _DEMONSTRATED_ARRAYS
                          if f"p{j}_{k}" in arrays})
+        _check_covariance(path, f"primitive {j}'s weight_cov", d["weight_cov"])
         try:
             prims.append(ModelFreeProMP.from_dict(d))
         except (ValueError, TypeError, KeyError) as exc:
             raise ValueError(f"policy file {path}: primitive {j} does not fit its settings ({exc})") from None
+    extra = sorted(k for k in arrays if k.startswith("p") and k.split("_", 1)[0][1:].isdigit()
+                   and int(k.split("_", 1)[0][1:]) >= len(configs))
+    if extra:
+        raise ValueError(f"policy file {path} holds arrays of more primitives than its metadata lists "
+                         f"({len(configs)}): {extra[:4]}{' ...' if len(extra) > 4 else ''}; the file is corrupted")
     return prims
 
 
@@ -695,7 +727,12 @@ def _read(path):
             if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
                 found = meta.get("format") if isinstance(meta, dict) else None
                 raise ValueError(f"{path} is not a promp-gym policy file (format {found!r})")
-            arrays = {k: np.array(data[k], dtype=float) for k in sorted(keys - {"metadata"})}
+            raw = {k: data[k] for k in sorted(keys - {"metadata"})}
+            for k, a in raw.items():
+                if a.dtype.kind not in "fiu":   # bool, complex or text would be cast without a word
+                    raise ValueError(f"policy file {path} holds {k} as {a.dtype} values, not real numbers; the "
+                                     f"file is corrupted or was not written by promp-gym")
+            arrays = {k: np.array(a, dtype=float) for k, a in raw.items()}
     except FileNotFoundError:
         raise
     except (zipfile.BadZipFile, EOFError, OSError, json.JSONDecodeError, KeyError, zipfile.LargeZipFile) as exc:
@@ -718,7 +755,10 @@ def _read(path):
         raise ValueError(f"{path} has policy format version {meta.get('format_version')}, this promp-gym reads "
                          f"<= {_FORMAT_VERSION} ({_CONTEXT_FORMAT_VERSION} for contextual policies); upgrade promp-gym")
     ctrl = meta.get("controller", {})
-    if (not isinstance(ctrl, dict) or ctrl.get("name", "model_based") == "model_based") and "context" not in meta:
+    if not isinstance(ctrl, dict):
+        raise ValueError(f"policy file {path} has incomplete metadata (controller is {ctrl!r}, not a dict of "
+                         f"settings)")
+    if ctrl.get("name", "model_based") == "model_based" and "context" not in meta:
         missing = sorted({"weight_mean", "weight_cov"} - set(arrays))
         if missing:
             raise ValueError(f"{path} is not a promp-gym policy file (missing {missing})")

@@ -95,3 +95,25 @@ def test_saved_files_get_the_permissions_of_a_plain_open(tmp_path):
     finally:
         os.umask(umask)
     assert stat.S_IMODE(os.stat(tmp_path / "a.npz").st_mode) == 0o644
+
+
+def test_a_corrupted_demonstration_file_is_named(demos, tmp_path):
+    """Found by an audit: a file without env_id raised a bare KeyError, and an episode whose observations
+    were cut loaded and fitted silently (0 % success)."""
+    import json
+
+    path = tmp_path / "d.npz"
+    demos.save(str(path))
+    with np.load(str(path), allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays["metadata"]))
+    np.savez(tmp_path / "noenv.npz", **{**arrays, "metadata": np.array(json.dumps(
+        {k: v for k, v in meta.items() if k != "env_id"}))})
+    with pytest.raises(ValueError, match=r"noenv.npz has incomplete metadata \(missing \['env_id'\]\)"):
+        DemonstrationSet.load(str(tmp_path / "noenv.npz"))
+    np.savez(tmp_path / "cut.npz", **{**arrays, "ep00003_observations": arrays["ep00003_observations"][:-1]})
+    with pytest.raises(ValueError, match="cut.npz: episode 3 has observations .* T \\+ 1 observation rows"):
+        DemonstrationSet.load(str(tmp_path / "cut.npz"))
+    np.savez(tmp_path / "col.npz", **{**arrays, "ep00001_observations": arrays["ep00001_observations"][:, :-1]})
+    with pytest.raises(ValueError, match="col.npz: its episodes have different observation/action widths"):
+        DemonstrationSet.load(str(tmp_path / "col.npz"))

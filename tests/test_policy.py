@@ -85,6 +85,18 @@ def test_deterministic_is_repeatable_and_stochastic_is_seeded(policy, promp):
                                       p2.predict(obs, state=(np.array([t]),))[0])
 
 
+def test_predict_takes_booleans_for_its_flags(policy):
+    """A truthy string was taken as True (a reset, a deterministic action)."""
+    obs = np.zeros((1,) + policy.observation_space.shape)
+    with pytest.raises(TypeError, match="deterministic must be True or False"):
+        policy.predict(obs, deterministic="no")
+    for bad in ("no", [np.nan], [2]):
+        with pytest.raises(ValueError, match="episode_start must be booleans"):
+            policy.predict(obs, state=(np.array([5]),), episode_start=bad)
+    _, state = policy.predict(obs, state=(np.array([5]),), episode_start=np.array([0]))
+    assert int(np.asarray(state[0])[0]) == 6
+
+
 def test_predict_rejects_bad_shapes(policy):
     with pytest.raises(ValueError, match="observation"):
         policy.predict(np.zeros(5))
@@ -195,6 +207,10 @@ def test_wrong_shapes_and_other_task_are_clear_errors(policy, tmp_path):
     _rewrite(path, tmp_path / "future.npz", format_version=99)
     with pytest.raises(ValueError, match="format version"):
         ProMPPolicy.load(str(tmp_path / "future.npz"))
+    _rewrite(path, tmp_path / "bogus.npz", env_kwargs={"bogus": 1})   # (a TypeError of gym.make escaped)
+    with pytest.raises(ValueError, match=r"bogus.npz stores env arguments \{'bogus': 1\} that promp_gym/ViaPoint-v0 "
+                                         r"does not take"):
+        ProMPPolicy.load(str(tmp_path / "bogus.npz"))
 
 
 def test_corrupted_covariance_and_foreign_promp_gym_files_are_named(tmp_path):
@@ -419,6 +435,21 @@ def test_model_free_files_are_validated(box_primitives, tmp_path):
         ProMPPolicy.load(str(path), env=gym.make("promp_gym/QuadLinkViaPoint-v1"))
     with pytest.raises(ValueError, match="format version"):
         ProMPPolicy.load(write("future.npz", format_version=3))
+    # found by an audit: these loaded, silently changed
+    with pytest.raises(ValueError, match=r"more primitives than its metadata lists \(1\): \['p1_"):
+        ProMPPolicy.load(write("fewer.npz", primitives=meta["primitives"][:1]))
+    for kind in (bool, complex, str):
+        with pytest.raises(ValueError, match=f"holds p0_weight_mean as .* values, not real numbers"):
+            ProMPPolicy.load(write(f"{kind.__name__}.npz",
+                                   arrays={**arrays, "p0_weight_mean": arrays["p0_weight_mean"].astype(kind)}))
+    cov = arrays["p1_weight_cov"]
+    with pytest.raises(ValueError, match=r"m_neg.npz: primitive 1's weight_cov must be symmetric positive"):
+        ProMPPolicy.load(write("m_neg.npz", arrays={**arrays, "p1_weight_cov": -cov}))
+    with pytest.raises(ValueError, match=r"controller is 'mixture', not a dict"):
+        ProMPPolicy.load(write("ctrl_str.npz", controller="mixture"))
+    with pytest.raises(ValueError, match=r"controller settings this promp-gym does not know for controller "
+                                         r"'mixture': \['telepathy_gain'\]"):
+        ProMPPolicy.load(write("ctrl_key.npz", controller={**meta["controller"], "telepathy_gain": 1.0}))
 
 
 def test_model_free_construction_errors(box_primitives, promp):

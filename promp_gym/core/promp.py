@@ -614,10 +614,28 @@ class ContextualProMP:
     """
 
     def __init__(self, basis: Basis, n_dof: int, gain, offset, weight_cov, duration: float):
+        if not isinstance(basis, Basis):
+            raise TypeError(f"basis must be a promp_gym Basis, got {type(basis).__name__}")
+        if isinstance(n_dof, bool) or not isinstance(n_dof, (int, np.integer)) or n_dof < 1:
+            raise ValueError(f"n_dof must be a positive integer, got {n_dof!r}")
+        dim = int(n_dof) * basis.n_basis
+        gain, offset, cov = (np.asarray(a, dtype=float) for a in (gain, offset, weight_cov))
+        if gain.ndim != 2 or gain.shape[0] != dim or gain.shape[1] < 1:
+            raise ValueError(f"gain must have shape ({dim}, n_context) for {n_dof} DoFs x {basis.n_basis} basis "
+                             f"functions, got {gain.shape}")
+        if offset.shape != (dim,):
+            raise ValueError(f"offset must have shape ({dim},), got {offset.shape}")
+        if cov.shape != (dim, dim):
+            raise ValueError(f"weight_cov must have shape ({dim}, {dim}), got {cov.shape}")
+        if not all(np.all(np.isfinite(a)) for a in (gain, offset, cov)):
+            raise ValueError("gain, offset and weight_cov must be finite")
+        check_psd(cov, "weight_cov")
+        if not is_number(duration) or duration <= 0:
+            raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
         self.basis, self.n_dof, self.duration = basis, int(n_dof), float(duration)
-        self.gain = np.asarray(gain, dtype=float)      # O: (d*K, n_context)
-        self.offset = np.asarray(offset, dtype=float)  # o: (d*K,)
-        self.weight_cov = nearest_spd(weight_cov)
+        self.gain = gain        # O: (d*K, n_context)
+        self.offset = offset    # o: (d*K,)
+        self.weight_cov = nearest_spd(cov)
 
     @property
     def n_context(self) -> int:
@@ -684,6 +702,9 @@ class BlendedDistribution:
         for i, p in enumerate(promps[1:], 1):
             if p.n_dof != ref.n_dof or not np.isclose(p.duration, ref.duration):
                 raise ValueError(f"primitive {i} has a different DoF count or duration than primitive 0")
+        if not is_number(jitter) or not math.isfinite(jitter) or jitter < 0:
+            raise ValueError(f"jitter must be a finite number >= 0 (added to the diagonal of each inverted "
+                             f"covariance), got {jitter!r}")
         self.promps, self.activations, self.jitter = promps, activations, float(jitter)
         self.n_dof, self.duration, self.basis = ref.n_dof, ref.duration, ref.basis
 

@@ -431,6 +431,12 @@ def test_blend_rejects_bad_activations(acts, err, match):
         blend([p1, p2], fns.get(acts, acts)).state_distribution(np.linspace(0, 1, 3))
 
 
+@pytest.mark.parametrize("jitter", [np.nan, -1.0, "a", np.inf])
+def test_blend_rejects_a_bad_jitter(jitter):
+    with pytest.raises(ValueError, match="jitter must be a finite number >= 0"):
+        blend([make_promp(seed=46), make_promp(seed=47)], _constant((0.5, 0.5)), jitter=jitter)
+
+
 # ------------------------------------------------------------------ sampling
 def test_sampled_trajectories_match_state_distribution():
     # 20000 trajectories; per-entry standard errors: SE(mean) = sqrt(S_ii / N) and, for Gaussian
@@ -547,6 +553,22 @@ def test_contextual_promp_rejects_bad_contexts():
         cp.promp([1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="context must be finite"):
         cp.promp([1.0, np.inf])
+
+
+def test_contextual_promp_constructor_checks_its_arguments():
+    """As ProMP's constructor does: a negative-definite covariance was projected to about 1e-12 I, a gain
+    of the wrong shape failed later inside numpy."""
+    b, ok = GaussianBasis(5), dict(gain=np.zeros((5, 1)), offset=np.zeros(5), weight_cov=np.eye(5), duration=1.0)
+    assert ContextualProMP(b, 1, **ok).n_context == 1
+    for change, err, match in ((dict(weight_cov=-np.eye(5)), ValueError, "weight_cov must be symmetric positive"),
+                               (dict(gain=np.zeros((4, 1))), ValueError, r"gain must have shape \(5, n_context\)"),
+                               (dict(offset=np.zeros(4)), ValueError, r"offset must have shape \(5,\)"),
+                               (dict(gain=np.full((5, 1), np.nan)), ValueError, "must be finite"),
+                               (dict(duration=0.0), ValueError, "duration must be a positive")):
+        with pytest.raises(err, match=match):
+            ContextualProMP(b, 1, **{**ok, **change})
+    with pytest.raises(TypeError, match="basis must be a promp_gym Basis"):
+        ContextualProMP("g", 1, **ok)
 
 
 # ------------------------------------------------------------------ serialisation

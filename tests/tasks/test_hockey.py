@@ -148,6 +148,10 @@ def test_compute_reward_is_vectorised_and_matches_the_step(env):
     assert np.array_equal(env.compute_terminated(ach[0], des[0], flags), [False, True, False, True, False])
     with pytest.raises(ValueError, match="achieved_goal"):
         env.compute_reward(np.zeros(3), np.zeros(2), None)
+    # a non-final step earns 0 even for a goal that is not yet defined (NaN); infos must be dicts
+    assert env.compute_reward([[np.nan, 1.0]], [[0.0, 1.5]], [{"final": False}]).tolist() == [0.0]
+    with pytest.raises(ValueError, match="one dict per goal"):
+        env.compute_reward(ach[0], des[0], ["final"] * 5)
 
 
 # ------------------------------------------------------------------ arguments

@@ -395,7 +395,8 @@ class HockeyEnv(MujocoEnv, GoalEnv):
                              f"(angle, distance), got shapes {a.shape} and {d.shape}")
         cost = (wrap_degrees(a[..., 0] - d[..., 0]) / self.angle_tolerance) ** 2 \
             + ((a[..., 1] - d[..., 1]) / self.distance_tolerance) ** 2
-        return -cost * self._final_mask(info, cost.shape)
+        mask = self._final_mask(info, cost.shape)
+        return np.where(mask > 0, -cost, 0.0)   # non-final steps are 0 whatever the goals (no NaN * 0)
 
     @staticmethod
     def _final_mask(info, shape):
@@ -403,7 +404,11 @@ class HockeyEnv(MujocoEnv, GoalEnv):
             return np.ones(shape)
         if isinstance(info, dict):
             return np.full(shape, float(bool(info.get("final", False))))
-        flags = np.array([bool(i.get("final", False)) for i in np.ravel(np.asarray(info, dtype=object))], dtype=float)
+        items = np.ravel(np.asarray(info, dtype=object))
+        if not all(isinstance(i, dict) for i in items):
+            raise ValueError(f"info must be a dict or one dict per goal, got {type(info).__name__} holding "
+                             f"{sorted({type(i).__name__ for i in items})}")
+        flags = np.array([bool(i.get("final", False)) for i in items], dtype=float)
         if flags.size != int(np.prod(shape)):
             raise ValueError(f"info must be a dict or one dict per goal ({int(np.prod(shape))}), got {flags.size}")
         return flags.reshape(shape)
