@@ -1,6 +1,7 @@
-"""``promp-gym demos | fit | evaluate | plot | render``.
+"""``promp-gym demos | fit | train | evaluate | plot | render``.
 
-* ``promp-gym demos TASK --n 200 --seed 0 --out demos.npz``: record demonstrations.
+* ``promp-gym demos TASK --n 200 --seed 0 --out demos.npz``: record demonstrations (``--set NAME``:
+  one of the task's named sets, as ``fit`` records it).
 * ``promp-gym fit TASK [--demos FILE]``: fit a ProMP with the task's settings, measure its
   success rate and write ``policies/<Task>-vN.npz`` (this regenerates the shipped policy);
   for the model-free tasks one primitive per demonstration set (``--demos`` once per set).
@@ -56,6 +57,9 @@ def _one_blas_thread(fn):
 def _task(name: str) -> str:
     if name in TASKS:
         return name
+    if name.endswith(".npz") or os.path.exists(name):
+        raise SystemExit(f"error: {name!r} is a file, not a task; give the task (one of {', '.join(TASKS)}) and the "
+                         f"file with --policy (plot, render) or --policies FOLDER (evaluate)")
     base = name.split("/", 1)[-1].rsplit("-v", 1)[0]
     for env_id in TASKS:  # accept "ViaPoint-v0" and "ViaPoint"
         short = env_id.split("/", 1)[1]
@@ -285,9 +289,17 @@ def build_model_free_policy(env_id: str, demos=None, seed: int | None = None, **
         if len(sets) != len(names):
             raise ValueError(f"demos: {env_id} fits {len(names)} primitive(s) ({', '.join(names)}), one set each; "
                              f"got {len(sets)}")
-        for d in sets:
+        task_sets = spec.get("demonstration_sets", {})
+        for name, d in zip(names, sets):
             if d.env_id != env_id:
                 raise ValueError(f"the demonstrations are of {d.env_id!r}, not {env_id!r}")
+            # the provenance names the task's set: the file must have been recorded with its arguments
+            want = {k: json.loads(json.dumps(task_sets.get(name, {}).get(k) or {}))
+                    for k in ("env_kwargs", "demonstrator_kwargs")}
+            got = {k: json.loads(json.dumps(d.metadata.get(k) or {})) for k in want}
+            if got != want:
+                raise ValueError(f"demos: the file for primitive {name!r} was recorded with {got}, the task's set "
+                                 f"{name!r} with {want}; record it with promp-gym demos {env_id} --set {name}")
     prims = [fit_primitive(d, env_id, **cfg) for d in sets]
     ctrl = dict(spec.get("controller", {}))
     promp = prims[0] if kind == "model_free" else prims
@@ -335,8 +347,8 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
     the demonstrations were recorded on, e.g. a moved via-point).  Model-based tasks fit a ProMP to
     ``fit["n_demos"]`` demonstrations recorded with ``seed``; model-free tasks (``fit["kind"] ==
     "model_free"``) fit their one primitive to their demonstration set recorded with ``seed``
-    (:func:`build_model_free_policy`).  A mixture of primitives has no single weight vector: a
-    ``ValueError``.  Goal-conditioned tasks (``train["kind"] == "contextual"``, Hockey-v0) build their
+    (:func:`build_model_free_policy`); a mixture (``"mixture"``, box pushing) fits one primitive per
+    set and is refined as one vector, its primitives' weights stacked.  Goal-conditioned tasks (``train["kind"] == "contextual"``, Hockey-v0) build their
     contextual policy with the function ``train["policy"]`` names (``module:function``, called with
     ``seed`` and ``context_features``; it records its own demonstrations) and refine it with
     ``"contextual_reps"``; the rows are evaluated on that policy's task (its ``env_kwargs``).
@@ -394,8 +406,8 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
 
 def check_trainable(env_id: str, algorithm: str | None = None) -> None:
     """A ``ValueError`` now, before any work, if ``promp-gym train`` cannot refine this task with
-    ``algorithm`` (None: the task's): a task without fit settings, a mixture of primitives, or a
-    goal-conditioned task with another algorithm than ``"contextual_reps"``."""
+    ``algorithm`` (None: the task's): a task without fit settings, a goal-conditioned task with another
+    algorithm than ``"contextual_reps"``, or ``"contextual_reps"`` for a task without a context."""
     spec = TASKS[env_id]
     cfg = spec.get("train", {})
     if cfg.get("kind") == "contextual":
@@ -405,10 +417,9 @@ def check_trainable(env_id: str, algorithm: str | None = None) -> None:
                              f"contextual_reps, got {algorithm!r}")
         return
     _check_fittable(env_id, spec)
-    kind = spec.get("fit", {}).get("kind", "model_based")
-    if kind not in ("model_based", "model_free"):
-        raise ValueError(f"promp-gym train refines one primitive's weights; {env_id} runs a {kind} of primitives "
-                         "(Sec. 3.3.7), which has one weight vector per primitive and picks one online")
+    if algorithm == "contextual_reps":
+        raise ValueError(f"algorithm 'contextual_reps' refines a contextual policy (a goal-conditioned task such as "
+                         f"promp_gym/Hockey-v0); {env_id} has none: use power, reps, cmaes or ppo")
 
 
 def _train_budget(cfg: dict, algorithm, episodes):
@@ -474,8 +485,11 @@ def main(argv=None) -> int:
 
     p = sub.add_parser("demos", help="record demonstrations of a task")
     p.add_argument("task")
-    p.add_argument("--n", type=int, default=200)
+    p.add_argument("--n", type=int, help="episodes (default 200; with --set: the set's size)")
     p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--set", help="one of the task's named demonstration sets (TASKS[task]['demonstration_sets']): "
+                                 "its env and demonstrator arguments, and with --seed S the seeds fit uses for it "
+                                 "(S + 1000 k for the k-th set)")
     p.add_argument("--out", required=True)
 
     p = sub.add_parser("fit", help="fit the task's ProMP policy and save it under policies/")
@@ -534,6 +548,11 @@ def main(argv=None) -> int:
     except (ValueError, TypeError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        hint = (" (the last checkpoint is intact: the same command with --resume continues the run)"
+                if args.cmd == "train" else "")
+        print(f"interrupted{hint}", file=sys.stderr)
+        return 130
 
 
 def _run(args) -> int:
@@ -544,13 +563,23 @@ def _run(args) -> int:
     if args.cmd == "demos":
         env_id = _task(args.task)
         _writable(args.out)
-        demos = collect_demonstrations(env_id, n=args.n, seed=args.seed)
+        if args.set is not None:
+            from .demonstrations import collect_demonstration_sets
+
+            if args.n is not None:
+                raise ValueError(f"--n: a named set has its own size (TASKS[{env_id!r}]['demonstration_sets'])")
+            demos = collect_demonstration_sets(env_id, [args.set], seed=args.seed)[args.set]
+        else:
+            demos = collect_demonstrations(env_id, n=200 if args.n is None else args.n, seed=args.seed)
         demos.save(args.out)
-        print(f"{len(demos)} demonstrations of {env_id} (seed {args.seed}, demonstrator success "
+        print(f"{len(demos)} demonstrations of {env_id} (seed {demos.metadata.get('seed', args.seed)}"
+              f"{', set ' + args.set if args.set else ''}, demonstrator success "
               f"{100 * demos.success_rate():.1f}%) -> {args.out}")
         return 0
     if args.cmd == "fit":
         env_id = _task(args.task)
+        if args.eval_episodes < 1:   # before the demonstrations are recorded
+            raise ValueError(f"--eval-episodes must be a positive integer, got {args.eval_episodes}")
         out = args.out or _policy_path(env_id)
         _writable(out)
         _, row = fit_task(env_id, demos=args.demos, out=out, eval_episodes=args.eval_episodes, seed=args.seed,
@@ -565,16 +594,33 @@ def _run(args) -> int:
         algo = args.algo or TASKS[env_id].get("train", {}).get("algorithm", "power")
         out_dir = args.out_dir or os.path.join("runs", f"{env_id.split('/', 1)[1]}-{algo}-{args.seed}")
         check_trainable(env_id, args.algo)    # before any folder is made
+        for flag, value, low in (("--episodes", args.episodes, 1), ("--eval-episodes", args.eval_episodes, 1),
+                                 ("--n-envs", args.n_envs, 1)):
+            if value is not None and value < low:
+                raise ValueError(f"{flag} must be a positive integer, got {value}")
+        # the run's own files: a policy or JSON written over one of them would destroy it
+        taken = {os.path.abspath(os.path.join(out_dir, f)): "a file of the run in --out-dir"
+                 for f in ("checkpoint.npz", "curve.json", "curve.png")}
+        for flag, path in (("--out", out), ("--json", args.json)):
+            if not path:
+                continue
+            if os.path.abspath(path) in taken:
+                raise ValueError(f"{flag} {path} would overwrite {taken[os.path.abspath(path)]}; choose another path")
+            taken[os.path.abspath(path)] = "the policy file (--out)"
         _writable(out)
         _writable(os.path.join(out_dir, "curve.json"), "--out-dir")
         if args.json:
             _writable(args.json, "--json")
+        if args.resume and not os.path.exists(os.path.join(out_dir, "checkpoint.npz")):
+            print(f"--resume: no checkpoint in {out_dir}, starting a new run", file=sys.stderr)
         refined, before, after, result = train_task(
             env_id, algorithm=algo, episodes=args.episodes, seed=args.seed, n_envs=args.n_envs, out=out,
             out_dir=out_dir, resume=args.resume, eval_episodes=args.eval_episodes, progress=not args.no_progress)
         before["policy"], after["policy"] = "imitation", f"imitation + {algo}"
         print(format_table([before, after]))
-        print(f"refinement: {result.provenance['episodes_used']} episodes, "
+        used, asked = result.provenance["episodes_used"], result.provenance["episodes"]
+        rounded = f" ({asked} asked for, rounded up to whole batches of the optimiser)" if used > asked else ""
+        print(f"refinement: {used} episodes{rounded}, "
               f"{result.provenance['unstable_rollouts']} unstable; curve in {out_dir}/curve.png")
         if args.json:
             with open(args.json, "w") as fh:
@@ -605,6 +651,10 @@ def _run(args) -> int:
         env_id = _task(args.task)
         _image_out(args.out)
         if env_id == "promp_gym/Hockey-v0":
+            if args.policy is not None:
+                raise ValueError("plot Hockey-v0 draws Fig. 2.12 from the five primitives it fits afresh; it takes no "
+                                 "--policy (a refined contextual policy: promp-gym evaluate --policies FOLDER, or "
+                                 "promp-gym render Hockey-v0 --policy FILE)")
             # Fig. 2.12: the pucks' resting positions under the five primitives (fitted here, no shipped policy)
             from .experiments.hockey import plot_resting_positions, run_experiments
 

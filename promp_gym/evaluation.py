@@ -92,7 +92,9 @@ def evaluate(policy, env_id: str | None = None, n_episodes: int = 100, seed: int
     fraction = getattr(policy, "correction_fraction", None)
     if fraction is not None:
         row["correction_fraction"] = float(fraction)
-    comparison = thesis_comparison(row, env.unwrapped)
+    if kwargs:
+        row["env_kwargs"] = kwargs   # not the task as registered: format_table marks the row
+    comparison = thesis_comparison(row, env.unwrapped, policy)
     if comparison is not None:
         row["thesis"] = comparison
     return row
@@ -104,10 +106,17 @@ def correction_fraction(row: dict, env) -> float | None:
     return None if "correction_fraction" not in row else float(row["correction_fraction"])
 
 
-def thesis_comparison(row: dict, env) -> dict | None:
+def thesis_comparison(row: dict, env, policy=None) -> dict | None:
     """``{"quantity", "measured", "thesis", "format", "source"}`` for a row of a task whose
     ``TASKS`` entry has a ``"thesis"`` figure; None otherwise, or when the policy does not have
-    the quantity (the task's ``measure`` returns None)."""
+    the quantity (the task's ``measure`` returns None).
+
+    The figure is the thesis's for an imitation policy on the task as registered.  For a row run
+    with other env arguments (``row["env_kwargs"]``), or a ``policy`` refined by RL, learned from a
+    demonstrator with other arguments, or fitted with other settings than the figure's (the spec's
+    ``"fit"``, e.g. ``{"regularization": "ridge"}``, against ``metadata["training"]["fit"]``), the
+    quantity is still measured but ``"thesis"`` is None and ``"not_comparable"`` says why.
+    """
     from .tasks import TASKS
 
     spec = TASKS.get(row["task"], {}).get("thesis")
@@ -117,14 +126,26 @@ def thesis_comparison(row: dict, env) -> dict | None:
     measured = getattr(importlib.import_module(module), func)(row, env)
     if measured is None:
         return None
-    return {"quantity": spec["quantity"], "measured": float(measured), "thesis": float(spec["value"]),
-            "format": spec["format"], "source": spec["source"]}
+    out = {"quantity": spec["quantity"], "measured": float(measured), "thesis": float(spec["value"]),
+           "format": spec["format"], "source": spec["source"]}
+    training = (getattr(policy, "metadata", None) or {}).get("training", {}) if policy is not None else {}
+    fit = training.get("fit", {})
+    why = ("another variant of the task" if row.get("env_kwargs") else
+           "refined by RL" if "refinement" in training else
+           "another demonstrator" if training.get("demonstrator_kwargs") else
+           "other fit settings" if policy is not None and any(fit.get(k) != v for k, v in spec.get("fit", {}).items())
+           else None)
+    if why:
+        out["thesis"], out["not_comparable"] = None, why
+    return out
 
 
 def _thesis_cell(comp: dict | None) -> str:
     if comp is None:
         return "-"
     fmt = (lambda v: f"{100 * v:.1f}%") if comp["format"] == "percent" else (lambda v: f"{v:.3f}")
+    if comp["thesis"] is None:
+        return f"{comp['quantity']} {fmt(comp['measured'])} (no thesis figure: {comp['not_comparable']})"
     return f"{comp['quantity']} {fmt(comp['measured'])} (thesis {fmt(comp['thesis'])}, {comp['source']})"
 
 
@@ -164,7 +185,12 @@ def evaluate_shipped(policies_dir: str = "policies", tasks=None, n_episodes: int
         missing = [t for t in tasks if t not in found]
         if missing:
             skipped = "".join(f"; skipped {path}: {message}" for path, message in (errors or []))
-            raise ValueError(f"no shipped policy under {policies_dir!r} for {missing}{skipped}")
+            from .tasks import TASKS
+
+            unfitted = [t for t in missing if "fit" not in TASKS.get(t, {"fit": None})]
+            why = (f" ({', '.join(unfitted)} has none by design: promp-gym train and the scripts fit its policies "
+                   f"afresh; pass --policies FOLDER for one of those)" if unfitted else "")
+            raise ValueError(f"no shipped policy under {policies_dir!r} for {missing}{why}{skipped}")
     return rows
 
 
@@ -172,19 +198,28 @@ def format_table(rows: list) -> str:
     """The table ``promp-gym evaluate`` prints."""
     corr = any("correction_fraction" in r for r in rows)
     thesis = any(r.get("thesis") for r in rows)
-    width = max([24] + [len(r["task"]) for r in rows])
+    width = max([24] + [len(r["task"]) + (4 if r.get("env_kwargs") else 0) for r in rows])
     pw = max([22] + [len(str(r.get("policy", "-"))) for r in rows])
     head = (f"{'task':<{width}} {'policy':<{pw}} {'episodes':>8} {'success':>8} {'95% CI':>15} {'mean return':>13} "
             f"{'episodes/s':>11}" + (f" {'correction':>10}" if corr else "")
             + ("  measured vs thesis" if thesis else ""))
     lines = [head, "-" * len(head)]
+    variants: list = []   # distinct (task, env arguments), one footnote each
+    for r in rows:
+        key = (r["task"], ", ".join(f"{k}={v}" for k, v in r.get("env_kwargs", {}).items()))
+        if r.get("env_kwargs") and key not in variants:
+            variants.append(key)
     for r in rows:
         lo, hi = r["ci95"]
-        line = (f"{r['task']:<{width}} {str(r.get('policy', '-')):<{pw}} {r['episodes']:>8d} {100 * r['success_rate']:>7.1f}% "
+        key = (r["task"], ", ".join(f"{k}={v}" for k, v in r.get("env_kwargs", {}).items()))
+        task = r["task"] + (f" *{variants.index(key) + 1}" if r.get("env_kwargs") else "")
+        line = (f"{task:<{width}} {str(r.get('policy', '-')):<{pw}} {r['episodes']:>8d} {100 * r['success_rate']:>7.1f}% "
                 f"{f'[{100 * lo:.1f}, {100 * hi:.1f}]':>15} {r['mean_return']:>13.5g} {r['episodes_per_second']:>11.1f}")
         if corr:
             line += f" {100 * r['correction_fraction']:>9.2f}%" if "correction_fraction" in r else f" {'-':>10}"
         if thesis:
             line += f"  {_thesis_cell(r.get('thesis'))}"
         lines.append(line)
+    for i, (task, settings) in enumerate(variants, 1):
+        lines.append(f"*{i} {task} with {settings}")
     return "\n".join(lines)

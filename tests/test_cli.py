@@ -338,7 +338,7 @@ def test_fit_model_free_rejects_model_based_options(tmp_path):
     assert main(["fit", "QuadLinkViaPoint-v1", "--out", str(tmp_path / "x.npz"), "--regularization", "jerk"]) == 2
     assert main(["fit", "QuadLinkViaPoint-v1", "--out", str(tmp_path / "x.npz"), "--n-demos", "5"]) == 2
     assert not (tmp_path / "x.npz").exists()
-    assert main(["train", "BoxPushing-v1", "--out", str(tmp_path / "y" / "y.npz"), "--out-dir",
+    assert main(["train", "Hockey-v0", "--algo", "power", "--out", str(tmp_path / "y" / "y.npz"), "--out-dir",
                  str(tmp_path / "r" / "run"), "--no-progress"]) == 2
     assert not (tmp_path / "y").exists() and not (tmp_path / "r").exists()   # refused before any folder
 
@@ -346,8 +346,7 @@ def test_fit_model_free_rejects_model_based_options(tmp_path):
 def test_train_refines_a_model_free_primitive_for_its_moved_via_point(tmp_path, capsys):
     """``promp-gym train QuadLinkViaPoint-v1``: the task's demonstration set -> model-free ProMP -> CMA-ES
     in its 29 principal directions on the task of TASKS' ``train`` (second via-point 6 cm up).  Both rows
-    are evaluated on that moved task, and the file records it; a mixture (BoxPushing-v1) is refused by
-    name."""
+    are evaluated on that moved task, and the file records it."""
     out = tmp_path / "q.npz"
     assert main(["train", "QuadLinkViaPoint-v1", "--episodes", "28", "--eval-episodes", "10", "--seed", "1",
                  "--out", str(out), "--out-dir", str(tmp_path / "run"), "--no-progress",
@@ -368,8 +367,6 @@ def test_train_refines_a_model_free_primitive_for_its_moved_via_point(tmp_path, 
     assert demonstrator_kwargs_of(policy.metadata) == {"posture_noise_std": 0.15, "torque_noise_std": 5.0}
     assert meta["demonstrations"] == 30 and meta["refinement"]["n_components"] == 29
     assert meta["refinement"]["algorithm"] == "cmaes" and meta["refinement"]["episodes_used"] == 28
-    with pytest.raises(ValueError, match="runs a mixture of primitives"):
-        train_task("promp_gym/BoxPushing-v1", episodes=4, progress=False)
 
 
 def test_train_refines_the_conditioned_hockey_primitive_by_contextual_reps(tmp_path, capsys):
@@ -393,3 +390,71 @@ def test_train_refines_the_conditioned_hockey_primitive_by_contextual_reps(tmp_p
                  str(tmp_path / "r" / "run"), "--no-progress"]) == 2
     assert "--algo must be contextual_reps, got 'power'" in capsys.readouterr().err
     assert not (tmp_path / "x.npz").exists() and not (tmp_path / "r").exists()   # refused before any folder
+
+
+def test_mistakes_found_by_an_audit_get_clear_errors_before_any_work(tmp_path, capsys, monkeypatch):
+    """A policy or JSON written over another output, a file given as a task, a --policy that plot
+    Hockey-v0 would ignore, and Ctrl-C (one line, not a traceback per process)."""
+    assert main(["train", "ViaPoint-v0", "--out", str(tmp_path / "x.npz"), "--json", str(tmp_path / "x.npz")]) == 2
+    assert "--json" in capsys.readouterr().err and not (tmp_path / "x.npz").exists()
+    run = tmp_path / "run"
+    assert main(["train", "ViaPoint-v0", "--out-dir", str(run), "--out", str(run / "checkpoint.npz")]) == 2
+    assert "a file of the run in --out-dir" in capsys.readouterr().err and not run.exists()
+    with pytest.raises(SystemExit, match="is a file, not a task"):
+        main(["evaluate", "policies/ViaPoint-v0.npz"])
+    assert main(["plot", "Hockey-v0", "--policy", "x.npz", "--out", str(tmp_path / "h.png")]) == 2
+    assert "takes no --policy" in capsys.readouterr().err
+    # refused before the demonstrations are recorded and before any folder is made
+    for argv, message in ((["train", "ViaPoint-v0", "--algo", "contextual_reps"], "has none: use power"),
+                          (["train", "ViaPoint-v0", "--episodes", "0"], "--episodes must be a positive integer"),
+                          (["train", "ViaPoint-v0", "--n-envs", "0"], "--n-envs must be a positive integer")):
+        assert main(argv + ["--out-dir", str(run), "--out", str(tmp_path / "y.npz")]) == 2
+        assert message in capsys.readouterr().err and not run.exists()
+    assert main(["fit", "BoxPushing-v1", "--eval-episodes", "0", "--out", str(tmp_path / "f.npz")]) == 2
+    assert "--eval-episodes must be a positive integer" in capsys.readouterr().err
+    assert main(["evaluate", "Hockey-v0"]) == 2
+    assert "has none by design" in capsys.readouterr().err
+
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("promp_gym.cli._run", interrupted)
+    assert main(["train", "ViaPoint-v0"]) == 130
+    assert capsys.readouterr().err.strip() == ("interrupted (the last checkpoint is intact: the same command with "
+                                               "--resume continues the run)")
+
+
+def test_demos_records_a_named_set_and_fit_refuses_a_file_of_other_settings(tmp_path, capsys):
+    """``demos --set NAME`` records the task's set as ``fit`` does (its arguments and seeds); a file
+    recorded otherwise is refused by ``fit --demos`` instead of being labelled as that set."""
+    assert main(["demos", "QuadLinkViaPoint-v1", "--set", "default", "--n", "3", "--out", str(tmp_path / "a.npz")]) == 2
+    assert "a named set has its own size" in capsys.readouterr().err
+    assert main(["demos", "QuadLinkViaPoint-v1", "--n", "3", "--out", str(tmp_path / "plain.npz")]) == 0
+    assert main(["fit", "QuadLinkViaPoint-v1", "--demos", str(tmp_path / "plain.npz"), "--out",
+                 str(tmp_path / "p.npz")]) == 2
+    err = capsys.readouterr().err
+    assert "the task's set 'default' with {'env_kwargs': {}, 'demonstrator_kwargs': {'posture_noise_std': 0.15" in err
+    assert "promp-gym demos promp_gym/QuadLinkViaPoint-v1 --set default" in err and not (tmp_path / "p.npz").exists()
+    assert main(["demos", "BoxPushing-v1", "--set", "no_box", "--seed", "7", "--out", str(tmp_path / "nb.npz")]) == 0
+    recorded = DemonstrationSet.load(str(tmp_path / "nb.npz"))
+    assert len(recorded) == 20 and recorded.metadata["env_kwargs"] == {"no_box": True}
+    assert recorded.metadata["seed"] == 7 + 2000 and recorded.metadata["set_name"] == "no_box"   # the third set
+
+
+def test_train_refines_the_box_pushing_mixture_for_a_heavier_box(tmp_path, capsys):
+    """``promp-gym train BoxPushing-v1``: the task's three demonstration sets -> three model-free
+    primitives -> their mixture refined by REPS in the 57 principal directions of the stacked weights,
+    on the task of TASKS' ``train`` (a 4 kg box, box weight 1e5); a budget that is no whole number of
+    batches is said to be rounded up."""
+    out = tmp_path / "b.npz"
+    assert main(["train", "BoxPushing-v1", "--episodes", "15", "--eval-episodes", "4", "--out", str(out),
+                 "--out-dir", str(tmp_path / "run"), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "imitation + reps" in printed and "20 episodes (15 asked for, rounded up to whole batches" in printed
+    policy = ProMPPolicy.load(str(out))
+    assert policy.controller_name == "mixture" and len(policy.promp) == 3
+    assert policy.env_kwargs == {"box_mass": 4.0, "box_weight": 1e5}
+    meta = policy.metadata["training"]
+    assert [s["name"] for s in meta["demonstration_sets"]] == ["box_2m", "box_3m", "no_box"]
+    assert meta["refinement"]["algorithm"] == "reps" and meta["refinement"]["n_components"] == 57
+    assert meta["task_env_kwargs"] == {"box_mass": 4.0, "box_weight": 1e5}

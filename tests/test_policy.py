@@ -495,6 +495,32 @@ def test_evaluation_rows_report_the_correction_fraction(box_primitives, policy):
         evaluate(Zero(), n_episodes=1)
 
 
+def test_a_row_of_a_task_variant_or_a_refined_policy_is_not_compared_with_the_thesis(box_primitives):
+    """Found by an audit: a refined quad-link policy (run on its moved via-point) printed as the task
+    itself, next to the thesis's figure for the shipped policy; and every via-point policy got Table
+    2.2's ridge figure, refined or fitted with jerk.  Now the quantity is measured, the thesis figure
+    left out with the reason, and a variant's row is marked with a footnote of its arguments."""
+    from promp_gym.evaluation import evaluate, format_table
+
+    shipped = ProMPPolicy.load(os.path.join(os.path.dirname(SHIPPED), "QuadLinkViaPoint-v1.npz"))
+    moved = ProMPPolicy(shipped.promp, "promp_gym/QuadLinkViaPoint-v1", controller="model_free",
+                        env_kwargs={"via_weight": 1e5}, **shipped.controller_kwargs)
+    row = evaluate(moved, n_episodes=2, seed=0)
+    assert row["env_kwargs"] == {"via_weight": 1e5}
+    assert row["thesis"]["thesis"] is None and row["thesis"]["not_comparable"] == "another variant of the task"
+    row["policy"] = "moved"
+    table = format_table([row])
+    assert "promp_gym/QuadLinkViaPoint-v1 *1" in table and "*1 promp_gym/QuadLinkViaPoint-v1 with via_weight=100000.0" in table
+    assert "(no thesis figure: another variant of the task)" in table
+    refined = ProMPPolicy.load(os.path.join(os.path.dirname(SHIPPED), "ViaPoint-v0.refined.npz"))
+    comp = evaluate(refined, n_episodes=2, seed=0)["thesis"]
+    assert comp["thesis"] is None and comp["not_comparable"] == "refined by RL" and comp["measured"] > 1
+    jerk = ProMPPolicy.load(SHIPPED)
+    jerk.metadata["training"]["fit"]["regularization"] = "jerk"
+    assert evaluate(jerk, n_episodes=2, seed=0)["thesis"]["not_comparable"] == "other fit settings"
+    assert evaluate(ProMPPolicy.load(SHIPPED), n_episodes=2, seed=0)["thesis"]["thesis"] == 1.135
+
+
 def test_a_blend_runs_through_the_policy_interface(promp, tmp_path):
     """Eq. 2.25-2.26 executed by ProMPPolicy: a blend that hands over from a primitive conditioned to
     pass q = +0.4 at z = 0.3 to one conditioned to pass q = -0.4 at z = 0.8 (a steep sigmoid at

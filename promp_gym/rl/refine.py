@@ -45,11 +45,13 @@ whitened coordinates: the improved mean with the demonstrated covariance, which 
 policy's controller turns into the demonstrated feedback gains (model-based, Sec. 2.4.4, or
 model-free, Sec. 3.3: there the covariance couples the state and action weights, so the gains
 ``K_t`` of Eq. 3.22 stay the demonstrations' and the mean moves the reference and the feed-forward
-``k_t`` together).  A mixture of primitives (Sec. 3.3.7) has no single weight vector and is
-refused.
+``k_t`` together).  A mixture of primitives (Sec. 3.3.7) is refined as one vector, its
+primitives' weights stacked (:func:`~promp_gym.rl.wrapper.weight_distribution`); the refined
+policy is the mixture of the moved primitives with the same offsets and selection settings.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -62,7 +64,8 @@ import numpy as np
 from ..core.checks import count, is_number, positive
 from ..core.promp import ProMP
 from .checkpoint import load_state, save_state
-from .wrapper import DEFAULT_UNSTABLE_RETURN, EpisodicWeightSpace, principal_factor, require_weight_vector
+from .wrapper import (DEFAULT_UNSTABLE_RETURN, EpisodicWeightSpace, principal_factor, require_weight_vector,
+                      weight_distribution)
 
 __all__ = ["refine", "RefineResult", "ALGORITHMS", "episode_seed"]
 
@@ -114,28 +117,74 @@ def _env_factory(spec: dict):
     return make
 
 
-def _checked_state(ckpt_path: str, settings: dict) -> dict:
-    """The state of the checkpoint at ``ckpt_path``; ``ValueError`` if it was written with other ``settings``."""
+def _fingerprint(spec: dict) -> str:
+    """SHA-256 of a worker spec (the policy's weights and bases, its task arguments and controller
+    settings): what a checkpoint was trained on, beyond the loop's settings."""
+    h = hashlib.sha256()
+
+    def feed(obj):
+        if isinstance(obj, np.ndarray):
+            h.update(f"array{obj.dtype.str}{obj.shape}".encode())
+            h.update(np.ascontiguousarray(obj).tobytes())
+        elif isinstance(obj, dict):
+            h.update(b"{")
+            for k in sorted(obj):
+                h.update(json.dumps(str(k)).encode())
+                feed(obj[k])
+            h.update(b"}")
+        elif isinstance(obj, (list, tuple)):
+            h.update(b"[")
+            for v in obj:
+                feed(v)
+            h.update(b"]")
+        else:
+            h.update(json.dumps(obj.item() if isinstance(obj, np.generic) else obj).encode())
+
+    feed(spec)
+    return h.hexdigest()
+
+
+def _checked_state(ckpt_path: str, settings: dict, fingerprint: str) -> dict:
+    """The state of the checkpoint at ``ckpt_path``; ``ValueError`` if it was written with other
+    ``settings``, for another policy or task (``fingerprint``, :func:`_fingerprint`; checkpoints
+    written before it was recorded are not checked for it) or holds malformed progress counters."""
     state = load_state(ckpt_path)
     now = json.loads(json.dumps(settings))
-    if state["settings"] != now:
-        old = state["settings"] if isinstance(state["settings"], dict) else {}
+    if state.get("settings") != now:
+        old = state.get("settings") if isinstance(state.get("settings"), dict) else {}
         diff = "; ".join(f"{k}: checkpoint {old.get(k, '(absent)')!r}, now {now.get(k, '(absent)')!r}"
                          for k in sorted(set(old) | set(now)) if old.get(k) != now.get(k))
         raise ValueError(f"checkpoint {ckpt_path} was written with other settings ({diff}); resume=True continues "
                          f"the same run, so pass its settings, or write a new run to another out_dir")
+    if state.get("policy", fingerprint) != fingerprint:
+        raise ValueError(f"checkpoint {ckpt_path} was written for another policy or task (its weights, bases, task "
+                         f"arguments or controller settings differ from the policy given now); resume=True continues "
+                         f"the same run, so pass its policy, or write a new run to another out_dir")
     if "optimizer" not in state and "model" not in state:
         raise ValueError(f"checkpoint {ckpt_path} holds neither an optimiser nor a PPO model")
+    for key in ("iteration", "episodes_used"):
+        value = state.get(key)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"checkpoint {ckpt_path}: {key!r} must be a non-negative integer, got {value!r}")
+    curve = state.get("curve")
+    if not isinstance(curve, list) or not all(isinstance(row, dict) for row in curve):
+        raise ValueError(f"checkpoint {ckpt_path}: 'curve' must be a list of rows, got {type(curve).__name__}")
     return state
 
 
-def _resume(ckpt_path: str, settings: dict):
-    """``(optimizer, curve, iteration, episodes_used)`` of a checkpoint written with ``settings``."""
+def _resume(ckpt_path: str, settings: dict, fingerprint: str, n_iter: int):
+    """``(optimizer, curve, iteration, episodes_used)`` of a checkpoint written with ``settings`` for the
+    policy of ``fingerprint``, at most ``n_iter`` iterations in."""
     from .optimizers import optimizer_from_state
 
-    state = _checked_state(ckpt_path, settings)
-    return (optimizer_from_state(state["optimizer"]), state["curve"], int(state["iteration"]),
-            int(state["episodes_used"]))
+    state = _checked_state(ckpt_path, settings, fingerprint)
+    if "optimizer" not in state:
+        raise ValueError(f"checkpoint {ckpt_path} holds a PPO model, not an optimiser's state")
+    if state["iteration"] > n_iter or len(state["curve"]) < state["iteration"]:   # (one row per iteration, and
+        # contextual REPS's evaluation before the first)
+        raise ValueError(f"checkpoint {ckpt_path}: iteration {state['iteration']} with {len(state['curve'])} curve "
+                         f"rows does not fit a run of {n_iter} iterations")
+    return optimizer_from_state(state["optimizer"]), state["curve"], state["iteration"], state["episodes_used"]
 
 
 def _contextual_policy(spec: dict, promp_dict: dict):
@@ -183,6 +232,11 @@ _WORKER_ENV = None
 
 def _init_worker(spec):
     global _WORKER_ENV
+    import signal
+
+    # Ctrl-C reaches the whole process group: the main process stops the run (its checkpoint intact),
+    # the workers finish their chunk quietly instead of printing a traceback each
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER_ENV = _env_factory(spec)()
 
 
@@ -238,27 +292,30 @@ class _Runner:
 
 # ------------------------------------------------------------------ the loop
 def _spec_of(policy, env_id, action_scale, unstable_return):
-    return {"promp": policy.promp.to_dict(), "env_id": env_id, "env_kwargs": dict(policy.env_kwargs),
+    promp = ([p.to_dict() for p in policy.promp] if isinstance(policy.promp, list) else policy.promp.to_dict())
+    return {"promp": promp, "env_id": env_id, "env_kwargs": dict(policy.env_kwargs),
             "controller": policy.controller_name, "controller_kwargs": dict(policy.controller_kwargs),
             "action_scale": float(action_scale), "unstable_return": float(unstable_return)}
 
 
 def _promp_from_dict(spec: dict):
-    """The (model-based or model-free) ProMP of a worker spec."""
-    if spec["controller"] == "model_free":
+    """The (model-based or model-free) ProMP of a worker spec, or a mixture's list of them."""
+    if spec["controller"] in ("model_free", "mixture"):
         from ..control.model_free import ModelFreeProMP
 
+        if spec["controller"] == "mixture":
+            return [ModelFreeProMP.from_dict(d) for d in spec["promp"]]
         return ModelFreeProMP.from_dict(spec["promp"])
     return ProMP.from_dict(spec["promp"])
 
 
 def _refined_policy(policy, env_id, mean_action, action_scale, metadata, n_components=None):
     from ..policy import ProMPPolicy
-    from .wrapper import whitening_factor, with_mean
+    from .wrapper import weight_distribution, whitening_factor, with_mean
 
-    factor = (whitening_factor(policy.promp.weight_cov)[0] if n_components is None
-              else principal_factor(policy.promp.weight_cov, int(n_components)))
-    w = policy.promp.weight_mean + factor @ (action_scale * np.asarray(mean_action, dtype=float))
+    mean, cov = weight_distribution(policy.promp)
+    factor = whitening_factor(cov)[0] if n_components is None else principal_factor(cov, int(n_components))
+    w = mean + factor @ (action_scale * np.asarray(mean_action, dtype=float))
     return ProMPPolicy(with_mean(policy.promp, w), env_id, env_kwargs=policy.env_kwargs, metadata=metadata,
                        controller=policy.controller_name, **policy.controller_kwargs)
 
@@ -378,6 +435,8 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
     if isinstance(n_envs, bool) or int(n_envs) != n_envs or n_envs < 1:
         raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
+    if common_random_numbers is not None and not isinstance(common_random_numbers, (bool, np.bool_)):
+        raise TypeError(f"common_random_numbers must be None, True or False, got {common_random_numbers!r}")
     if start not in ("imitation", "random"):
         raise ValueError(f"start must be 'imitation' or 'random', got {start!r}")
     if resume and out_dir is None:
@@ -410,11 +469,12 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     if n_components is not None:
         # recorded only when used, so that runs (and their checkpoints and files) without it are unchanged
         settings["n_components"] = spec["n_components"] = n_components
-        principal_factor(policy.promp.weight_cov, n_components)   # its range and the covariance's rank, now
+        principal_factor(weight_distribution(policy.promp)[1], n_components)   # its range and the covariance's rank, now
+    fingerprint = _fingerprint(spec)
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
     if algorithm == "ppo":
-        return _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, target_success,
+        return _refine_ppo(policy, spec, fingerprint, settings, n_envs, out_dir, progress, resume, target_success,
                            checkpoint_every, stop_iteration)
 
     task = gym.make(env_id, **policy.env_kwargs)
@@ -423,7 +483,7 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     if has_context:
         raise ValueError("this task has a context: the loop drives context-free optimisers only so far "
                          "(ContextualREPS exists in promp_gym.rl.optimizers; use algorithm='ppo')")
-    dim = policy.promp.dim if n_components is None else int(n_components)
+    dim = weight_distribution(policy.promp)[1].shape[0] if n_components is None else int(n_components)
     start_mean = (np.zeros(dim) if start == "imitation"
                   else np.random.default_rng(episode_seed(seed, 7_000_001)).standard_normal(dim))
     ckpt_path = os.path.join(out_dir, "checkpoint.npz") if out_dir else None
@@ -431,9 +491,9 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     opt = make_optimizer(algorithm, dim, mean=start_mean, sigma=1.0, seed=seed, **(optimizer_kwargs or {}))
     popsize = int(batch_size or getattr(opt, "required_batch_size", None) or DEFAULT_BATCH)
     settings["popsize"] = popsize
-    if resume and ckpt_path and os.path.exists(ckpt_path):
-        opt, curve, iteration, used = _resume(ckpt_path, settings)
     n_iter = math.ceil(episodes / popsize)
+    if resume and ckpt_path and os.path.exists(ckpt_path):
+        opt, curve, iteration, used = _resume(ckpt_path, settings, fingerprint, n_iter)
     eval_seeds = [episode_seed(seed, EVAL_STREAM, k) for k in range(eval_episodes)]
     runner = _Runner(spec, n_envs)
     bar = None
@@ -459,7 +519,8 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
             curve.append(row)
             _show_progress(bar, row, popsize)
             if ckpt_path and (iteration % checkpoint_every == 0 or iteration == n_iter):
-                save_state(ckpt_path, {"settings": settings, "optimizer": opt.state_dict(), "curve": curve,
+                save_state(ckpt_path, {"settings": settings, "policy": fingerprint, "optimizer": opt.state_dict(),
+                                       "curve": curve,
                                        "iteration": iteration, "episodes_used": used})
             if out_dir:
                 _write_curve(out_dir, curve, f"{algorithm} on {env_id}")
@@ -477,7 +538,7 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     return RefineResult(refined, curve, provenance)
 
 
-def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, target_success, checkpoint_every,
+def _refine_ppo(policy, spec, fingerprint, settings, n_envs, out_dir, progress, resume, target_success, checkpoint_every,
                 stop_iteration):
     """PPO on weights (Otto et al. 2022) with stable-baselines3 on the episodic env.
 
@@ -503,7 +564,7 @@ def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, targe
     settings["popsize"] = n_steps * n_envs
     settings["n_envs"] = int(n_envs)          # PPO's rollouts depend on it (docstring)
     ckpt = os.path.join(out_dir, "checkpoint.npz") if out_dir else None
-    state = _checked_state(ckpt, settings) if resume and ckpt and os.path.exists(ckpt) else None
+    state = _checked_state(ckpt, settings, fingerprint) if resume and ckpt and os.path.exists(ckpt) else None
     fns = [_env_factory(spec) for _ in range(n_envs)]
     venv = DummyVecEnv(fns) if n_envs == 1 else SubprocVecEnv(fns)
     venv.seed(seed)
@@ -523,7 +584,7 @@ def _refine_ppo(policy, spec, settings, n_envs, out_dir, progress, resume, targe
     def save(model, rollouts):
         buf = io.BytesIO()
         model.save(buf)
-        save_state(ckpt, {"settings": settings, "curve": curve, "iteration": int(rollouts),
+        save_state(ckpt, {"settings": settings, "policy": fingerprint, "curve": curve, "iteration": int(rollouts),
                           "episodes_used": int(model.num_timesteps),
                           "model": np.frombuffer(buf.getvalue(), dtype=np.uint8).copy(),
                           "reward_stats": {"mean": np.asarray(venv.ret_rms.mean, dtype=float),
@@ -657,6 +718,7 @@ def _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_
             "unstable_return": float(unstable_return),
             "context": {"dims": list(policy.context_dims), "features": policy.context_features,
                         "params": policy.context_feature_params, "n_components": n_components}}
+    fingerprint = _fingerprint(spec)
     local = _contextual_env(spec)   # validates n_components; reads the contexts of the rollouts' seeds
     dim = local.action_space.shape[0]
     features, feature_params = policy.context_features, policy.context_feature_params
@@ -686,9 +748,9 @@ def _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_
     eval_seeds = [episode_seed(seed, EVAL_STREAM, k) for k in range(eval_episodes)]
     eval_ctx, eval_phi = contexts_of(eval_seeds)
     curve, iteration, used = [], 0, 0
-    if resume and ckpt_path and os.path.exists(ckpt_path):
-        opt, curve, iteration, used = _resume(ckpt_path, settings)
     n_iter = math.ceil(episodes / batch)
+    if resume and ckpt_path and os.path.exists(ckpt_path):
+        opt, curve, iteration, used = _resume(ckpt_path, settings, fingerprint, n_iter)
     runner = _Runner(spec, n_envs)
     bar = None
     if progress:
@@ -704,7 +766,8 @@ def _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_
 
     def save():
         if ckpt_path:
-            save_state(ckpt_path, {"settings": settings, "optimizer": opt.state_dict(), "curve": curve,
+            save_state(ckpt_path, {"settings": settings, "policy": fingerprint, "optimizer": opt.state_dict(),
+                                   "curve": curve,
                                    "iteration": iteration, "episodes_used": used})
         if out_dir:
             _write_curve(out_dir, curve, f"contextual_reps on {env_id}")

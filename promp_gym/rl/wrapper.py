@@ -31,6 +31,16 @@ trajectories, which a non-linear plant need not follow; on the quad-link task re
 via-point (README: means 12-16 whitened units away) the correction dominated 8-17 % of the steps
 instead of 2-3 %.
 
+A mixture of model-free primitives (Sec. 3.3.7, ``controller="mixture"``, box pushing) is searched
+as one vector: the primitives' weights stacked, whitened with the block-diagonal covariance (the
+primitives are fitted independently; :func:`weight_distribution`), so a step moves every primitive
+along its own demonstrated directions, and the episode is run by the policy's
+:class:`~promp_gym.control.mixture.PrimitiveMixture` over the moved primitives.  As above, the
+moved primitives are their own references: the online selection (Eq. 3.29) scores the observed
+history under the primitives that are executed and saved.  With ``n_components`` the leading
+eigenpairs of the block-diagonal covariance are those of all blocks ranked together, so the
+directions go to the primitives whose demonstrations varied most.
+
 The reward is the episode's return, ``info`` carries ``is_success`` and the task's
 final-step metrics.  This is the "PPO on weights" set-up of Otto et al. (2022,
 "Deep black-box reinforcement learning with movement primitives", CoRL) and the search
@@ -64,16 +74,17 @@ import numpy as np
 from gymnasium import spaces
 
 from ..control.model_based import ModelBasedController
+from ..control.mixture import PrimitiveMixture
 from ..control.model_free import ModelFreeController, ModelFreeProMP
 from ..core.checks import positive
 from ..core.learning import nearest_spd
 from ..core.promp import ContextualProMP, ProMP
 
 __all__ = ["EpisodicWeightSpace", "whitening_factor", "principal_factor", "require_weight_vector",
-           "with_mean", "DEFAULT_UNSTABLE_RETURN"]
+           "with_mean", "weight_distribution", "DEFAULT_UNSTABLE_RETURN"]
 
 #: controllers whose primitive has one weight vector to search over
-SEARCHABLE_CONTROLLERS = ("model_based", "model_free")
+SEARCHABLE_CONTROLLERS = ("model_based", "model_free", "mixture")
 
 #: return given to an episode whose simulation blew up or whose controller failed.
 DEFAULT_UNSTABLE_RETURN = -1e7
@@ -81,17 +92,35 @@ DEFAULT_UNSTABLE_RETURN = -1e7
 
 def require_weight_vector(policy) -> None:
     """A ValueError unless the policy's controller is one of :data:`SEARCHABLE_CONTROLLERS` and a
-    TypeError unless ``policy.promp`` has one weight vector to search over (a ProMP, a ContextualProMP
-    or a ModelFreeProMP)."""
+    TypeError unless ``policy.promp`` has weights to search over (a ProMP, a ContextualProMP, a
+    ModelFreeProMP, or for ``controller="mixture"`` a list of ModelFreeProMPs)."""
     name = getattr(policy, "controller_name", "model_based")
     if name not in SEARCHABLE_CONTROLLERS:
-        raise ValueError(f"policy must use one of the controllers {SEARCHABLE_CONTROLLERS}, got controller={name!r}: "
-                         f"a mixture of primitives (Sec. 3.3.7) has one weight vector per primitive and picks "
-                         f"one online, so it has no single weight vector to search over")
+        raise ValueError(f"policy must use one of the controllers {SEARCHABLE_CONTROLLERS}, got controller={name!r}")
     promp = getattr(policy, "promp", None)
+    if name == "mixture":
+        if not (isinstance(promp, (list, tuple)) and promp and all(isinstance(p, ModelFreeProMP) for p in promp)):
+            raise TypeError(f"policy.promp must be a non-empty list of ModelFreeProMP for controller='mixture', "
+                            f"got {type(promp).__name__}")
+        return
     if not isinstance(promp, (ProMP, ContextualProMP, ModelFreeProMP)):
         raise TypeError(f"policy.promp must be a ProMP, a ContextualProMP or a ModelFreeProMP (a weight vector to "
                         f"search over), got {type(promp).__name__}; a blend of primitives has no single weight vector")
+
+
+def weight_distribution(promp) -> tuple[np.ndarray, np.ndarray]:
+    """``(mu_w, Sigma_w)`` of the weight vector the RL layer searches.
+
+    A ProMP's (or ContextualProMP's, ModelFreeProMP's) own; for a list of primitives (a mixture,
+    Sec. 3.3.7) their means stacked in order and the block-diagonal covariance: the primitives are
+    fitted independently, each to its own demonstration set, so nothing couples their weights.
+    """
+    if isinstance(promp, (list, tuple)):
+        from scipy.linalg import block_diag
+
+        return (np.concatenate([np.asarray(p.weight_mean, dtype=float) for p in promp]),
+                block_diag(*[np.asarray(p.weight_cov, dtype=float) for p in promp]))
+    return np.asarray(promp.weight_mean, dtype=float), np.asarray(promp.weight_cov, dtype=float)
 
 
 def with_mean(promp, weight_mean):
@@ -100,8 +129,17 @@ def with_mean(promp, weight_mean):
     A :class:`~promp_gym.core.promp.ProMP`, a :class:`~promp_gym.core.promp.ContextualProMP` (whose
     result is the ProMP of one context: that mean with the conditioned covariance) or a
     :class:`~promp_gym.control.model_free.ModelFreeProMP`; the model-free one is a new learned
-    distribution (its ``demonstrated`` is itself, module docstring).
+    distribution (its ``demonstrated`` is itself, module docstring).  A list of ModelFreeProMPs (a
+    mixture) gets ``weight_mean`` split in the order of :func:`weight_distribution`.
     """
+    if isinstance(promp, (list, tuple)):
+        w = np.asarray(weight_mean, dtype=float)
+        sizes = [p.weight_cov.shape[0] for p in promp]
+        if w.shape != (sum(sizes),):
+            raise ValueError(f"weight_mean must have shape ({sum(sizes)},) (the primitives' weights stacked), "
+                             f"got {w.shape}")
+        parts = np.split(w, np.cumsum(sizes)[:-1])
+        return [with_mean(p, part) for p, part in zip(promp, parts)]
     if isinstance(promp, ModelFreeProMP):
         return promp._replace(weight_mean, promp.weight_cov)
     if isinstance(promp, (ProMP, ContextualProMP)):
@@ -193,8 +231,8 @@ class EpisodicWeightSpace(gym.Env):
 
     :param env: the task environment or its ID (a promp-gym task: it provides
         ``state_from_observation``, and ``dynamics_model()`` for a model-based policy).
-    :param policy: the imitation :class:`~promp_gym.policy.ProMPPolicy` with a model-based or a
-        model-free controller (not a mixture); its ProMP and controller settings define the
+    :param policy: the imitation :class:`~promp_gym.policy.ProMPPolicy` with a model-based, a
+        model-free or a mixture controller; its ProMP(s) and controller settings define the
         whitening and the controller.
     :param action_scale: whitened offset per unit of action (default 1).
     :param unstable_return: reward of a blown-up episode.
@@ -223,6 +261,8 @@ class EpisodicWeightSpace(gym.Env):
             raise TypeError(f"policy must be a ProMPPolicy, got {type(policy).__name__}")
         require_weight_vector(policy)
         action_scale = positive("action_scale", action_scale)
+        if not isinstance(deterministic, (bool, np.bool_)):
+            raise TypeError(f"deterministic must be True or False, got {deterministic!r}")
         if not math.isfinite(unstable_return):
             raise ValueError(f"unstable_return must be finite, got {unstable_return!r}")
         if isinstance(env, str):
@@ -230,8 +270,9 @@ class EpisodicWeightSpace(gym.Env):
         base = env.unwrapped
         # the policy's controller was built for its own env; a task of another shape would score
         # every rollout as a blow-up instead of failing here
-        if getattr(base, "n_dof", policy.promp.n_dof) != policy.promp.n_dof:
-            raise ValueError(f"env has {base.n_dof} DoFs but the policy's ProMP has {policy.promp.n_dof}")
+        n_dof = (policy.promp[0] if isinstance(policy.promp, list) else policy.promp).n_dof
+        if getattr(base, "n_dof", n_dof) != n_dof:
+            raise ValueError(f"env has {base.n_dof} DoFs but the policy's ProMP has {n_dof}")
         if base.action_space.shape != policy.action_space.shape:
             raise ValueError(f"env's action space {base.action_space.shape} differs from the policy's "
                              f"{policy.action_space.shape}")
@@ -246,12 +287,15 @@ class EpisodicWeightSpace(gym.Env):
         self.unstable_return = float(unstable_return)
         self.deterministic = bool(deterministic)
         self.contextual = bool(getattr(policy, "contextual", False))
-        weight_dim = self.promp.weight_cov.shape[0]
-        if n_components is None:
-            self.chol, self.whitening_jitter = whitening_factor(self.promp.weight_cov)
-            dim = weight_dim
+        if self.contextual:   # the mean is the conditioned mean of each episode's context (mean_weights)
+            self._weight_mean, weight_cov = None, self.promp.weight_cov
         else:
-            self.chol, self.whitening_jitter = principal_factor(self.promp.weight_cov, n_components), 0.0
+            self._weight_mean, weight_cov = weight_distribution(self.promp)
+        if n_components is None:
+            self.chol, self.whitening_jitter = whitening_factor(weight_cov)
+            dim = weight_cov.shape[0]
+        else:
+            self.chol, self.whitening_jitter = principal_factor(weight_cov, n_components), 0.0
             dim = int(n_components)
         self.n_components = None if n_components is None else int(n_components)
         self.action_space = spaces.Box(-1.0, 1.0, (dim,), np.float32)
@@ -265,7 +309,8 @@ class EpisodicWeightSpace(gym.Env):
                                                 ctx_space.shape, np.float32)
         else:
             self.observation_space = spaces.Box(0.0, 1.0, (1,), np.float32)
-        self.model_free = policy.controller_name == "model_free"
+        self.mixture = policy.controller_name == "mixture"
+        self.model_free = policy.controller_name in ("model_free", "mixture")
         self._dynamics = None if self.model_free else self.base.dynamics_model()
         self._obs = None
         self._task_seed = None
@@ -276,7 +321,7 @@ class EpisodicWeightSpace(gym.Env):
         """The weights that ``a = 0`` executes: ``mu_w``, or for a contextual policy the conditioned
         mean ``O phi(s) + o`` of ``context`` (default: the context of the current episode)."""
         if not self.contextual:
-            return self.promp.weight_mean
+            return self._weight_mean
         if context is None:
             if self.context is None:
                 raise RuntimeError("call reset() first (or pass the context): the whitening of a contextual "
@@ -301,16 +346,16 @@ class EpisodicWeightSpace(gym.Env):
         return solve_triangular(self.chol, w.T, lower=True).T / self.action_scale
 
     def promp_for(self, action, context=None):
-        """The distribution executed for ``action``: ``N(weights(action), Sigma_w)`` (a ProMP, or a
-        ModelFreeProMP for a model-free policy)."""
+        """The distribution executed for ``action``: ``N(weights(action), Sigma_w)`` (a ProMP, a
+        ModelFreeProMP for a model-free policy, a list of them for a mixture)."""
         return with_mean(self.promp, self.weights(action, context))
 
     def controller_for(self, action, context=None):
         """The controller that runs the task episode of ``action`` (the policy's kind and settings)."""
         if self.model_free:
-            return ModelFreeController(self.promp_for(action, context),
-                                       **{"dt": float(self.base.dt), "horizon": int(self.base.horizon),
-                                          **self.policy.controller_kwargs})
+            kind = PrimitiveMixture if self.mixture else ModelFreeController
+            return kind(self.promp_for(action, context), **{"dt": float(self.base.dt), "horizon": int(self.base.horizon),
+                                                            **self.policy.controller_kwargs})
         return ModelBasedController(self.promp_for(action, context), self._dynamics, horizon=self.base.horizon,
                                     **self.policy.controller_kwargs)
 

@@ -57,6 +57,7 @@ TASKS = {
                   "optimizer_kwargs": {"power": {"reuse": False, "cov_learning_rate": 0.2}}},
         # the thesis's own figure that `promp-gym evaluate` prints next to the measured one
         "thesis": {"quantity": "cost/optimal", "value": 1.135, "format": "ratio", "source": "Table 2.2, ridge",
+                   "fit": {"regularization": "ridge"},
                    "measure": "promp_gym.tasks.via_point.demonstrator:cost_over_optimal"},
     },
     # Thesis Sec. 3.4.2-3.4.3.  The box position is an env argument (or reset option), so the
@@ -83,6 +84,24 @@ TASKS = {
                 "velocity": "analytic"},
         "controller": {"regularization": [1e-6, 1e-4, 1.0], "offset_std": 0.0, "n_offsets": 1,
                        "kp": BOX_PUSHING_KP, "kd": BOX_PUSHING_KD},
+        # `promp-gym train`: the mixture refined for a box it was not shown, 4 kg instead of the
+        # demonstrated 1 kg (the imitation policy succeeds in 89% of 100 episodes with 3 kg, 47% with
+        # 4, 1% with 5; demonstration seed 0, evaluate seed 123; every failure pushes the box past its
+        # target, by 5 cm on average), its three primitives' weights stacked, in the 57 principal
+        # directions of their block-diagonal covariance (20 demonstrations per primitive: rank 19
+        # each), with a box weight of 1e5 instead of the env's 10 so that the return ranks the pushes
+        # by where the box ends (with 10 a 5-cm miss costs 0.025 against a tracking and effort cost
+        # of about 150; a first pilot with 10 found 98-100% success within 300 episodes with CMA-ES
+        # and lost it again, to 63% after 1000, while the return rose; REPS in the 57 directions fell
+        # to 0%).  Pilot (scripts/pilot_train.py BoxPushing-v1: demonstration seed 0, the shipped
+        # policy; refinement seed 1, 1000 episodes, each optimiser with its defaults, success on 100
+        # episodes, imitation 47%): in the 57 directions REPS 100% (its mean moved 18.2 whitened
+        # units), PoWER 89% (9.2), CMA-ES 73% (22.7); in all 900 whitened weights CMA-ES 100% (60.8),
+        # PoWER 92% (57.4), REPS 90% (106.6).  REPS in the 57 directions is the default: the best
+        # success, its curve at 98-100% from the second evaluation on, and of the two at 100% the
+        # one that moved least, searching only where the demonstrations varied.
+        "train": {"env_kwargs": {"box_mass": 4.0, "box_weight": 1e5}, "algorithm": "reps", "episodes": 1000,
+                  "n_components": 57},
     },
     # Thesis Sec. 3.4.4: 30 demonstrations (IK, minimum-jerk joint splines, inverse-dynamics tracking),
     # with half the demonstrator's default posture spread: a Gaussian over joint trajectories

@@ -61,6 +61,37 @@ def test_resume_continues_identically(imitation, tmp_path):
         refine(imitation, algorithm="power", episodes=80, seed=2, progress=False, out_dir=str(part), resume=True)
 
 
+def test_resume_refuses_another_policy_or_task_and_tampered_progress(imitation, tmp_path):
+    """The checkpoint records what it was trained on (the policy's weights and bases, its task arguments
+    and controller settings): resuming with another policy, a variant of the task or other controller
+    settings is refused before any rollout, as is a checkpoint whose progress counters were edited."""
+    from promp_gym.rl.checkpoint import save_state
+
+    kw = dict(algorithm="power", episodes=40, batch_size=10, seed=0, eval_every=1, eval_episodes=2,
+              checkpoint_every=1, progress=False, out_dir=str(tmp_path / "run"))
+    refine(imitation, stop_iteration=2, **kw)
+    moved = promp_gym.ProMP(imitation.promp.basis, 1, imitation.promp.weight_mean + 0.01, imitation.promp.weight_cov,
+                            imitation.promp.duration)
+    others = [ProMPPolicy(moved, ENV_ID, seed=0),
+              ProMPPolicy(imitation.promp, ENV_ID, env_kwargs={"via_points": ((0.4, 0.2), (0.7, 0.9))}, seed=0),
+              ProMPPolicy(imitation.promp, ENV_ID, regularization=(1e-4, 1e-3), seed=0)]
+    for other in others:
+        with pytest.raises(ValueError, match="written for another policy or task"):
+            refine(other, resume=True, **kw)
+    ckpt = str(tmp_path / "run" / "checkpoint.npz")
+    state = load_state(ckpt)
+    assert state["iteration"] == 2 and len(state["curve"]) == 2
+    for key, value, message in (("iteration", 1000, "does not fit a run of 4 iterations"),
+                                ("iteration", -5, "'iteration' must be a non-negative integer"),
+                                ("episodes_used", None, "'episodes_used' must be a non-negative integer"),
+                                ("curve", "x", "'curve' must be a list of rows")):
+        save_state(ckpt, {**state, key: value})
+        with pytest.raises(ValueError, match=message):
+            refine(imitation, resume=True, **kw)
+    save_state(ckpt, state)
+    assert refine(imitation, resume=True, **kw).provenance["iterations"] == 4
+
+
 def test_two_workers_give_the_same_numbers_as_one(imitation):
     one = refine(imitation, algorithm="reps", episodes=40, seed=3, eval_every=2, eval_episodes=4, progress=False)
     two = refine(imitation, algorithm="reps", episodes=40, seed=3, eval_every=2, eval_episodes=4, progress=False,

@@ -94,14 +94,6 @@ def test_zero_action_is_the_policy_and_a_moved_mean_is_a_new_learned_distributio
     assert not np.allclose(ctrl.gains["k"], env.controller_for(np.zeros_like(a)).gains["k"])
 
 
-def test_a_mixture_has_no_single_weight_vector():
-    box = ProMPPolicy.load("policies/BoxPushing-v1.npz")
-    with pytest.raises(ValueError, match="mixture of primitives .* no single weight vector"):
-        EpisodicWeightSpace("promp_gym/BoxPushing-v1", box)
-    with pytest.raises(ValueError, match="mixture of primitives .* no single weight vector"):
-        refine(box, algorithm="reps", episodes=4, progress=False)
-
-
 def test_refinement_moves_the_primitive_to_the_moved_via_point_in_the_demonstrated_subspace(moved, tmp_path):
     """300 CMA-ES episodes in the 29 principal directions (seed 1) raise the success of the mean from the
     imitation's (at most 30%) to at least 60% of 50 evaluation episodes (the pilot run of TASKS, the same

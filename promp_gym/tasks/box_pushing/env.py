@@ -151,7 +151,10 @@ class BoxPushingEnv(PlanarArmEnv):
 
     ``r_t = -(||p_ee - p_ref(t)||^2 + 1e-4 ||u_t||^2)`` with the end-effector position
     ``p_ee = (x, z)`` and the reference path; on the final step additionally
-    ``-10 (x_box - x*)^2`` when there is a box.
+    ``-box_weight (x_box - x*)^2`` when there is a box (``box_weight`` 10 by default).  With the
+    default a 5-cm miss costs 0.025 against a tracking and effort cost of about 70-150, so the
+    return hardly ranks pushes by where the box ends; RL refinement (``promp-gym train``) raises
+    ``box_weight`` so that it does.
 
     ## Success
 
@@ -207,7 +210,7 @@ class BoxPushingEnv(PlanarArmEnv):
     ``gym.make("promp_gym/BoxPushing-v1", box_mass=1.0, box_friction=0.5, no_box=False,
     box_position=None, box_position_range=(2.0, 3.0), box_tolerance=0.05, path_tolerance=0.05,
     reset_noise_scale=0.01, contact_solref=(0.02, 2.0), contact_solimp=(0.9, 0.95, 0.002),
-    render_mode=None, width=480, height=480)``
+    box_weight=10.0, render_mode=None, width=480, height=480)``
 
     Box positions must lie in ``BOX_POSITION_LIMITS`` = [1.65, 3.5] m.  ``box_mass`` in kg
     (``HEAVY_BOX_MASS`` = 1000 kg: friction 4.9 kN, the arm's torque-limited push of about
@@ -229,7 +232,8 @@ class BoxPushingEnv(PlanarArmEnv):
     def __init__(self, box_mass: float = 1.0, box_friction: float = 0.5, no_box: bool = False,
                  box_position: float | None = None, box_position_range=(2.0, 3.0), box_tolerance: float = 0.05,
                  path_tolerance: float = 0.05, reset_noise_scale: float = 0.01, contact_solref=(0.02, 2.0),
-                 contact_solimp=(0.9, 0.95, 0.002), render_mode: str | None = None, width: int = 480,
+                 contact_solimp=(0.9, 0.95, 0.002), box_weight: float = 10.0, render_mode: str | None = None,
+                 width: int = 480,
                  height: int = 480):
         self.box_mass = positive("box_mass", box_mass)
         self.box_friction = positive("box_friction", box_friction, allow_zero=True)
@@ -239,6 +243,7 @@ class BoxPushingEnv(PlanarArmEnv):
         self.box_position_range = self._check_range(box_position_range)
         self.box_position = None if box_position is None else self._check_box_position("box_position", box_position)
         self.box_tolerance = positive("box_tolerance", box_tolerance)
+        self.box_weight = positive("box_weight", box_weight, allow_zero=True)
         self.path_tolerance = positive("path_tolerance", path_tolerance)
         self.reset_noise_scale = positive("reset_noise_scale", reset_noise_scale, allow_zero=True)
         solref = self._check_params("contact_solref", contact_solref, 2)
@@ -373,7 +378,7 @@ class BoxPushingEnv(PlanarArmEnv):
             box_ok = True
             if self._box_qpos is not None:
                 box_error = self.box_x - BOX_TARGET
-                reward -= 10.0 * box_error ** 2
+                reward -= self.box_weight * box_error ** 2
                 box_ok = abs(box_error) <= self.box_tolerance
                 info.update({"box_final_position": self.box_x, "box_error": box_error,
                              "box_displacement": self.box_x - self._box_x0})
