@@ -594,9 +594,9 @@ def _run(args) -> int:
         algo = args.algo or TASKS[env_id].get("train", {}).get("algorithm", "power")
         out_dir = args.out_dir or os.path.join("runs", f"{env_id.split('/', 1)[1]}-{algo}-{args.seed}")
         check_trainable(env_id, args.algo)    # before any folder is made
-        for flag, value, low in (("--episodes", args.episodes, 1), ("--eval-episodes", args.eval_episodes, 1),
-                                 ("--n-envs", args.n_envs, 1)):
-            if value is not None and value < low:
+        for flag, value in (("--episodes", args.episodes), ("--eval-episodes", args.eval_episodes),
+                            ("--n-envs", args.n_envs)):
+            if value is not None and value < 1:
                 raise ValueError(f"{flag} must be a positive integer, got {value}")
         # the run's own files: a policy or JSON written over one of them would destroy it
         taken = {os.path.abspath(os.path.join(out_dir, f)): "a file of the run in --out-dir"

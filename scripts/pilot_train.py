@@ -2,24 +2,25 @@
 """The pilot behind a model-free task's ``TASKS[...]["train"]`` settings (``promp-gym train TASK``).
 
 The shipped primitive of ``TASK`` (``policies/<Task>.npz``, demonstration seed 0; the measurements
-in the README use demonstration seeds 1-5) runs on the task of ``TASKS``' ``train`` settings and is
-refined by :func:`promp_gym.rl.refine` with each optimiser's defaults (CMA-ES, REPS, PoWER),
-refinement seed 1, 1000 episodes, in the ``n_components`` principal directions of the ``train``
-settings and in all whitened weights.  Per run: the success of the refined policy on 100 episodes
-(``evaluate``, seed 123, the same episodes for all), its in-training curve (50 evaluation episodes
-every 10 iterations) and how far its mean moved (``mean_offset_whitened``).
+in the README use demonstration seeds 100000-500000, which share no demonstration with it) runs on
+the task of ``TASKS``' ``train`` settings and is refined by :func:`promp_gym.rl.refine` with each
+optimiser's defaults (CMA-ES, REPS, PoWER), refinement seed 1, 1000 episodes, in the
+``n_components`` principal directions of the ``train`` settings and in all whitened weights.  Per
+run: the success of the refined policy on 100 episodes (``evaluate``, seed 123, the same episodes
+for all), its in-training curve (50 evaluation episodes every 10 iterations) and how far its mean
+moved (``mean_offset_whitened``).
 
 * ``QuadLinkViaPoint-v1`` (the second via-point moved 6 cm up, via-point weight 1e5; 29 principal
   directions, the rank of 30 demonstrations, against all 160):
   ``python scripts/pilot_train.py QuadLinkViaPoint-v1 --json scripts/results/train_quad_link/pilot.json``
   (about 3 min with 2 workers).
-* ``BoxPushing-v1`` (the mixture of three primitives, a 4 kg box instead of the demonstrated 1 kg;
-  57 principal directions, three primitives of rank 19, against all 900):
-  ``python scripts/pilot_train.py BoxPushing-v1 --json scripts/results/train_box_pushing/pilot.json``.
-
-  The first pilot, with the env's box weight of 10 (``TASKS``' comment): ``python
-  scripts/pilot_train.py BoxPushing-v1 --env-kwargs '{"box_mass": 4.0}' --json
-  scripts/results/train_box_pushing/pilot_box_weight10.json``.
+* ``BoxPushing-v1`` (the mixture of three primitives, a 4 kg box instead of the demonstrated 1 kg,
+  box and path weights 1e5; 57 principal directions, three primitives of rank 19, against all 900):
+  ``python scripts/pilot_train.py BoxPushing-v1 --json scripts/results/train_box_pushing/pilot.json``
+  (about 12 min).  The two earlier pilots (``TASKS``' comment), with the env's weights (box 10,
+  path 0) and with the box weight alone raised: ``--env-kwargs '{"box_mass": 4.0}' --json
+  scripts/results/train_box_pushing/pilot_box_weight10.json`` and ``--env-kwargs '{"box_mass": 4.0,
+  "box_weight": 1e5}' --json scripts/results/train_box_pushing/pilot_box_weight1e5.json``.
 
 ``--quick``: 2 runs of 20 episodes (smoke test).
 """

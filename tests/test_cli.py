@@ -444,7 +444,7 @@ def test_demos_records_a_named_set_and_fit_refuses_a_file_of_other_settings(tmp_
 def test_train_refines_the_box_pushing_mixture_for_a_heavier_box(tmp_path, capsys):
     """``promp-gym train BoxPushing-v1``: the task's three demonstration sets -> three model-free
     primitives -> their mixture refined by REPS in the 57 principal directions of the stacked weights,
-    on the task of TASKS' ``train`` (a 4 kg box, box weight 1e5); a budget that is no whole number of
+    on the task of TASKS' ``train`` (a 4 kg box, box and path weights 1e5); a budget that is no whole number of
     batches is said to be rounded up."""
     out = tmp_path / "b.npz"
     assert main(["train", "BoxPushing-v1", "--episodes", "15", "--eval-episodes", "4", "--out", str(out),
@@ -453,8 +453,8 @@ def test_train_refines_the_box_pushing_mixture_for_a_heavier_box(tmp_path, capsy
     assert "imitation + reps" in printed and "20 episodes (15 asked for, rounded up to whole batches" in printed
     policy = ProMPPolicy.load(str(out))
     assert policy.controller_name == "mixture" and len(policy.promp) == 3
-    assert policy.env_kwargs == {"box_mass": 4.0, "box_weight": 1e5}
+    assert policy.env_kwargs == {"box_mass": 4.0, "box_weight": 1e5, "path_weight": 1e5}
     meta = policy.metadata["training"]
     assert [s["name"] for s in meta["demonstration_sets"]] == ["box_2m", "box_3m", "no_box"]
     assert meta["refinement"]["algorithm"] == "reps" and meta["refinement"]["n_components"] == 57
-    assert meta["task_env_kwargs"] == {"box_mass": 4.0, "box_weight": 1e5}
+    assert meta["task_env_kwargs"] == {"box_mass": 4.0, "box_weight": 1e5, "path_weight": 1e5}

@@ -89,19 +89,26 @@ TASKS = {
         # 4, 1% with 5; demonstration seed 0, evaluate seed 123; every failure pushes the box past its
         # target, by 5 cm on average), its three primitives' weights stacked, in the 57 principal
         # directions of their block-diagonal covariance (20 demonstrations per primitive: rank 19
-        # each), with a box weight of 1e5 instead of the env's 10 so that the return ranks the pushes
-        # by where the box ends (with 10 a 5-cm miss costs 0.025 against a tracking and effort cost
-        # of about 150; a first pilot with 10 found 98-100% success within 300 episodes with CMA-ES
-        # and lost it again, to 63% after 1000, while the return rose; REPS in the 57 directions fell
-        # to 0%).  Pilot (scripts/pilot_train.py BoxPushing-v1: demonstration seed 0, the shipped
-        # policy; refinement seed 1, 1000 episodes, each optimiser with its defaults, success on 100
-        # episodes, imitation 47%): in the 57 directions REPS 100% (its mean moved 18.2 whitened
-        # units), PoWER 89% (9.2), CMA-ES 73% (22.7); in all 900 whitened weights CMA-ES 100% (60.8),
-        # PoWER 92% (57.4), REPS 90% (106.6).  REPS in the 57 directions is the default: the best
-        # success, its curve at 98-100% from the second evaluation on, and of the two at 100% the
-        # one that moved least, searching only where the demonstrations varied.
-        "train": {"env_kwargs": {"box_mass": 4.0, "box_weight": 1e5}, "algorithm": "reps", "episodes": 1000,
-                  "n_components": 57},
+        # each).  The env's reward hardly ranks pushes by success (a 5-cm miss of the box costs 0.025
+        # against a tracking and effort cost of about 150, leaving the push path costs only through
+        # the timed tracking term), so the box and path weights are 1e5 (a 5-cm error of either
+        # costs 250).  Three pilots (scripts/pilot_train.py BoxPushing-v1: demonstration seed 0, the
+        # shipped policy; refinement seed 1, 1000 episodes, each optimiser with its defaults, success
+        # on 100 episodes, imitation 47%):
+        # * the env's weights: CMA-ES in the 57 directions reached 98-100% within 300 episodes and
+        #   lost it again (63% after 1000) while the return rose; REPS there fell to 0%;
+        # * box weight 1e5 alone: REPS in the 57 directions 100% on the pilot, but measured on
+        #   demonstration seeds 100000-500000 (scripts/results/train_box_pushing/box_weight_only/)
+        #   41/45/15/53/47% -> 80/18/80/0/92%: the refined pushes put the box within 1-2 mm and left
+        #   the push path by 6-7 cm, which the success test bounds and that return did not;
+        # * box and path weights 1e5 (these settings): in the 57 directions CMA-ES 100% (its mean
+        #   moved 22.2 whitened units), REPS 99% (18.2), PoWER 75% (6.9); in all 900 whitened
+        #   weights CMA-ES 100% (62.3), REPS 98% (116.7), PoWER 97% (33.4).
+        # REPS in the 57 directions stays the default: within one point of the best, its curve at
+        # 98-100% from the second evaluation on (CMA-ES's dipped to 88%), moving less far, searching
+        # only where the demonstrations varied.  Measured on seeds 600000-1000000 (README).
+        "train": {"env_kwargs": {"box_mass": 4.0, "box_weight": 1e5, "path_weight": 1e5}, "algorithm": "reps",
+                  "episodes": 1000, "n_components": 57},
     },
     # Thesis Sec. 3.4.4: 30 demonstrations (IK, minimum-jerk joint splines, inverse-dynamics tracking),
     # with half the demonstrator's default posture spread: a Gaussian over joint trajectories
@@ -128,7 +135,7 @@ TASKS = {
         # the return ranks the rollouts by their via-point errors (with 100 a 5-cm miss costs 0.25
         # against an effort of about 180).  The search is in the 29 principal directions of Sigma_w
         # (30 demonstrations: its rank; the other 131 carry the fit's 1e-6 prior).  Pilot
-        # (scripts/pilot_train_quad_link.py: demonstration seed 0, the shipped policy; refinement seed
+        # (scripts/pilot_train.py QuadLinkViaPoint-v1: demonstration seed 0, the shipped policy; refinement seed
         # 1, 1000 episodes, each optimiser with its defaults, success on 100 episodes, imitation 20%):
         # in the 29 directions CMA-ES 100% (its mean moved 24.6 whitened units), REPS 95% (11.8),
         # PoWER 42% (4.5); in all 160 whitened weights REPS 100% (32.8), CMA-ES 79% (32.6), PoWER 44%

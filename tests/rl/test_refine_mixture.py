@@ -1,7 +1,7 @@
 """Weight-space refinement of a mixture of model-free primitives (Sec. 3.3.7) on box pushing (issue 3).
 
 The shipped BoxPushing-v1 mixture (three primitives, one per demonstrated set) is refined for a box it
-was not shown (4 kg instead of 1 kg, ``TASKS[...]["train"]``): the episodic wrapper stacks the
+was not shown (4 kg instead of 1 kg, box and path weights 1e5, ``TASKS[...]["train"]``): the episodic wrapper stacks the
 primitives' weights, whitens them with the block-diagonal covariance and runs the policy's
 ``PrimitiveMixture`` over the moved primitives.
 """
@@ -100,7 +100,7 @@ def test_refinement_pushes_the_heavy_box_and_saves_a_mixture(heavy, tmp_path):
     """200 episodes of the task's optimiser (REPS) in the 57 principal directions, refinement seed 1,
     raise the success of the mean from the imitation's (47% of 100 episodes in TASKS' comment; at most
     60% here on 50) to at least 90% of 50 evaluation episodes: the pilot's run with the same seed and
-    settings (scripts/pilot_train.py BoxPushing-v1) measured 94% after 100 episodes and 100% after 200
+    settings (scripts/pilot_train.py BoxPushing-v1) measured 92% after 100 episodes and 100% after 200
     on these evaluation episodes.  The saved policy is the mixture of the moved primitives, with the
     policy's selection settings, and loads as one."""
     train = TASKS[ENV_ID]["train"]

@@ -23,7 +23,7 @@ def test_rejects_a_non_positive_worker_count_and_a_task_without_pilot_settings(t
 
 @pytest.mark.parametrize("task, n_principal, check", [
     ("QuadLinkViaPoint-v1", 29, lambda kw: kw["via_weight"] == 1e5),
-    ("BoxPushing-v1", 57, lambda kw: kw == {"box_mass": 4.0, "box_weight": 1e5})])
+    ("BoxPushing-v1", 57, lambda kw: kw == {"box_mass": 4.0, "box_weight": 1e5, "path_weight": 1e5})])
 def test_quick_run_records_both_search_spaces(tmp_path, task, n_principal, check):
     """Two runs of 20 episodes on the train settings' task: one in the principal directions, one in all
     whitened weights; each records its final success, its curve and how far its mean moved."""

@@ -244,18 +244,19 @@ def test_non_finite_action_ends_the_episode_without_raising():
     ({"reset_noise_scale": -0.1}, "reset_noise_scale"), ({"contact_solref": (0.04,)}, "contact_solref"),
     ({"contact_solimp": (0.99, 0.9, 0.001)}, "contact_solimp"), ({"render_mode": "human"}, "render_mode"),
     ({"width": 0}, "width"), ({"box_weight": -1.0}, "box_weight"), ({"box_weight": "1e5"}, "box_weight"),
+    ({"path_weight": -1.0}, "path_weight"),
 ])
 def test_bad_env_arguments_name_the_argument(kwargs, name):
     with pytest.raises(ValueError, match=name):
         BoxPushingEnv(**kwargs)
 
 
-def test_box_weight_scales_only_the_final_box_term_of_the_reward():
-    """The same episode (seed, actions) with box_weight 10 (default) and 1e5: the rewards differ only on
-    the final step, by (1e5 - 10) (x_box - x*)^2."""
+def test_box_and_path_weights_scale_only_the_final_terms_of_the_reward():
+    """The same episode (seed, actions) with the default weights (box 10, path 0) and with 1e5 and 3e4:
+    the rewards differ only on the final step, by (1e5 - 10) (x_box - x*)^2 + 3e4 (e_path^2 + e_end^2)."""
     rewards, infos = {}, {}
     for w in (10.0, 1e5):
-        env = BoxPushingEnv(box_weight=w, box_position=2.5)
+        env = BoxPushingEnv(box_weight=w, path_weight=0.0 if w == 10.0 else 3e4, box_position=2.5)
         env.reset(seed=4)
         rs, done, t = [], False, 0
         while not done:
@@ -267,7 +268,8 @@ def test_box_weight_scales_only_the_final_box_term_of_the_reward():
     assert infos[10.0]["box_error"] == infos[1e5]["box_error"] and abs(infos[10.0]["box_error"]) > 0
     diff = rewards[10.0] - rewards[1e5]
     np.testing.assert_array_equal(diff[:-1], 0.0)
-    assert diff[-1] == pytest.approx((1e5 - 10.0) * infos[10.0]["box_error"] ** 2, rel=1e-9)
+    path = infos[10.0]["max_path_error"] ** 2 + infos[10.0]["ee_end_error"] ** 2
+    assert path > 0 and diff[-1] == pytest.approx((1e5 - 10.0) * infos[10.0]["box_error"] ** 2 + 3e4 * path, rel=1e-9)
 
 
 def test_bad_reset_options_name_the_option():

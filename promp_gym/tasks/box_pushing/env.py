@@ -151,10 +151,13 @@ class BoxPushingEnv(PlanarArmEnv):
 
     ``r_t = -(||p_ee - p_ref(t)||^2 + 1e-4 ||u_t||^2)`` with the end-effector position
     ``p_ee = (x, z)`` and the reference path; on the final step additionally
-    ``-box_weight (x_box - x*)^2`` when there is a box (``box_weight`` 10 by default).  With the
-    default a 5-cm miss costs 0.025 against a tracking and effort cost of about 70-150, so the
-    return hardly ranks pushes by where the box ends; RL refinement (``promp-gym train``) raises
-    ``box_weight`` so that it does.
+    ``-box_weight (x_box - x*)^2`` when there is a box (``box_weight`` 10 by default) and
+    ``-path_weight (e_path^2 + e_end^2)``, ``e_path`` the largest distance from the push path and
+    ``e_end`` the final distance from its end (the two path errors the success test bounds;
+    ``path_weight`` 0 by default).  With the defaults a 5-cm miss of the box costs 0.025 against a
+    tracking and effort cost of about 70-150, and leaving the path costs only through the tracking
+    of the timed reference, so the return hardly ranks pushes by success; RL refinement
+    (``promp-gym train``) raises both weights so that it does.
 
     ## Success
 
@@ -210,7 +213,7 @@ class BoxPushingEnv(PlanarArmEnv):
     ``gym.make("promp_gym/BoxPushing-v1", box_mass=1.0, box_friction=0.5, no_box=False,
     box_position=None, box_position_range=(2.0, 3.0), box_tolerance=0.05, path_tolerance=0.05,
     reset_noise_scale=0.01, contact_solref=(0.02, 2.0), contact_solimp=(0.9, 0.95, 0.002),
-    box_weight=10.0, render_mode=None, width=480, height=480)``
+    box_weight=10.0, path_weight=0.0, render_mode=None, width=480, height=480)``
 
     Box positions must lie in ``BOX_POSITION_LIMITS`` = [1.65, 3.5] m.  ``box_mass`` in kg
     (``HEAVY_BOX_MASS`` = 1000 kg: friction 4.9 kN, the arm's torque-limited push of about
@@ -232,8 +235,8 @@ class BoxPushingEnv(PlanarArmEnv):
     def __init__(self, box_mass: float = 1.0, box_friction: float = 0.5, no_box: bool = False,
                  box_position: float | None = None, box_position_range=(2.0, 3.0), box_tolerance: float = 0.05,
                  path_tolerance: float = 0.05, reset_noise_scale: float = 0.01, contact_solref=(0.02, 2.0),
-                 contact_solimp=(0.9, 0.95, 0.002), box_weight: float = 10.0, render_mode: str | None = None,
-                 width: int = 480,
+                 contact_solimp=(0.9, 0.95, 0.002), box_weight: float = 10.0, path_weight: float = 0.0,
+                 render_mode: str | None = None, width: int = 480,
                  height: int = 480):
         self.box_mass = positive("box_mass", box_mass)
         self.box_friction = positive("box_friction", box_friction, allow_zero=True)
@@ -244,6 +247,7 @@ class BoxPushingEnv(PlanarArmEnv):
         self.box_position = None if box_position is None else self._check_box_position("box_position", box_position)
         self.box_tolerance = positive("box_tolerance", box_tolerance)
         self.box_weight = positive("box_weight", box_weight, allow_zero=True)
+        self.path_weight = positive("path_weight", path_weight, allow_zero=True)
         self.path_tolerance = positive("path_tolerance", path_tolerance)
         self.reset_noise_scale = positive("reset_noise_scale", reset_noise_scale, allow_zero=True)
         solref = self._check_params("contact_solref", contact_solref, 2)
@@ -383,6 +387,7 @@ class BoxPushingEnv(PlanarArmEnv):
                 info.update({"box_final_position": self.box_x, "box_error": box_error,
                              "box_displacement": self.box_x - self._box_x0})
             end_error = float(np.linalg.norm(ee - np.array([EE_FINAL_X, PUSH_HEIGHT])))
+            reward -= self.path_weight * (self._max_path_error ** 2 + end_error ** 2)
             path_ok = self._max_path_error <= self.path_tolerance and end_error <= self.path_tolerance
             info.update({"is_success": bool(not unstable and box_ok and path_ok),
                          "max_path_error": self._max_path_error, "ee_end_error": end_error,
