@@ -27,8 +27,8 @@ import numpy as np
 import promp_gym  # noqa: F401  (registers the environments)
 from .tasks import TASKS
 
-__all__ = ["main", "fit_task", "train_task", "check_trainable", "fit_primitive", "merge_demonstrations",
-           "build_model_free_policy"]
+__all__ = ["main", "fit_task", "train_task", "check_trainable", "check_demonstration_files", "fit_primitive",
+           "merge_demonstrations", "build_model_free_policy"]
 
 
 def _one_blas_thread(fn):
@@ -289,17 +289,9 @@ def build_model_free_policy(env_id: str, demos=None, seed: int | None = None, **
         if len(sets) != len(names):
             raise ValueError(f"demos: {env_id} fits {len(names)} primitive(s) ({', '.join(names)}), one set each; "
                              f"got {len(sets)}")
-        task_sets = spec.get("demonstration_sets", {})
-        for name, d in zip(names, sets):
+        for d in sets:
             if d.env_id != env_id:
                 raise ValueError(f"the demonstrations are of {d.env_id!r}, not {env_id!r}")
-            # the provenance names the task's set: the file must have been recorded with its arguments
-            want = {k: json.loads(json.dumps(task_sets.get(name, {}).get(k) or {}))
-                    for k in ("env_kwargs", "demonstrator_kwargs")}
-            got = {k: json.loads(json.dumps(d.metadata.get(k) or {})) for k in want}
-            if got != want:
-                raise ValueError(f"demos: the file for primitive {name!r} was recorded with {got}, the task's set "
-                                 f"{name!r} with {want}; record it with promp-gym demos {env_id} --set {name}")
     prims = [fit_primitive(d, env_id, **cfg) for d in sets]
     ctrl = dict(spec.get("controller", {}))
     promp = prims[0] if kind == "model_free" else prims
@@ -313,6 +305,26 @@ def build_model_free_policy(env_id: str, demos=None, seed: int | None = None, **
         "demo_seed": seed, "demonstrator": sets[0].metadata.get("demonstrator"), "fit": cfg,
         "command": f"promp-gym fit {env_id}"}}
     return policy, sets, cfg, seed
+
+
+def check_demonstration_files(env_id: str, paths) -> None:
+    """``promp-gym fit TASK --demos ...`` of a model-free task regenerates the task's policy, whose
+    provenance names the task's sets: a ``ValueError`` unless each file was recorded with the
+    arguments of the set it stands for (``promp-gym demos TASK --set NAME`` records one).  Python
+    callers may fit a primitive to any set (:func:`build_model_free_policy`; the provenance records
+    each set's own arguments)."""
+    from .demonstrations import DemonstrationSet
+
+    spec = TASKS[env_id]
+    names = list(spec["fit"]["primitives"])
+    task_sets = spec.get("demonstration_sets", {})
+    for name, path in zip(names, paths):
+        d = DemonstrationSet.load(path)
+        want = {k: json.loads(json.dumps(task_sets.get(name, {}).get(k) or {})) for k in ("env_kwargs", "demonstrator_kwargs")}
+        got = {k: json.loads(json.dumps(d.metadata.get(k) or {})) for k in want}
+        if got != want:
+            raise ValueError(f"--demos {path}: recorded with {got}, the task's set {name!r} with {want}; record it "
+                             f"with promp-gym demos {env_id} --set {name}")
 
 
 def _fit_model_free(env_id, kind, demos, out, eval_episodes, seed, n_demos, **overrides):
@@ -582,6 +594,8 @@ def _run(args) -> int:
             raise ValueError(f"--eval-episodes must be a positive integer, got {args.eval_episodes}")
         out = args.out or _policy_path(env_id)
         _writable(out)
+        if args.demos and TASKS[env_id].get("fit", {}).get("kind") in ("model_free", "mixture"):
+            check_demonstration_files(env_id, args.demos)
         _, row = fit_task(env_id, demos=args.demos, out=out, eval_episodes=args.eval_episodes, seed=args.seed,
                           n_demos=args.n_demos, n_basis=args.n_basis, width_factor=args.width_factor,
                           regularization=args.regularization)

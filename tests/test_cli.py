@@ -433,7 +433,8 @@ def test_demos_records_a_named_set_and_fit_refuses_a_file_of_other_settings(tmp_
     assert main(["fit", "QuadLinkViaPoint-v1", "--demos", str(tmp_path / "plain.npz"), "--out",
                  str(tmp_path / "p.npz")]) == 2
     err = capsys.readouterr().err
-    assert "the task's set 'default' with {'env_kwargs': {}, 'demonstrator_kwargs': {'posture_noise_std': 0.15" in err
+    assert "plain.npz: recorded with {'env_kwargs': {}, 'demonstrator_kwargs': {}}, the task's set 'default' with " in err
+    assert "{'env_kwargs': {}, 'demonstrator_kwargs': {'posture_noise_std': 0.15" in err
     assert "promp-gym demos promp_gym/QuadLinkViaPoint-v1 --set default" in err and not (tmp_path / "p.npz").exists()
     assert main(["demos", "BoxPushing-v1", "--set", "no_box", "--seed", "7", "--out", str(tmp_path / "nb.npz")]) == 0
     recorded = DemonstrationSet.load(str(tmp_path / "nb.npz"))
