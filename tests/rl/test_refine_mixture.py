@@ -13,6 +13,7 @@ import pytest
 from scipy.linalg import block_diag
 
 import promp_gym  # noqa: F401
+from _episodes import own_episode, shipped_on_train_task
 from promp_gym.control.mixture import PrimitiveMixture
 from promp_gym.control.model_free import ModelFreeProMP
 from promp_gym.evaluation import evaluate
@@ -27,19 +28,13 @@ N_PRINCIPAL = TASKS[ENV_ID]["train"]["n_components"]
 
 
 @pytest.fixture(scope="module")
-def shipped():
-    return ProMPPolicy.load("policies/BoxPushing-v1.npz")
-
-
-@pytest.fixture(scope="module")
-def heavy(shipped):
+def heavy():
     """The shipped mixture on the heavy-box task."""
-    return ProMPPolicy(shipped.promp, ENV_ID, controller="mixture", env_kwargs=HEAVY, seed=0,
-                       **shipped.controller_kwargs)
+    return shipped_on_train_task(ENV_ID)[1]
 
 
-def test_the_searched_vector_stacks_the_primitives_with_a_block_diagonal_covariance(shipped):
-    prims = shipped.promp
+def test_the_searched_vector_stacks_the_primitives_with_a_block_diagonal_covariance(heavy):
+    prims = heavy.promp
     mean, cov = weight_distribution(prims)
     np.testing.assert_array_equal(mean, np.concatenate([p.weight_mean for p in prims]))
     np.testing.assert_array_equal(cov, block_diag(*[p.weight_cov for p in prims]))
@@ -76,14 +71,7 @@ def test_zero_action_is_the_policy_and_an_action_moves_every_primitive(heavy):
     assert env.action_space.shape == (900,)
     _, info0 = env.reset(seed=3)
     _, reward, _, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
-    task = gym.make(ENV_ID, **HEAVY)
-    obs, _ = task.reset(seed=info0["task_seed"])
-    state, ret, done = None, 0.0, False
-    while not done:
-        act, state = heavy.predict(obs, state=state, deterministic=True)
-        obs, r, term, trunc, last = task.step(act)
-        ret += r
-        done = term or trunc
+    ret, last = own_episode(heavy, gym.make(ENV_ID, **HEAVY), info0["task_seed"])
     assert reward == pytest.approx(ret, rel=1e-12) and info["is_success"] == last["is_success"]
     assert "box_error" in info and not info["unstable"]
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import promp_gym
+from _episodes import own_episode, shipped_on_train_task
 from promp_gym.control.model_free import ModelFreeController, ModelFreeProMP
 from promp_gym.evaluation import evaluate
 from promp_gym.policy import ProMPPolicy
@@ -24,27 +25,9 @@ MOVED = TASKS[ENV_ID]["train"]["env_kwargs"]
 
 
 @pytest.fixture(scope="module")
-def shipped():
-    return ProMPPolicy.load("policies/QuadLinkViaPoint-v1.npz")
-
-
-@pytest.fixture(scope="module")
-def moved(shipped):
+def moved():
     """The shipped primitive on the moved via-point task."""
-    return ProMPPolicy(shipped.promp, ENV_ID, controller="model_free", env_kwargs=MOVED, seed=0,
-                       **shipped.controller_kwargs)
-
-
-def _own_episode(policy, task, seed):
-    """The return and final info of the policy's own deterministic episode on ``task`` reset with ``seed``."""
-    obs, _ = task.reset(seed=seed)
-    state, ret, done = None, 0.0, False
-    while not done:
-        act, state = policy.predict(obs, state=state, deterministic=True)
-        obs, r, term, trunc, last = task.step(act)
-        ret += r
-        done = term or trunc
-    return ret, last
+    return shipped_on_train_task(ENV_ID)[1]
 
 
 def test_passes_gymnasium_and_sb3_env_checkers_without_warnings(moved):
@@ -78,7 +61,7 @@ def test_zero_action_is_the_policy_and_a_moved_mean_is_a_new_learned_distributio
     _, info0 = env.reset(seed=5)
     _, reward, _, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
     task = gym.make(ENV_ID, **MOVED)
-    ret, last = _own_episode(moved, task, info0["task_seed"])
+    ret, last = own_episode(moved, task, info0["task_seed"])
     assert reward == pytest.approx(ret, rel=1e-12) and info["is_success"] == last["is_success"]
     assert "max_via_error" in info and not info["unstable"]
 
@@ -133,6 +116,6 @@ def test_a_primitive_with_force_sensors_reads_them_in_the_episode():
     env = EpisodicWeightSpace("promp_gym/BoxPushing-v1", policy, deterministic=True)
     _, info0 = env.reset(seed=3)
     _, reward, _, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
-    ret, last = _own_episode(policy, gym.make("promp_gym/BoxPushing-v1", box_position=2.0), info0["task_seed"])
+    ret, last = own_episode(policy, gym.make("promp_gym/BoxPushing-v1", box_position=2.0), info0["task_seed"])
     assert reward == pytest.approx(ret, rel=1e-12) and info["is_success"] == last["is_success"]
     assert env.action_space.shape == (primitive.dim,)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import promp_gym
+from _episodes import own_episode
 from promp_gym.policy import ProMPPolicy
 from promp_gym.rl import EpisodicWeightSpace
 from promp_gym.rl import wrapper as wrapper_module
@@ -67,14 +68,7 @@ def test_an_episode_is_the_controller_on_the_task(policy):
     _, info0 = env.reset(seed=3)
     _, reward, terminated, truncated, info = env.step(np.zeros(env.promp.dim, dtype=np.float32))
     assert terminated and not truncated and info["episode_return"] == reward
-    task = gym.make(ENV_ID)
-    obs, _ = task.reset(seed=info0["task_seed"])
-    state, ret, done = None, 0.0, False
-    while not done:
-        act, state = policy.predict(obs, state=state, deterministic=True)
-        obs, r, term, trunc, last = task.step(act)
-        ret += r
-        done = term or trunc
+    ret, last = own_episode(policy, gym.make(ENV_ID), info0["task_seed"])
     # the via-point controller injects no noise (the plant's is larger), so both are the same
     assert reward == pytest.approx(ret, rel=1e-9)
     assert info["is_success"] == last["is_success"] and "max_via_error" in info
