@@ -198,18 +198,22 @@ def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int
     promp = promp_gym.ProMP.fit(demos, **fit_cfg)
     ctrl = dict(spec.get("controller", {}))
     policy = ProMPPolicy(promp, env_id, env_kwargs=demos.metadata.get("env_kwargs", {}), seed=seed, **ctrl)
+    training = {"method": "imitation", "demonstrations": len(demos), "demo_seed": demos.metadata.get("seed"),
+                "demonstrator": demos.metadata.get("demonstrator"), "fit": fit_cfg,
+                "command": f"promp-gym fit {env_id}"}
+    if demos.metadata.get("demonstrator_kwargs"):   # another demonstrator than the task's (absent otherwise)
+        training["demonstrator_kwargs"] = demos.metadata["demonstrator_kwargs"]
+    if "selected" in demos.metadata:   # a subset of a recorded set (DemonstrationSet indexing)
+        training["demo_selected"] = demos.metadata["selected"]
+    policy.metadata = {"training": training}   # the evaluation row reads how the policy came about
     # evaluation episodes are seeded apart from the demonstrations' seeds
     row = evaluate(policy, n_episodes=eval_episodes, seed=10_000_000 + seed)
     policy.metadata = {
-        "training": {"method": "imitation", "demonstrations": len(demos), "demo_seed": demos.metadata.get("seed"),
-                     "demonstrator": demos.metadata.get("demonstrator"), "fit": fit_cfg,
-                     "command": f"promp-gym fit {env_id}"},
+        "training": training,
         "success_rate": row["success_rate"], "success_ci95": row["ci95"], "eval_episodes": row["episodes"],
         "eval_seed": 10_000_000 + seed, "mean_return": row["mean_return"],
         "demo_success_rate": demos.success_rate(), "promp_gym_version": promp_gym.__version__,
     }
-    if "selected" in demos.metadata:   # a subset of a recorded set (DemonstrationSet indexing)
-        policy.metadata["training"]["demo_selected"] = demos.metadata["selected"]
     if out:
         policy.save(out)
     return policy, row
@@ -475,13 +479,15 @@ def _finish_training(env_id, algorithm, episodes, seed, training, before, result
     from .evaluation import evaluate
 
     policy = result.policy
-    after = evaluate(policy, n_episodes=eval_episodes, seed=10_000_000 + seed)
     command = f"promp-gym train {env_id} --algo {algorithm} --episodes {episodes} --seed {seed}"
+    record = {"method": "imitation+rl", **training,
+              # wall time stays out of the file so that the same command rewrites it byte for byte
+              "refinement": {k: v for k, v in result.provenance.items() if k != "wall_time_s"},
+              "imitation_success_rate": before["success_rate"], "command": command}
+    policy.metadata = {"training": record}   # the evaluation row reads how the policy came about
+    after = evaluate(policy, n_episodes=eval_episodes, seed=10_000_000 + seed)
     policy.metadata = {
-        "training": {"method": "imitation+rl", **training,
-                     # wall time stays out of the file so that the same command rewrites it byte for byte
-                     "refinement": {k: v for k, v in result.provenance.items() if k != "wall_time_s"},
-                     "imitation_success_rate": before["success_rate"], "command": command},
+        "training": record,
         "success_rate": after["success_rate"], "success_ci95": after["ci95"], "eval_episodes": after["episodes"],
         "eval_seed": 10_000_000 + seed, "mean_return": after["mean_return"],
         "promp_gym_version": promp_gym.__version__,

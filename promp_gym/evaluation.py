@@ -128,12 +128,13 @@ def thesis_comparison(row: dict, env, policy=None) -> dict | None:
         return None
     out = {"quantity": spec["quantity"], "measured": float(measured), "thesis": float(spec["value"]),
            "format": spec["format"], "source": spec["source"]}
-    training = (getattr(policy, "metadata", None) or {}).get("training", {}) if policy is not None else {}
-    fit = training.get("fit", {})
+    metadata = (getattr(policy, "metadata", None) or {}) if policy is not None else {}
+    training = metadata.get("training", {})
+    fit = training.get("fit")   # (a policy without a record of its fit is taken as it is)
     why = ("another variant of the task" if row.get("env_kwargs") else
-           "refined by RL" if "refinement" in training else
+           "refined by RL" if "refinement" in training or "refinement" in metadata else
            "another demonstrator" if training.get("demonstrator_kwargs") else
-           "other fit settings" if policy is not None and any(fit.get(k) != v for k, v in spec.get("fit", {}).items())
+           "other fit settings" if fit is not None and any(fit.get(k) != v for k, v in spec.get("fit", {}).items())
            else None)
     if why:
         out["thesis"], out["not_comparable"] = None, why

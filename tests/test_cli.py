@@ -267,6 +267,8 @@ def test_train_regenerates_the_shipped_refined_policy(tmp_path, capsys):
                  "--no-progress"]) == 0
     printed = capsys.readouterr().out
     assert "imitation + power" in printed and "imitation " in printed
+    # neither row is the thesis's setting (Table 2.2 imitates the optimal demonstrator): said, not compared
+    assert "(no thesis figure: another demonstrator)" in printed and "(no thesis figure: refined by RL)" in printed
     shipped = os.path.join(os.path.dirname(SHIPPED), "ViaPoint-v0.refined.npz")
     assert_regenerates(out, shipped)
     meta = ProMPPolicy.read_metadata(str(out))

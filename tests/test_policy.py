@@ -519,6 +519,11 @@ def test_a_row_of_a_task_variant_or_a_refined_policy_is_not_compared_with_the_th
     jerk.metadata["training"]["fit"]["regularization"] = "jerk"
     assert evaluate(jerk, n_episodes=2, seed=0)["thesis"]["not_comparable"] == "other fit settings"
     assert evaluate(ProMPPolicy.load(SHIPPED), n_episodes=2, seed=0)["thesis"]["thesis"] == 1.135
+    # a policy built in Python has no record of its fit: taken as it is; refine()'s result records itself
+    bare = ProMPPolicy(jerk.promp, ENV_ID)
+    assert evaluate(bare, n_episodes=2, seed=0)["thesis"]["thesis"] == 1.135
+    bare.metadata = {"refinement": {"algorithm": "power"}}
+    assert evaluate(bare, n_episodes=2, seed=0)["thesis"]["not_comparable"] == "refined by RL"
 
 
 def test_a_blend_runs_through_the_policy_interface(promp, tmp_path):
