@@ -311,24 +311,25 @@ def build_model_free_policy(env_id: str, demos=None, seed: int | None = None, **
     return policy, sets, cfg, seed
 
 
-def check_demonstration_files(env_id: str, paths) -> None:
+def check_demonstration_files(env_id: str, paths) -> list:
     """``promp-gym fit TASK --demos ...`` of a model-free task regenerates the task's policy, whose
-    provenance names the task's sets: a ``ValueError`` unless each file was recorded with the
-    arguments of the set it stands for (``promp-gym demos TASK --set NAME`` records one).  Python
-    callers may fit a primitive to any set (:func:`build_model_free_policy`; the provenance records
-    each set's own arguments)."""
+    provenance names the task's sets: the loaded sets, or a ``ValueError`` unless each file was
+    recorded with the arguments of the set it stands for (``promp-gym demos TASK --set NAME``
+    records one).  Python callers may fit a primitive to any set (:func:`build_model_free_policy`;
+    the provenance records each set's own arguments)."""
     from .demonstrations import DemonstrationSet
 
     spec = TASKS[env_id]
     names = list(spec["fit"]["primitives"])
     task_sets = spec.get("demonstration_sets", {})
-    for name, path in zip(names, paths):
-        d = DemonstrationSet.load(path)
+    sets = [DemonstrationSet.load(path) for path in paths]
+    for name, path, d in zip(names, paths, sets):
         want = {k: json.loads(json.dumps(task_sets.get(name, {}).get(k) or {})) for k in ("env_kwargs", "demonstrator_kwargs")}
         got = {k: json.loads(json.dumps(d.metadata.get(k) or {})) for k in want}
         if got != want:
             raise ValueError(f"--demos {path}: recorded with {got}, the task's set {name!r} with {want}; record it "
                              f"with promp-gym demos {env_id} --set {name}")
+    return sets
 
 
 def _fit_model_free(env_id, kind, demos, out, eval_episodes, seed, n_demos, **overrides):
@@ -600,9 +601,10 @@ def _run(args) -> int:
             raise ValueError(f"--eval-episodes must be a positive integer, got {args.eval_episodes}")
         out = args.out or _policy_path(env_id)
         _writable(out)
-        if args.demos and TASKS[env_id].get("fit", {}).get("kind") in ("model_free", "mixture"):
-            check_demonstration_files(env_id, args.demos)
-        _, row = fit_task(env_id, demos=args.demos, out=out, eval_episodes=args.eval_episodes, seed=args.seed,
+        demos = args.demos
+        if demos and TASKS[env_id].get("fit", {}).get("kind") in ("model_free", "mixture"):
+            demos = check_demonstration_files(env_id, demos)
+        _, row = fit_task(env_id, demos=demos, out=out, eval_episodes=args.eval_episodes, seed=args.seed,
                           n_demos=args.n_demos, n_basis=args.n_basis, width_factor=args.width_factor,
                           regularization=args.regularization)
         print(format_table([row]))

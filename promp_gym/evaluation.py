@@ -205,15 +205,12 @@ def format_table(rows: list) -> str:
             f"{'episodes/s':>11}" + (f" {'correction':>10}" if corr else "")
             + ("  measured vs thesis" if thesis else ""))
     lines = [head, "-" * len(head)]
-    variants: list = []   # distinct (task, env arguments), one footnote each
-    for r in rows:
-        key = (r["task"], ", ".join(f"{k}={v}" for k, v in r.get("env_kwargs", {}).items()))
-        if r.get("env_kwargs") and key not in variants:
-            variants.append(key)
-    for r in rows:
+    keys = [(r["task"], ", ".join(f"{k}={v}" for k, v in r["env_kwargs"].items())) if r.get("env_kwargs") else None
+            for r in rows]
+    variants = list(dict.fromkeys(k for k in keys if k))   # distinct (task, env arguments), one footnote each
+    for r, key in zip(rows, keys):
         lo, hi = r["ci95"]
-        key = (r["task"], ", ".join(f"{k}={v}" for k, v in r.get("env_kwargs", {}).items()))
-        task = r["task"] + (f" *{variants.index(key) + 1}" if r.get("env_kwargs") else "")
+        task = r["task"] + (f" *{variants.index(key) + 1}" if key else "")
         line = (f"{task:<{width}} {str(r.get('policy', '-')):<{pw}} {r['episodes']:>8d} {100 * r['success_rate']:>7.1f}% "
                 f"{f'[{100 * lo:.1f}, {100 * hi:.1f}]':>15} {r['mean_return']:>13.5g} {r['episodes_per_second']:>11.1f}")
         if corr:

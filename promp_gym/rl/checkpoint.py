@@ -15,7 +15,7 @@ import numpy as np
 
 from ..demonstrations import atomic_save_npz
 
-__all__ = ["save_state", "load_state"]
+__all__ = ["save_state", "load_state", "split_state"]
 
 _ARRAY = "__array__"
 _FORMAT = "promp-gym-checkpoint"
@@ -52,10 +52,17 @@ def _join(obj, data):
     return obj
 
 
+def split_state(state: dict) -> tuple:
+    """``(tree, arrays)``: ``state`` as JSON values with each array replaced by a reference to its
+    entry ``a<k>`` of ``arrays`` (numbered in the order they are met); ``TypeError`` for what
+    cannot be stored without pickle."""
+    arrays: dict = {}
+    return _split(state, arrays, ""), arrays
+
+
 def save_state(path: str, state: dict) -> None:
     """Write ``state`` to ``path`` (npz, no pickle) atomically."""
-    arrays: dict = {}
-    tree = _split(state, arrays, "")
+    tree, arrays = split_state(state)
     arrays["state"] = np.array(json.dumps({"format": _FORMAT, "tree": tree}))
     atomic_save_npz(path, arrays)
 

@@ -63,7 +63,7 @@ import numpy as np
 
 from ..core.checks import count, is_number, positive
 from ..core.promp import ProMP
-from .checkpoint import load_state, save_state
+from .checkpoint import load_state, save_state, split_state
 from .wrapper import (DEFAULT_UNSTABLE_RETURN, EpisodicWeightSpace, principal_factor, require_weight_vector,
                       weight_distribution)
 
@@ -120,27 +120,12 @@ def _env_factory(spec: dict):
 def _fingerprint(spec: dict) -> str:
     """SHA-256 of a worker spec (the policy's weights and bases, its task arguments and controller
     settings): what a checkpoint was trained on, beyond the loop's settings."""
-    h = hashlib.sha256()
-
-    def feed(obj):
-        if isinstance(obj, np.ndarray):
-            h.update(f"array{obj.dtype.str}{obj.shape}".encode())
-            h.update(np.ascontiguousarray(obj).tobytes())
-        elif isinstance(obj, dict):
-            h.update(b"{")
-            for k in sorted(obj):
-                h.update(json.dumps(str(k)).encode())
-                feed(obj[k])
-            h.update(b"}")
-        elif isinstance(obj, (list, tuple)):
-            h.update(b"[")
-            for v in obj:
-                feed(v)
-            h.update(b"]")
-        else:
-            h.update(json.dumps(obj.item() if isinstance(obj, np.generic) else obj).encode())
-
-    feed(spec)
+    tree, arrays = split_state(spec)
+    h = hashlib.sha256(json.dumps(tree, sort_keys=True).encode())
+    for k in range(len(arrays)):   # in the order split_state met them
+        a = arrays[f"a{k}"]
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(np.ascontiguousarray(a).tobytes())
     return h.hexdigest()
 
 
@@ -466,10 +451,11 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
                 "unstable_return": float(unstable_return), "optimizer_kwargs": dict(optimizer_kwargs or {}),
                 "start": start, "env_id": env_id, "common_random_numbers": bool(common_random_numbers)}
     spec = _spec_of(policy, env_id, scale, unstable_return)
+    weight_cov = weight_distribution(policy.promp)[1]
     if n_components is not None:
         # recorded only when used, so that runs (and their checkpoints and files) without it are unchanged
         settings["n_components"] = spec["n_components"] = n_components
-        principal_factor(weight_distribution(policy.promp)[1], n_components)   # its range and the covariance's rank, now
+        principal_factor(weight_cov, n_components)   # its range and the covariance's rank, now
     fingerprint = _fingerprint(spec)
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
@@ -483,7 +469,7 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     if has_context:
         raise ValueError("this task has a context: the loop drives context-free optimisers only so far "
                          "(ContextualREPS exists in promp_gym.rl.optimizers; use algorithm='ppo')")
-    dim = weight_distribution(policy.promp)[1].shape[0] if n_components is None else int(n_components)
+    dim = weight_cov.shape[0] if n_components is None else int(n_components)
     start_mean = (np.zeros(dim) if start == "imitation"
                   else np.random.default_rng(episode_seed(seed, 7_000_001)).standard_normal(dim))
     ckpt_path = os.path.join(out_dir, "checkpoint.npz") if out_dir else None

@@ -270,7 +270,7 @@ class EpisodicWeightSpace(gym.Env):
         base = env.unwrapped
         # the policy's controller was built for its own env; a task of another shape would score
         # every rollout as a blow-up instead of failing here
-        n_dof = (policy.promp[0] if isinstance(policy.promp, list) else policy.promp).n_dof
+        n_dof = (policy.primitives or [policy.promp])[0].n_dof
         if getattr(base, "n_dof", n_dof) != n_dof:
             raise ValueError(f"env has {base.n_dof} DoFs but the policy's ProMP has {n_dof}")
         if base.action_space.shape != policy.action_space.shape:
