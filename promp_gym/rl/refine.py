@@ -294,6 +294,30 @@ def _promp_from_dict(spec: dict):
     return ProMP.from_dict(spec["promp"])
 
 
+def refined_metadata(policy, provenance: dict) -> dict:
+    """The refined policy's metadata: how the input policy came about, and this run.
+
+    ``training`` is the input policy's own ``metadata["training"]`` record (its demonstrations,
+    demonstrator and fit settings: nothing of how it was made is lost), with ``method`` extended
+    by ``+rl`` and this run's provenance under ``refinement``.  A refinement the input policy
+    already had moves to ``earlier_refinements`` (oldest first), and the command that wrote the
+    input file to ``input_command``: the refined policy was not written by it.  The input
+    policy's measurements (its success rate at save time, ...) are not carried over: they
+    describe another policy.  ``promp-gym train`` replaces this record by its own, which also
+    holds the imitation's measured success.
+    """
+    training = dict((getattr(policy, "metadata", None) or {}).get("training") or {})
+    if "refinement" in training:
+        training["earlier_refinements"] = [*training.get("earlier_refinements", []), training.pop("refinement")]
+    if "command" in training:
+        training["input_command"] = training.pop("command")
+    method = training.get("method")
+    training["method"] = ("rl" if not isinstance(method, str) else
+                          method if method.endswith("+rl") else f"{method}+rl")
+    training["refinement"] = provenance
+    return {"training": training}
+
+
 def _refined_policy(policy, env_id, mean_action, action_scale, metadata, n_components=None):
     from ..policy import ProMPPolicy
     from .wrapper import weight_distribution, whitening_factor, with_mean
@@ -520,7 +544,7 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
                   "unstable_rollouts": int(sum(c["unstable"] for c in curve)),
                   "wall_time_s": time.perf_counter() - t0, "n_envs": int(n_envs),
                   "mean_offset_whitened": float(np.linalg.norm(opt.mean))}
-    refined = _refined_policy(policy, env_id, opt.mean, scale, {"refinement": provenance}, n_components)
+    refined = _refined_policy(policy, env_id, opt.mean, scale, refined_metadata(policy, provenance), n_components)
     return RefineResult(refined, curve, provenance)
 
 
@@ -667,8 +691,8 @@ def _refine_ppo(policy, spec, fingerprint, settings, n_envs, out_dir, progress, 
                   "wall_time_s": time.perf_counter() - t0, "n_envs": int(n_envs),
                   "unstable_rollouts": int(sum(c["unstable"] for c in curve)),
                   "mean_offset_whitened": float(np.linalg.norm(settings["action_scale"] * np.asarray(final)))}
-    refined = _refined_policy(policy, settings["env_id"], final, settings["action_scale"], {"refinement": provenance},
-                              settings.get("n_components"))
+    refined = _refined_policy(policy, settings["env_id"], final, settings["action_scale"],
+                              refined_metadata(policy, provenance), settings.get("n_components"))
     return RefineResult(refined, curve, provenance)
 
 
@@ -796,7 +820,7 @@ def _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_
                   "unstable_rollouts": int(sum(c["unstable"] for c in curve)),
                   "wall_time_s": time.perf_counter() - t0, "n_envs": int(n_envs),
                   "eval_seeds": [int(x) for x in eval_seeds], "eval_contexts": eval_ctx.tolist()}
-    refined = _refined_contextual_policy(policy, env_id, local.chol, opt, {"refinement": _jsonable(provenance)})
+    refined = _refined_contextual_policy(policy, env_id, local.chol, opt, refined_metadata(policy, _jsonable(provenance)))
     return RefineResult(refined, curve, provenance)
 
 

@@ -38,7 +38,30 @@ def test_refinement_improves_the_imperfect_imitation(imitation, algorithm):
     last = np.mean([c["batch_return"] for c in result.curve[-2:]])
     assert last > first, (algorithm, first, last)
     assert result.provenance["episodes_used"] >= 200
-    assert result.policy.metadata["refinement"]["algorithm"] == algorithm
+    assert result.policy.metadata["training"]["refinement"]["algorithm"] == algorithm
+
+
+def test_refined_policy_keeps_how_its_imitation_was_made(tmp_path):
+    """Nothing of the input policy's record is lost: its fit, through two refinements and a file."""
+    demos = promp_gym.collect_demonstrations(ENV_ID, n=30, seed=0, demonstrator_kwargs={"bias": 0.1})
+    fit = {"method": "imitation", "demonstrations": 30, "demo_seed": 0, "fit": {"n_basis": 10},
+           "command": "a fit command"}
+    policy = ProMPPolicy(promp_gym.ProMP.fit(demos, n_basis=10), ENV_ID, seed=0,
+                         metadata={"training": fit, "success_rate": 0.5})
+    once = refine(policy, algorithm="power", episodes=20, seed=1, eval_every=100, eval_episodes=2, progress=False)
+    record = once.policy.metadata["training"]
+    assert record["method"] == "imitation+rl" and record["fit"] == {"n_basis": 10}
+    assert record["demonstrations"] == 30 and record["input_command"] == "a fit command"
+    assert "command" not in record and "success_rate" not in once.policy.metadata  # not the refined policy's
+    assert record["refinement"]["episodes_used"] == 20 and record["refinement"]["seed"] == 1
+    twice = refine(once.policy, algorithm="cmaes", episodes=20, seed=2, eval_every=100, eval_episodes=2,
+                   progress=False)
+    path = tmp_path / "twice.npz"
+    twice.policy.save(path)
+    record = ProMPPolicy.load(path).metadata["training"]
+    assert record["method"] == "imitation+rl" and record["fit"] == {"n_basis": 10}
+    assert record["refinement"]["algorithm"] == "cmaes"
+    assert [r["algorithm"] for r in record["earlier_refinements"]] == ["power"]
 
 
 def test_resume_continues_identically(imitation, tmp_path):
