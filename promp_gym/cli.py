@@ -123,11 +123,15 @@ def _policy_path(env_id: str, folder: str = "policies") -> str:
 
 def _policy_to_show(env_id: str, given: str | None) -> str:
     """The policy file ``plot``/``render`` read: ``given`` (``--policy``) or the shipped one, which must exist here."""
+    from .evaluation import default_policies_dir
+
     if given is not None:
         return given
     path = _policy_path(env_id)
+    path = _policy_path(env_id, default_policies_dir(os.path.basename(path)))
     if not os.path.isfile(path):
-        raise FileNotFoundError(f"no shipped policy {path!r} here (run from the repository root or pass --policy)")
+        raise FileNotFoundError(f"no shipped policy {path!r} here or in the source checkout (run from the repository "
+                                f"root or pass --policy)")
     return path
 
 
@@ -541,7 +545,7 @@ def main(argv=None) -> int:
 
     p = sub.add_parser("evaluate", help="success rate of every shipped policy")
     p.add_argument("tasks", nargs="*")
-    p.add_argument("--policies", default="policies")
+    p.add_argument("--policies", help="folder of policy files (default: policies/ here, else the source checkout's)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--json", help="also write the rows as JSON")
@@ -576,7 +580,7 @@ def main(argv=None) -> int:
 
 def _run(args) -> int:
     from .demonstrations import collect_demonstrations
-    from .evaluation import evaluate_shipped, format_table
+    from .evaluation import default_policies_dir, evaluate_shipped, format_table
     from .policy import ProMPPolicy
 
     if args.cmd == "demos":
@@ -655,6 +659,10 @@ def _run(args) -> int:
         if args.json:
             _writable(args.json, "--json")
         unreadable: list = []
+        if args.policies is None:
+            args.policies = default_policies_dir()
+            if args.policies != "policies":
+                print(f"(no policies/ here: the shipped policies of {args.policies})", file=sys.stderr)
         rows = evaluate_shipped(args.policies, tasks, n_episodes=args.episodes, seed=args.seed, errors=unreadable)
         for path, message in unreadable:
             print(f"error: skipped {path}: {message}", file=sys.stderr)

@@ -150,9 +150,33 @@ def _thesis_cell(comp: dict | None) -> str:
     return f"{comp['quantity']} {fmt(comp['measured'])} (thesis {fmt(comp['thesis'])}, {comp['source']})"
 
 
-def evaluate_shipped(policies_dir: str = "policies", tasks=None, n_episodes: int = 100, seed: int = 0,
+def default_policies_dir(file: str | None = None) -> str:
+    """Where the shipped policies are looked for when no folder is given.
+
+    ``policies`` in the working directory if it holds policy files (``*.npz``; with ``file``: that
+    file), as at the repository root where the README's commands run; else the ``policies/`` of
+    the source checkout the package is imported from (an editable install, ``pip install -e .``:
+    its ``pyproject.toml`` sits beside the package); else ``policies`` (the caller's error then
+    says what to do).  A wheel does not carry the policy files: they are versioned with the
+    repository.
+    """
+    def holds(folder):
+        return os.path.isfile(os.path.join(folder, file)) if file else bool(glob.glob(os.path.join(folder, "*.npz")))
+
+    if holds("policies"):
+        return "policies"
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    checkout = os.path.join(root, "policies")
+    if holds(checkout) and os.path.isfile(os.path.join(root, "pyproject.toml")):
+        return checkout
+    return "policies"
+
+
+def evaluate_shipped(policies_dir: str | None = None, tasks=None, n_episodes: int = 100, seed: int = 0,
                      errors: list | None = None) -> list:
     """Evaluate every ``policies_dir/<Task>-vN.npz`` (or only those of ``tasks``).
+
+    :param policies_dir: the folder; ``None`` (default): :func:`default_policies_dir`.
 
     :param errors: ``None`` (default): a file that cannot be loaded raises its ``ValueError``.  A
         list: such a file is skipped and ``(path, message)`` appended, so one broken file does not
@@ -160,6 +184,8 @@ def evaluate_shipped(policies_dir: str = "policies", tasks=None, n_episodes: int
     """
     from .policy import ProMPPolicy
 
+    if policies_dir is None:
+        policies_dir = default_policies_dir()
     if not os.path.isdir(policies_dir):
         raise ValueError(f"policies_dir {policies_dir!r} is not a folder (run from the repository root or pass --policies)")
     # checked here, before any file is read, so that a bad argument is not reported as a bad file

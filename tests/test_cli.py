@@ -170,18 +170,44 @@ def test_plot_of_box_pushing_shows_the_end_effector_path_and_the_force(tmp_path)
 
 def test_render_without_a_shipped_policy(tmp_path, capsys, monkeypatch):
     """Hockey-v0 has no shipped policy: ``render`` shows its demonstrator's episode; a task whose
-    shipped file is not where the command runs says where to run it from."""
+    shipped file is neither where the command runs nor in the source checkout says where to run it from."""
     from matplotlib.image import imread
+
+    from promp_gym import evaluation
     frame = tmp_path / "hockey.png"
     assert main(["render", "Hockey-v0", "--out", str(frame)]) == 0
     assert "demonstrator" in capsys.readouterr().out
     img = imread(str(frame))
     assert img.ndim == 3 and img.std() > 0.01
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(evaluation, "__file__", str(tmp_path / "site-packages" / "promp_gym" / "evaluation.py"))
     for cmd in ("render", "plot"):
         assert main([cmd, "ViaPoint-v0", "--out", str(tmp_path / "v.png")]) == 2
         assert "repository root or pass --policy" in capsys.readouterr().err
     assert not (tmp_path / "v.png").exists()
+    assert main(["evaluate", "ViaPoint-v0", "--episodes", "2"]) == 2
+    assert "run from the repository root or pass --policies" in capsys.readouterr().err
+
+
+def test_shipped_policies_are_found_from_any_folder(tmp_path, capsys, monkeypatch):
+    """Outside the repository root the source checkout's ``policies/`` serves (an editable install);
+    a ``policies/`` with policy files where the command runs comes first."""
+    import promp_gym
+    shipped = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(promp_gym.__file__))), "policies")
+    (tmp_path / "policies").mkdir()   # an empty folder here does not hide the shipped files
+    monkeypatch.chdir(tmp_path)
+    assert main(["render", "ViaPoint-v0", "--out", "v.png"]) == 0
+    assert os.path.join(shipped, "ViaPoint-v0.npz") in capsys.readouterr().out and (tmp_path / "v.png").exists()
+    assert main(["evaluate", "ViaPoint-v0", "--episodes", "2", "--json", "rows.json"]) == 0
+    assert f"shipped policies of {shipped}" in capsys.readouterr().err
+    rows = json.loads((tmp_path / "rows.json").read_text())
+    assert {r["policy_file"] for r in rows} == {os.path.join(shipped, f) for f in ("ViaPoint-v0.npz",
+                                                                                  "ViaPoint-v0.refined.npz")}
+    ProMPPolicy.load(os.path.join(shipped, "ViaPoint-v0.npz")).save(tmp_path / "policies" / "ViaPoint-v0.npz")
+    assert main(["evaluate", "ViaPoint-v0", "--episodes", "2", "--json", "rows.json"]) == 0
+    assert "shipped policies of" not in capsys.readouterr().err
+    assert [r["policy_file"] for r in json.loads((tmp_path / "rows.json").read_text())] == [
+        os.path.join("policies", "ViaPoint-v0.npz")]
 
 
 def test_bad_demonstration_and_policy_files_are_named(tmp_path, capsys):
