@@ -203,6 +203,22 @@ def _get(state: dict, key: str):
         raise ValueError(f"state is missing the key {key!r}") from None
 
 
+def _check_finite_state(state: dict) -> None:
+    """Refuse a state whose numbers are not all finite (an edited or corrupted checkpoint).
+
+    A fresh optimiser's state never holds NaN or inf (the training loop scores a blown-up rollout
+    with a finite penalty), and a NaN mean would otherwise be resumed silently and sample NaN
+    weights from then on.
+    """
+    for key, value in state.items():
+        if isinstance(value, (dict, str, bytes)) or value is None:
+            continue
+        a = np.asarray(value)
+        if a.dtype.kind in "fc" and not np.all(np.isfinite(a)):
+            raise ValueError(f"state[{key!r}] has NaN or inf entries: not a state this optimiser wrote "
+                             f"(an edited or corrupted checkpoint?)")
+
+
 def _state_array(state: dict, key: str, shape: tuple) -> np.ndarray:
     a = np.asarray(_get(state, key), dtype=float)
     if a.shape != shape:
@@ -420,6 +436,7 @@ class Optimizer(abc.ABC):
         dim = int(_get(state, "dim"))
         if dim != self.dim:
             raise ValueError(f"state has dim={dim}, this optimiser has dim={self.dim}")
+        _check_finite_state(state)
         self._rng = _rng_from_state(_get(state, "rng_state"))
         self._load_state_arrays(state)
         self.n_iterations = int(_get(state, "n_iterations"))
@@ -444,6 +461,7 @@ class Optimizer(abc.ABC):
             target = cls
             if name != cls.name:
                 raise ValueError(f"state belongs to optimiser {name!r}, not {cls.name!r}")
+        _check_finite_state(state)   # before the constructor sees a NaN initial mean
         settings = dict(_get(state, "settings"))
         opt = target._construct(
             dim=int(_get(state, "dim")),

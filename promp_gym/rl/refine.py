@@ -169,7 +169,11 @@ def _resume(ckpt_path: str, settings: dict, fingerprint: str, n_iter: int):
         # contextual REPS's evaluation before the first)
         raise ValueError(f"checkpoint {ckpt_path}: iteration {state['iteration']} with {len(state['curve'])} curve "
                          f"rows does not fit a run of {n_iter} iterations")
-    return optimizer_from_state(state["optimizer"]), state["curve"], state["iteration"], state["episodes_used"]
+    try:
+        opt = optimizer_from_state(state["optimizer"])
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"checkpoint {ckpt_path}: its optimiser state cannot be resumed: {exc}") from None
+    return opt, state["curve"], state["iteration"], state["episodes_used"]
 
 
 def _contextual_policy(spec: dict, promp_dict: dict):

@@ -332,6 +332,27 @@ def test_load_state_dict_rejects_foreign_states():
         Optimizer.from_state_dict({**state, "name": "sgd"})
 
 
+@pytest.mark.parametrize("name", sorted(OPTIMIZERS))
+def test_a_state_with_nan_numbers_is_refused_not_resumed(name, tmp_path):
+    """An edited checkpoint with a NaN in any array (or the step size) is refused by name."""
+    opt = _make(name)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        _step(opt, rng)
+    state = roundtrip(opt.state_dict(), tmp_path)
+    keys = [k for k, v in state.items() if isinstance(v, (float, np.ndarray)) and np.asarray(v).dtype.kind == "f"
+            and np.asarray(v).size]
+    assert "mean" in keys or "initial_mean" in keys
+    for key in keys:
+        bad = dict(state)
+        bad[key] = np.full_like(np.asarray(state[key], dtype=float), np.nan)
+        with pytest.raises(ValueError, match=rf"state\['{key}'\] has NaN or inf"):
+            optimizer_from_state(bad)
+        with pytest.raises(ValueError, match=rf"state\['{key}'\] has NaN or inf"):
+            _make(name).load_state_dict(bad)
+    optimizer_from_state(state)   # the untouched state still loads
+
+
 # ----------------------------------------------------------------------------- determinism
 @pytest.mark.parametrize("name", sorted(OPTIMIZERS))
 def test_same_seed_same_numbers(name):

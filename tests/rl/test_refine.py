@@ -111,6 +111,10 @@ def test_resume_refuses_another_policy_or_task_and_tampered_progress(imitation, 
         save_state(ckpt, {**state, key: value})
         with pytest.raises(ValueError, match=message):
             refine(imitation, resume=True, **kw)
+    nan_mean = {**state["optimizer"], "mean": np.full_like(state["optimizer"]["mean"], np.nan)}
+    save_state(ckpt, {**state, "optimizer": nan_mean})
+    with pytest.raises(ValueError, match=r"optimiser state cannot be resumed: state\['mean'\] has NaN"):
+        refine(imitation, resume=True, **kw)
     save_state(ckpt, state)
     assert refine(imitation, resume=True, **kw).provenance["iterations"] == 4
 
