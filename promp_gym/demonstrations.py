@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 
+from .core.checks import seed as check_seed
+
 __all__ = ["DemonstrationSet", "collect_demonstrations", "collect_demonstration_sets", "make_demonstrator",
            "atomic_save_npz", "npz_problem"]
 
@@ -250,6 +252,7 @@ def collect_demonstrations(env_id: str, n: int = 50, seed: int = 0, env_kwargs: 
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
+    seed = check_seed(seed)
     _check_task(env_id)
     env_kwargs = dict(env_kwargs or {})
     demonstrator_kwargs = dict(demonstrator_kwargs or {})

@@ -20,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 from .core.checks import count
+from .core.checks import seed as check_seed
 
 __all__ = ["wilson_interval", "evaluate", "evaluate_shipped", "format_table", "thesis_comparison", "correction_fraction"]
 
@@ -55,6 +56,7 @@ def evaluate(policy, env_id: str | None = None, n_episodes: int = 100, seed: int
         controller of Eq. 3.23-3.25 dominated.
     """
     count("n_episodes", n_episodes)
+    seed = check_seed(seed)
     env_id = env_id or getattr(policy, "env_id", None)
     if env_id is None:
         raise ValueError("env_id is needed: the policy names no task (only a ProMPPolicy does)")

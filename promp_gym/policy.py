@@ -62,6 +62,7 @@ from .control.mixture import PrimitiveMixture
 from .control.model_based import ModelBasedController
 from .control.model_free import ModelFreeController, ModelFreeProMP
 from .core.basis import basis_from_config, normalised_gaussians
+from .core.checks import seed as check_seed
 from .core.learning import check_psd
 from .core.promp import BlendedDistribution, ContextualProMP, ProMP
 from .demonstrations import atomic_save_npz, npz_problem
@@ -335,7 +336,7 @@ class ProMPPolicy:
             else:
                 self.controller = PrimitiveMixture(promp, **kwargs)
         self.metadata = dict(metadata or {})
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng(check_seed(seed, allow_none=True))
 
     def _init_context(self, base, context_dims, context_features, params) -> None:
         space = self.observation_space
@@ -379,8 +380,8 @@ class ProMPPolicy:
         return self.promp.promp(context_feature_vector(s, self.context_features, self.context_feature_params))
 
     def seed(self, seed: int | None) -> None:
-        """Reseed the controller's noise."""
-        self.rng = np.random.default_rng(seed)
+        """Reseed the controller's noise (a non-negative integer, or ``None`` for fresh entropy)."""
+        self.rng = np.random.default_rng(check_seed(seed, allow_none=True))
 
     # -------------------------------------------------------------- statistics
     @property

@@ -1,4 +1,6 @@
 """DemonstrationSet indexing: subsets are sets of the same task that remember where they came from."""
+import re
+
 import numpy as np
 import pytest
 
@@ -6,6 +8,8 @@ import promp_gym
 from promp_gym import ProMP
 from promp_gym.cli import fit_task
 from promp_gym.demonstrations import DemonstrationSet, collect_demonstration_sets
+from promp_gym.evaluation import evaluate
+from promp_gym.policy import ProMPPolicy
 
 
 @pytest.fixture(scope="module")
@@ -117,3 +121,17 @@ def test_a_corrupted_demonstration_file_is_named(demos, tmp_path):
     np.savez(tmp_path / "col.npz", **{**arrays, "ep00001_observations": arrays["ep00001_observations"][:, :-1]})
     with pytest.raises(ValueError, match="col.npz: its episodes have different observation/action widths"):
         DemonstrationSet.load(str(tmp_path / "col.npz"))
+
+
+@pytest.mark.parametrize("seed", ["a", 1.5, -1, None, True])
+def test_a_seed_that_is_not_a_non_negative_integer_is_refused_not_truncated(seed):
+    """``seed=1.5`` would have run as seed 1; the same check guards the policy's and evaluate's seeds."""
+    with pytest.raises(ValueError, match=rf"seed must be a non-negative integer, got {re.escape(repr(seed))}"):
+        promp_gym.collect_demonstrations("promp_gym/ViaPoint-v0", n=1, seed=seed)
+    promp = promp_gym.ProMP.fit(promp_gym.collect_demonstrations("promp_gym/ViaPoint-v0", n=5, seed=0), n_basis=5)
+    if seed is not None:
+        with pytest.raises(ValueError, match="seed must be a non-negative integer or None"):
+            ProMPPolicy(promp, "promp_gym/ViaPoint-v0", seed=seed)
+    policy = ProMPPolicy(promp, "promp_gym/ViaPoint-v0", seed=None)
+    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+        evaluate(policy, n_episodes=1, seed=seed)

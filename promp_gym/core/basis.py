@@ -33,6 +33,8 @@ import math
 
 import numpy as np
 
+from .checks import positive
+
 __all__ = ["Basis", "GaussianBasis", "VonMisesBasis", "basis_from_config", "normalised_gaussians", "phase"]
 
 _DOMAIN_TOL = 1e-9
@@ -45,10 +47,8 @@ def phase(t, duration: float, speed: float = 1.0) -> np.ndarray:
     :param duration: the nominal duration ``T`` of the movement in seconds (> 0).
     :param speed: temporal modulation factor; ``> 1`` executes faster.
     """
-    if not np.isfinite(duration) or duration <= 0:
-        raise ValueError(f"duration must be a positive finite number of seconds, got {duration!r}")
-    if not np.isfinite(speed) or speed <= 0:
-        raise ValueError(f"speed must be a positive finite number, got {speed!r}")
+    duration = positive("duration (seconds)", duration)
+    speed = positive("speed", speed)
     return np.asarray(t, dtype=float) * (speed / duration)
 
 
@@ -61,8 +61,7 @@ class Basis(abc.ABC):
     def __init__(self, n_basis: int, width: float, centers: np.ndarray):
         if isinstance(n_basis, bool) or not isinstance(n_basis, (int, np.integer)) or n_basis < 2:
             raise ValueError(f"n_basis must be an integer >= 2, got {n_basis!r}")
-        if not np.isfinite(width) or width <= 0:
-            raise ValueError(f"width must be a positive finite number, got {width!r}")
+        positive("width", width)
         self.n_basis = int(n_basis)
         self.width = float(width)
         self.centers = np.asarray(centers, dtype=float)
@@ -169,10 +168,9 @@ class GaussianBasis(Basis):
         if isinstance(n_basis, bool) or not isinstance(n_basis, (int, np.integer)) or n_basis < 2:
             raise ValueError(f"n_basis must be an integer >= 2, got {n_basis!r}")
         if width is None:
-            if not np.isfinite(width_factor) or width_factor <= 0:
-                raise ValueError(f"width_factor must be positive, got {width_factor!r}")
+            width_factor = positive("width_factor", width_factor)
             width = (width_factor / (n_basis - 1)) ** 2
-        width = float(width)
+        width = positive("width", width)
         # centres uniformly in [-2h, 1 + 2h] (Sec. 2.4.1)
         super().__init__(n_basis, width, np.linspace(-2 * width, 1 + 2 * width, int(n_basis)))
 
@@ -209,10 +207,9 @@ class VonMisesBasis(Basis):
         if isinstance(n_basis, bool) or not isinstance(n_basis, (int, np.integer)) or n_basis < 2:
             raise ValueError(f"n_basis must be an integer >= 2, got {n_basis!r}")
         if width is None:
-            if not np.isfinite(width_factor) or width_factor <= 0:
-                raise ValueError(f"width_factor must be positive, got {width_factor!r}")
+            width_factor = positive("width_factor", width_factor)
             width = width_factor * (2 * np.pi / n_basis) ** 2
-        super().__init__(n_basis, float(width), np.arange(int(n_basis)) / int(n_basis))
+        super().__init__(n_basis, positive("width", width), np.arange(int(n_basis)) / int(n_basis))
 
     def _exponent(self, z):
         a = 2 * np.pi * (z - self.centers)

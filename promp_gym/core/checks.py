@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["is_number", "count", "positive"]
+__all__ = ["is_number", "count", "positive", "seed"]
 
 
 def is_number(x) -> bool:
@@ -32,3 +32,14 @@ def positive(name: str, value, allow_zero: bool = False) -> float:
     if not is_number(value) or value < 0 or (value == 0 and not allow_zero):
         raise ValueError(f"{name} must be a {'non-negative' if allow_zero else 'positive'} number, got {value!r}")
     return float(value)
+
+
+def seed(value, name: str = "seed", allow_none: bool = False):
+    """``value`` as an int, raising ``ValueError`` naming ``name`` unless it is a non-negative integer
+    (or ``None`` with ``allow_none``: fresh entropy).  A float is refused rather than truncated:
+    ``seed=1.5`` would otherwise run as seed 1."""
+    if value is None and allow_none:
+        return None
+    if value is None or isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{name} must be a non-negative integer{' or None' if allow_none else ''}, got {value!r}")
+    return int(value)

@@ -26,6 +26,7 @@ def test_phase_is_speed_times_t_over_duration():
 
 
 @pytest.mark.parametrize("kwargs, name", [({"duration": 0.0}, "duration"), ({"duration": np.nan}, "duration"),
+                                          ({"duration": "1"}, "duration"),
                                           ({"duration": 1.0, "speed": -1.0}, "speed")])
 def test_phase_rejects_bad_arguments(kwargs, name):
     with pytest.raises(ValueError, match=name):
@@ -171,7 +172,9 @@ def test_periodic_basis_accepts_any_real_phase_but_not_nan():
 @pytest.mark.parametrize("kwargs, name", [({"n_basis": 1}, "n_basis"), ({"n_basis": 2.5}, "n_basis"),
                                           ({"n_basis": True}, "n_basis"),
                                           ({"n_basis": 5, "width": -1.0}, "width"),
-                                          ({"n_basis": 5, "width_factor": 0.0}, "width_factor")])
+                                          ({"n_basis": 5, "width": "0.1"}, "width"),
+                                          ({"n_basis": 5, "width_factor": 0.0}, "width_factor"),
+                                          ({"n_basis": 5, "width_factor": "1.5"}, "width_factor must be a positive number")])
 def test_bad_basis_arguments(cls, kwargs, name):
     with pytest.raises(ValueError, match=name):
         cls(**kwargs)
