@@ -521,6 +521,12 @@ class ProMPPolicy:
         if clash:
             raise ValueError(f"metadata must not set the policy file's own fields {clash}: they are written from the "
                              f"policy itself (task {self.env_id!r}, its env_kwargs, basis and controller)")
+        for key, value in meta.items():   # named here: json.dumps of the whole file says neither key nor fix
+            try:
+                json.dumps(value)
+            except (TypeError, ValueError) as exc:
+                raise TypeError(f"metadata[{key!r}] cannot be written to the policy file's JSON ({exc}); give plain "
+                                f"numbers, strings, lists and dicts (numpy values: .item() or .tolist())") from None
         if self.contextual:
             body = {"format": _FORMAT, "format_version": _CONTEXT_FORMAT_VERSION, "task": self.env_id,
                     "env_version": (self.env_id or "-v?").rsplit("-", 1)[-1], "env_kwargs": _jsonable(self.env_kwargs),

@@ -252,6 +252,9 @@ def test_a_policy_keeps_the_arguments_of_the_env_it_was_built_with(promp, tmp_pa
         ProMPPolicy(promp, env, env_kwargs={"noise_std": 1.0})
     with pytest.raises(ValueError, match=r"metadata must not set the policy file's own fields \['task'\]"):
         pol.save(str(tmp_path / "x.npz"), metadata={"task": "promp_gym/BoxPushing-v1"})
+    with pytest.raises(TypeError, match=r"metadata\['run'\] cannot be written .* \.item\(\) or \.tolist\(\)"):
+        pol.save(str(tmp_path / "x.npz"), metadata={"run": {"success": np.float32(0.5)}})
+    assert not (tmp_path / "x.npz").exists()
     from promp_gym.tasks.box_pushing.env import BoxPushingEnv
     quad = os.path.join(os.path.dirname(SHIPPED), "QuadLinkViaPoint-v1.npz")
     box = BoxPushingEnv()

@@ -154,6 +154,8 @@ def test_clipping_step_after_end_and_nan_action():
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"action must have shape \(1,\), got \(2,\)"):
         env.step(np.zeros(2))
+    with pytest.raises(ValueError, match=r"action must have shape \(1,\), got None"):
+        env.step(None)   # a caller's mistake, not a blow-up (NaN is one)
 
 
 # ------------------------------------------------------------------ demonstrator

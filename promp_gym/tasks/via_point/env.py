@@ -200,6 +200,8 @@ class ViaPointEnv(gym.Env):
     def step(self, action):
         if not self._reset_done or self._t >= self.horizon:
             raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
+        if action is None:   # (asarray would make it NaN, scored as a blow-up: it is a caller's mistake)
+            raise ValueError(f"action must have shape ({self.n_dof},), got None")
         try:
             u = np.asarray(action, dtype=float).reshape(self.n_dof)
         except (TypeError, ValueError):
