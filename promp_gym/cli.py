@@ -526,6 +526,9 @@ def main(argv=None) -> int:
     p.add_argument("--n-basis", type=int)
     p.add_argument("--width-factor", type=float)
     p.add_argument("--regularization", choices=["ridge", "jerk"])
+    p.add_argument("--alpha", type=float,
+                   help="prior variance alpha*I of the weights, for a fit from a single demonstration (thesis "
+                        "footnote 2; model-based tasks)")
     p.add_argument("--eval-episodes", type=int, default=100)
 
     p = sub.add_parser("train", help="imitation, then RL refinement in weight space; saves the refined policy")
@@ -610,7 +613,7 @@ def _run(args) -> int:
             demos = check_demonstration_files(env_id, demos)
         _, row = fit_task(env_id, demos=demos, out=out, eval_episodes=args.eval_episodes, seed=args.seed,
                           n_demos=args.n_demos, n_basis=args.n_basis, width_factor=args.width_factor,
-                          regularization=args.regularization)
+                          regularization=args.regularization, alpha=args.alpha)
         print(format_table([row]))
         print(f"-> {out}")
         return 0

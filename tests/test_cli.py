@@ -104,6 +104,20 @@ def test_demos_then_fit_from_file_then_evaluate(tmp_path, capsys):
         evaluate_shipped(str(pol_dir), n_episodes=5)
 
 
+def test_fit_from_a_single_demonstration_needs_the_prior_alpha(tmp_path, capsys):
+    """One demonstration has no sample covariance: ``fit`` says to give the prior (thesis footnote 2),
+    and with ``--alpha`` it fits and records it."""
+    demos, out = tmp_path / "one.npz", tmp_path / "one_policy.npz"
+    assert main(["demos", "ViaPoint-v0", "--n", "1", "--out", str(demos)]) == 0
+    assert main(["fit", "ViaPoint-v0", "--demos", str(demos), "--out", str(out), "--eval-episodes", "2"]) == 2
+    assert "pass alpha" in capsys.readouterr().err and not out.exists()
+    assert main(["fit", "ViaPoint-v0", "--demos", str(demos), "--out", str(out), "--eval-episodes", "2",
+                 "--alpha", "1e-4"]) == 0
+    meta = ProMPPolicy.read_metadata(str(out))
+    assert meta["training"]["demonstrations"] == 1 and meta["training"]["fit"]["alpha"] == 1e-4
+    np.testing.assert_allclose(np.diag(ProMPPolicy.load(str(out)).promp.weight_cov), 1e-4, rtol=1e-6)
+
+
 def test_plot_and_render_write_images(tmp_path):
     from matplotlib.image import imread
     fig = tmp_path / "fig.png"
