@@ -504,6 +504,9 @@ class ProMP:
             raise ValueError("trajectory contains NaN or inf values")
         if isinstance(dt, bool) or not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        max_iter = count("max_iter", max_iter)   # (0 would return the initial guess as the fit)
+        if not is_number(tol) or tol < 0:
+            raise ValueError(f"tol must be a number >= 0, got {tol!r}")
         lo, hi = (float(v) for v in segment_length)
         if not 0 < lo <= hi < 1:
             raise ValueError(f"segment_length must be (lo, hi) fractions of a period with 0 < lo <= hi < 1, "

@@ -679,6 +679,10 @@ def test_fit_periodic_noisy_estimates_the_observation_noise():
     ({"segment_length": (0.5, 1.2)}, "segment_length"),
     ({"n_segments": 1}, "n_segments"),
     ({"dt": 0.0}, "dt must be"),
+    ({"max_iter": 0}, "max_iter must be a positive integer, got 0"),
+    ({"max_iter": 2.5}, "max_iter must be a positive integer"),
+    ({"tol": -1.0}, "tol must be a number >= 0"),
+    ({"tol": "x"}, "tol must be a number >= 0"),
 ])
 def test_fit_periodic_rejects_bad_input(kwargs, match):
     t = np.arange(200) * 0.01
