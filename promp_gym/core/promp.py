@@ -20,6 +20,7 @@ co-activation (Eq. 2.24, :meth:`ProMP.product`), blending (Eq. 2.25-2.26, :func:
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Callable, Sequence
 
 import numpy as np
@@ -427,6 +428,11 @@ class ProMP:
             raise ValueError(f"basis must be one of {sorted(kinds)}, got {basis!r}")
         b = kinds[basis](n_basis, width=width, width_factor=width_factor)
         durations = [(len(y) - 1) * dt if dt is not None else 1.0 for y in ys]
+        shortest = min(len(y) for y in ys)
+        if shortest < b.n_basis and regularization == "ridge":
+            warnings.warn(f"a demonstration has {shortest} samples for {b.n_basis} basis functions: its ridge fit is "
+                          f"underdetermined, so between the samples the weights are set by the ridge penalty alone; "
+                          f"use fewer basis functions or regularization='jerk'", UserWarning, stacklevel=2)
         weights = []
         for y, dur in zip(ys, durations):
             z = np.linspace(0.0, 1.0, len(y))

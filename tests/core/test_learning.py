@@ -290,6 +290,21 @@ def test_smooth_trajectories_resampled_give_the_same_weights():
 
 
 # ------------------------------------------------------------------- bad input
+def test_fit_warns_when_a_demonstration_has_fewer_samples_than_basis_functions():
+    """Eight samples cannot pin twenty weights: the ridge fit says so, the jerk fit (which fixes the
+    weights between the samples by smoothness, Eq. 2.12) and a well-posed fit do not."""
+    import warnings
+
+    t = np.linspace(0, 1, 8)
+    demos = [np.sin(np.pi * t + 0.05 * i)[:, None] for i in range(10)]
+    with pytest.warns(UserWarning, match="8 samples for 20 basis functions: its ridge fit is underdetermined"):
+        ProMP.fit(demos, n_basis=20)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ProMP.fit(demos, n_basis=20, regularization="jerk")
+        ProMP.fit(demos, n_basis=8)
+
+
 def test_fit_rejects_mixed_dof_counts():
     demos = [np.zeros((50, 2)), np.zeros((50, 2)), np.zeros((50, 3))]
     with pytest.raises(ValueError, match=r"demos must all have the same number of DoFs.*demos\[2\] has 3"):
