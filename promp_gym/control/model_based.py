@@ -29,6 +29,10 @@ Two discretisations are implemented (``discretization=...``):
   one closest to the regression gain ``F_0 = C^T Sigma_t^-1`` (orthogonal Procrustes),
   which also matches the cross-covariance ``C_t`` whenever the plant's noise allows it.
   The feed-forward matches the next mean exactly, ``k = B_d^+ (mu_{t+1} - F mu_t - c_d)``.
+  Redundant actuators (``B`` of column rank ``r < m``, e.g. two motors on one joint): the
+  construction runs on the ``r`` independent directions ``B_d V_r`` (``V_r`` the leading right
+  singular vectors of ``B_d``) and the gain is mapped back as ``K = V_r K_r``: the minimum-norm
+  control, the choice the thesis's pseudo-inverse ``B^+`` makes (Eq. 2.38, 2.40, 2.44).
 
 Control noise (both discretisations, Eq. 2.41-2.45).  The noise the distribution
 requires is read from the cross-covariance of consecutive steps,
@@ -166,6 +170,24 @@ def _exact_gain(ad, bd, chol, g0_full, target, m):
     return gain, unmatched
 
 
+def _independent_inputs(bd):
+    """``(B_d V_r, V_r)`` with ``V_r`` the ``r`` leading right singular vectors of ``B_d`` when its column
+    rank ``r`` is below its ``m`` columns (redundant actuators), else ``(B_d, None)``; the rank must be
+    the same at every step."""
+    m = bd.shape[-1]
+    _, s, vt = np.linalg.svd(bd)
+    tol = s[..., :1] * max(bd.shape[-2:]) * np.finfo(float).eps
+    ranks = np.atleast_1d((s > tol).sum(axis=-1))
+    if np.all(ranks == m):
+        return bd, None
+    r = int(ranks.flat[0])
+    if r == 0 or np.any(ranks != r):
+        raise ValueError(f"the plant's B_d must have the same non-zero column rank at every step (got ranks "
+                         f"{sorted(set(ranks.tolist()))} of {m}): the exact gains need its actuated directions")
+    v = _t(vt[..., :r, :])                                   # (.., m, r)
+    return bd @ v, v
+
+
 def compute_gains(ad, bd, cd, mean_t, cov_t, mean_n, cov_n, cross, system_noise, dt,
                   regularization, discretization="exact", dmean=None, dcov_half=None,
                   a_cont=None, b_cont=None, c_cont=None, covariance_target="regularized",
@@ -215,14 +237,21 @@ def compute_gains(ad, bd, cd, mean_t, cov_t, mean_n, cov_n, cross, system_noise,
         raise ValueError(f"discretization must be 'exact' or 'continuous', got {discretization!r}")
 
     base_target = symmetrize(cov_n - bd @ total @ _t(bd) / dt)   # F Sigma_t F^T must equal this
-    gain, unmatched = _exact_gain(ad, bd, chol, g0_full, base_target, m)
+    b_ind, v_ind = _independent_inputs(bd)    # (redundant actuators: module docstring)
+
+    def exact_gain(target):
+        if v_ind is None:
+            return _exact_gain(ad, bd, chol, g0_full, target, m)
+        reduced, unmatched_r = _exact_gain(ad, b_ind, chol, g0_full, target, v_ind.shape[-1])
+        return v_ind @ reduced, unmatched_r
+
+    gain, unmatched = exact_gain(base_target)
     if covariance_target == "closed_loop":
         # the closed loop carries Sigma_t, not Sigma_t + R: ask F (Sigma_t + R) F^T for
         # Sigma_{t+1} - noise + F R F^T, a fixed point in F solved by iteration
         for _ in range(int(closed_loop_iterations)):
             f = ad + bd @ gain
-            gain, unmatched = _exact_gain(ad, bd, chol, g0_full,
-                                          symmetrize(base_target + f @ regularization @ _t(f)), m)
+            gain, unmatched = exact_gain(symmetrize(base_target + f @ regularization @ _t(f)))
     f = ad + bd @ gain
     ff = np.einsum("...ij,...j->...i", bd_pinv,
                    mean_n - np.einsum("...ij,...j->...i", f, mean_t) - cd)

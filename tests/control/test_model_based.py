@@ -154,6 +154,35 @@ def test_two_dof_reproduction():
     assert 0.84 <= ratio.min() and ratio.max() <= 1.16, (ratio.min(), ratio.max())
 
 
+@pytest.mark.parametrize("covariance_target", ["regularized", "closed_loop"])
+def test_two_motors_on_one_joint_get_the_minimum_norm_split_of_one_motors_control(covariance_target):
+    """A rank-deficient ``B`` (two actuators driving the same acceleration) has no unique exact gain:
+    the controller takes the pseudo-inverse's minimum-norm choice (thesis Eq. 2.38/2.44's ``B^+``), so
+    each motor gets half of what a single motor with the same total plant noise is given, and the
+    plant sees the same closed loop (gains, feed-forward, injected noise and sampled actions)."""
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal((10, 10)) * 0.3
+    promp = promp_gym.ProMP(promp_gym.core.GaussianBasis(10), 1, rng.standard_normal(10), a @ a.T + 1e-3 * np.eye(10))
+    b1, b2 = np.array([[0.0], [1.0]]), np.array([[0.0, 0.0], [1.0, 1.0]])
+    one = ModelBasedController(promp, LinearDynamics([[0, 1], [0, 0]], b1, None, 0.01, 0.2 * np.eye(1)),
+                               covariance_target=covariance_target, seed=1)
+    two = ModelBasedController(promp, LinearDynamics([[0, 1], [0, 0]], b2, None, 0.01, 0.1 * np.eye(2)),
+                               covariance_target=covariance_target, seed=2)
+    g1, g2 = one.gains, two.gains
+    np.testing.assert_allclose(g2["K"][:, 0], g2["K"][:, 1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b2 @ g2["K"], b1 @ g1["K"], rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(g2["k"] @ b2.T, g1["k"] @ b1.T, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(b2 @ g2["noise"] @ b2.T, b1 @ g1["noise"] @ b1.T, rtol=1e-10, atol=1e-12)
+    assert np.abs(g1["noise"]).max() > 1.0   # this ProMP asks for more noise than the plant has
+    y = np.array([0.3, -0.2])
+    np.testing.assert_allclose(b2 @ two.act(y, 40, deterministic=True), b1 @ one.act(y, 40, deterministic=True),
+                               rtol=1e-10)
+    n = 20000   # sampled actions: the std of the plant's acceleration; SE of a std ratio 0.005, 4-SE band
+    acc1 = (one.act(np.tile(y, (n, 1)), np.full(n, 40)) @ b1.T)[:, 1]
+    acc2 = (two.act(np.tile(y, (n, 1)), np.full(n, 40)) @ b2.T)[:, 1]
+    assert abs(acc2.std() / acc1.std() - 1) < 0.02, (acc1.std(), acc2.std())
+
+
 def test_bad_arguments_are_clear_errors(shipped_promp):
     env = gym.make(ENV_ID).unwrapped
     with pytest.raises(TypeError, match="dynamics"):
