@@ -52,6 +52,7 @@ foreign or mismatched files raise ``ValueError`` with the reason.
 """
 from __future__ import annotations
 
+import inspect
 import json
 import zipfile
 
@@ -307,6 +308,12 @@ class ProMPPolicy:
             self._dynamics, self._horizon = base.dynamics_model(), base.horizon
             self.controller = None
             self._controllers: list = []
+            # the controllers are built per episode: their settings are checked now, not at the first predict
+            accepted = set(inspect.signature(ModelBasedController).parameters) - {"distribution", "dynamics"}
+            unknown = sorted(set(self.controller_kwargs) - accepted)
+            if unknown:
+                raise TypeError(f"controller settings {unknown} are not arguments of ModelBasedController "
+                                f"({', '.join(sorted(accepted))})")
         elif context_dims is not None or context_features != "linear" or context_feature_params is not None:
             raise ValueError("context_dims, context_features and context_feature_params are for a ContextualProMP "
                              "only; promp is a "
@@ -494,7 +501,7 @@ class ProMPPolicy:
         for i in range(n):
             if t[i] == 0 or self._controllers[i] is None:
                 self._controllers[i] = ModelBasedController(self.promp_for_context(ctx[i]), self._dynamics,
-                                                            horizon=self._horizon, **self.controller_kwargs)
+                                                            **{"horizon": self._horizon, **self.controller_kwargs})
             out.append(np.asarray(self._controllers[i].act(y[i], int(t[i]), self.rng, deterministic=deterministic)))
         return np.stack(out)
 
@@ -521,12 +528,15 @@ class ProMPPolicy:
         if clash:
             raise ValueError(f"metadata must not set the policy file's own fields {clash}: they are written from the "
                              f"policy itself (task {self.env_id!r}, its env_kwargs, basis and controller)")
-        for key, value in meta.items():   # named here: json.dumps of the whole file says neither key nor fix
-            try:
-                json.dumps(value)
-            except (TypeError, ValueError) as exc:
-                raise TypeError(f"metadata[{key!r}] cannot be written to the policy file's JSON ({exc}); give plain "
-                                f"numbers, strings, lists and dicts (numpy values: .item() or .tolist())") from None
+        # named here: json.dumps of the whole file says neither the entry nor the fix
+        for what, entries in (("metadata", meta), ("the controller setting", _jsonable(self.controller_kwargs))):
+            for key, value in entries.items():
+                try:
+                    json.dumps(value)
+                except (TypeError, ValueError) as exc:
+                    raise TypeError(f"{what} {key!r} cannot be written to the policy file's JSON ({exc}); give "
+                                    f"plain numbers, strings, lists and dicts (numpy values: .item() or .tolist())"
+                                    ) from None
         if self.contextual:
             body = {"format": _FORMAT, "format_version": _CONTEXT_FORMAT_VERSION, "task": self.env_id,
                     "env_version": (self.env_id or "-v?").rsplit("-", 1)[-1], "env_kwargs": _jsonable(self.env_kwargs),
@@ -715,10 +725,17 @@ def _model_free_primitives(path, meta, arrays) -> list:
 
 
 def _jsonable(d: dict) -> dict:
-    out = {}
-    for k, v in d.items():
-        out[k] = v.tolist() if isinstance(v, np.ndarray) else (list(v) if isinstance(v, tuple) else v)
-    return out
+    """Settings as the policy file's JSON holds them: numpy arrays and scalars, tuples and lists, nested
+    to any depth (a mixture's ``offsets`` are a list of arrays), become lists and numbers."""
+    def plain(v):
+        if isinstance(v, (np.ndarray, np.generic)):
+            return v.tolist()
+        if isinstance(v, (list, tuple)):
+            return [plain(x) for x in v]
+        if isinstance(v, dict):
+            return {k: plain(x) for k, x in v.items()}
+        return v
+    return {k: plain(v) for k, v in d.items()}
 
 
 def _read(path):

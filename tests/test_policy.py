@@ -252,7 +252,7 @@ def test_a_policy_keeps_the_arguments_of_the_env_it_was_built_with(promp, tmp_pa
         ProMPPolicy(promp, env, env_kwargs={"noise_std": 1.0})
     with pytest.raises(ValueError, match=r"metadata must not set the policy file's own fields \['task'\]"):
         pol.save(str(tmp_path / "x.npz"), metadata={"task": "promp_gym/BoxPushing-v1"})
-    with pytest.raises(TypeError, match=r"metadata\['run'\] cannot be written .* \.item\(\) or \.tolist\(\)"):
+    with pytest.raises(TypeError, match=r"metadata 'run' cannot be written .* \.item\(\) or \.tolist\(\)"):
         pol.save(str(tmp_path / "x.npz"), metadata={"run": {"success": np.float32(0.5)}})
     assert not (tmp_path / "x.npz").exists()
     from promp_gym.tasks.box_pushing.env import BoxPushingEnv
@@ -395,6 +395,28 @@ def test_model_free_save_load_round_trip(box_primitives, kind, tmp_path):
     with np.load(str(path), allow_pickle=False) as data:
         assert all(data[k].dtype != object for k in data.files)
         assert "p0_weight_mean" in data.files and "weight_mean" not in data.files
+
+
+def test_controller_settings_save_in_their_documented_numpy_forms(box_primitives, tmp_path):
+    """A mixture's ``offsets`` are "a sequence of 1-D arrays" and a horizon may be a numpy integer: both
+    save and load back as the same settings; a setting JSON cannot hold is named, and nothing is written."""
+    offsets = [np.array([0.0, 0.05]), np.array([-0.05, 0.0, 0.05])]   # one array per primitive (two here)
+    policy = ProMPPolicy(box_primitives, BOX_ID, controller="mixture", offsets=offsets, horizon=np.int64(150), seed=0)
+    path = tmp_path / "p.npz"
+    policy.save(str(path))
+    back = ProMPPolicy.load(str(path))
+    assert back.controller_kwargs == {"offsets": [o.tolist() for o in offsets], "horizon": 150}
+    obs = _box_obs(2, seed=5)
+    s1 = s2 = None
+    for _ in range(3):
+        a1, s1 = policy.predict(obs, state=s1, deterministic=True)
+        a2, s2 = back.predict(obs, state=s2, deterministic=True)
+        np.testing.assert_array_equal(a1, a2)
+    odd = ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", kp=np.array([1.0, 1, 1, 1]), seed=0)
+    odd.controller_kwargs["kp"] = {1, 2}   # (a set: no JSON form)
+    with pytest.raises(TypeError, match="the controller setting 'kp' cannot be written"):
+        odd.save(str(tmp_path / "odd.npz"))
+    assert not (tmp_path / "odd.npz").exists()
 
 
 def test_conditioned_model_free_policy_keeps_its_demonstrated_distribution(box_primitives, tmp_path):

@@ -121,6 +121,20 @@ def test_contextual_policy_rejects_bad_arguments(contextual):
         ProMPPolicy(p, "promp_gym/ViaPoint-v0", context_dims=(0,), context_features="quadratic")
 
 
+def test_contextual_policy_takes_its_controller_settings_as_the_other_policies_do(contextual):
+    """``horizon`` overrides the env's (it clashed with the env's at the first predict), and a
+    misspelt setting fails at construction, not at the first predict of an episode."""
+    policy, _ = contextual
+    kw = dict(env_kwargs=FAST, context_dims=policy.context_dims, context_features=policy.context_features)
+    short = ProMPPolicy(policy.promp, ENV_ID, horizon=50, seed=0, **kw)
+    env = gym.make(ENV_ID, **FAST)
+    obs, _ = env.reset(seed=3)
+    short.predict(obs, episode_start=np.array([True]), deterministic=True)
+    assert short._controllers[0].horizon == 50
+    with pytest.raises(TypeError, match=r"controller settings \['regularisation'\] are not arguments"):
+        ProMPPolicy(policy.promp, ENV_ID, regularisation=(1e-5, 1e-3), **kw)
+
+
 def test_contextual_policy_file_round_trip(contextual, tmp_path):
     """Save/load keeps the context map, the context settings and the env arguments; a file
     missing the context map fails with a clear error."""
