@@ -244,7 +244,8 @@ def test_non_finite_action_ends_the_episode_without_raising():
     ({"reset_noise_scale": -0.1}, "reset_noise_scale"), ({"contact_solref": (0.04,)}, "contact_solref"),
     ({"contact_solimp": (0.99, 0.9, 0.001)}, "contact_solimp"), ({"render_mode": "human"}, "render_mode"),
     ({"width": 0}, "width"), ({"box_weight": -1.0}, "box_weight"), ({"box_weight": "1e5"}, "box_weight"),
-    ({"path_weight": -1.0}, "path_weight"),
+    ({"path_weight": -1.0}, "path_weight"), ({"box_position": 3.5 + 1e-6}, "box_position"),
+    ({"box_position": 2.0, "no_box": True}, "box_position=2.0 and no_box=True contradict"),
 ])
 def test_bad_env_arguments_name_the_argument(kwargs, name):
     with pytest.raises(ValueError, match=name):
@@ -278,6 +279,18 @@ def test_bad_reset_options_name_the_option():
         env.reset(seed=0, options={"box_position": 0.5})
     with pytest.raises(ValueError, match="unknown keys"):
         env.reset(seed=0, options={"box_pos": 2.0})
+    with pytest.raises(ValueError, match="made with no_box=True"):
+        BoxPushingEnv(no_box=True).reset(seed=0, options={"box_position": 2.0})
+
+
+def test_the_documented_limits_of_the_box_position_are_accepted():
+    """BOX_POSITION_LIMITS = [1.65, 3.5] m as the docstring prints them; the upper limit is the target,
+    which floating point puts at 3.4999999999999996."""
+    for x in (1.65, 3.5):
+        env = BoxPushingEnv(box_position=x)
+        env.reset(seed=0)
+        env.reset(seed=0, options={"box_position": x})
+    BoxPushingEnv(box_position_range=(2.0, 3.5))
 
 
 @pytest.mark.parametrize("kwargs, name", [

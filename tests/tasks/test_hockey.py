@@ -143,6 +143,11 @@ def test_compute_reward_is_vectorised_and_matches_the_step(env):
     # one info per goal, as SB3's HER passes them; non-final steps earn 0
     flags = [{"final": bool(k % 2)} for k in range(5)]
     np.testing.assert_allclose(env.compute_reward(ach[0], des[0], flags), batch[0] * [0, 1, 0, 1, 0])
+    # a vector env's info, a dict of per-env arrays, reads the same
+    vector_info = {"final": np.array([bool(k % 2) for k in range(5)]), "_final": np.ones(5, dtype=bool)}
+    np.testing.assert_allclose(env.compute_reward(ach[0], des[0], vector_info), batch[0] * [0, 1, 0, 1, 0])
+    with pytest.raises(ValueError, match=r"info\['final'\] must be one flag or one per goal \(5\), got 3"):
+        env.compute_reward(ach[0], des[0], {"final": np.ones(3, dtype=bool)})
     # the angle difference wraps: 179 vs -179 degrees is 2 degrees apart
     assert env.compute_reward([179.0, 1.0], [-179.0, 1.0], None) == pytest.approx(-(2 / 3) ** 2)
     assert np.array_equal(env.compute_terminated(ach[0], des[0], flags), [False, True, False, True, False])

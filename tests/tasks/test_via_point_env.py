@@ -70,6 +70,8 @@ def test_render_rgb_array_draws_the_trajectory():
     assert np.count_nonzero(np.any(later != first, axis=2)) > 100   # the line so far is drawn
     assert gym.make(ENV_ID).unwrapped.render() is None                # no render_mode: nothing
     env.close()
+    fresh = gym.make(ENV_ID, render_mode="rgb_array").unwrapped         # before reset: the empty axes
+    assert fresh.render().shape == first.shape
 
 
 # ------------------------------------------------------------------ episode structure

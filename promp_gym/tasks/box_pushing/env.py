@@ -245,6 +245,9 @@ class BoxPushingEnv(PlanarArmEnv):
         self.no_box = bool(no_box)
         self.box_position_range = self._check_range(box_position_range)
         self.box_position = None if box_position is None else self._check_box_position("box_position", box_position)
+        if self.no_box and self.box_position is not None:
+            raise ValueError(f"box_position={box_position!r} and no_box=True contradict each other: without a box "
+                             f"there is no box position; pass one of the two")
         self.box_tolerance = positive("box_tolerance", box_tolerance)
         self.box_weight = positive("box_weight", box_weight, allow_zero=True)
         self.path_weight = positive("path_weight", path_weight, allow_zero=True)
@@ -282,7 +285,7 @@ class BoxPushingEnv(PlanarArmEnv):
                 or not np.isfinite(value):
             raise ValueError(f"{name} must be a number (box centre x in m), got {value!r}")
         lo, hi = BOX_POSITION_LIMITS
-        if not lo <= value <= hi:
+        if not lo - 1e-9 <= value <= hi + 1e-9:   # (hi is BOX_TARGET = 3.3 + 0.05 + 0.15 = 3.4999999999999996)
             raise ValueError(f"{name} must lie in [{lo:.3g}, {hi:.3g}] m (clear of the fingertip at the "
                              f"start, not beyond the target), got {value!r}")
         return float(value)
@@ -325,6 +328,8 @@ class BoxPushingEnv(PlanarArmEnv):
             raise ValueError(f"options: unknown keys {sorted(unknown)}; the only option is 'box_position'")
         if "box_position" in self._options and self._options["box_position"] is not None:
             self._check_box_position("options['box_position']", self._options["box_position"])
+            if self.no_box:
+                raise ValueError("options['box_position'] is for an env with a box; this one was made with no_box=True")
         return super().reset(seed=seed, options=options)
 
     def reset_model(self):

@@ -403,7 +403,14 @@ class HockeyEnv(MujocoEnv, GoalEnv):
         if info is None:
             return np.ones(shape)
         if isinstance(info, dict):
-            return np.full(shape, float(bool(info.get("final", False))))
+            final = np.asarray(info.get("final", False))
+            if final.ndim == 0:
+                return np.full(shape, float(bool(final)))
+            # a vector env's info: a dict of per-env arrays ("final" one flag per goal)
+            if final.size != int(np.prod(shape)):
+                raise ValueError(f"info['final'] must be one flag or one per goal ({int(np.prod(shape))}), got "
+                                 f"{final.size}")
+            return final.astype(bool).astype(float).reshape(shape)
         items = np.ravel(np.asarray(info, dtype=object))
         if not all(isinstance(i, dict) for i in items):
             raise ValueError(f"info must be a dict or one dict per goal, got {type(info).__name__} holding "

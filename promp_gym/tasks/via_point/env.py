@@ -259,7 +259,7 @@ class ViaPointEnv(gym.Env):
         fig = Figure(figsize=(4, 3), dpi=80)
         canvas = FigureCanvasAgg(fig)
         ax = fig.add_subplot(1, 1, 1)
-        traj = np.array(self._trajectory)
+        traj = np.array(self._trajectory).reshape(-1, 2 * self.n_dof)   # (before reset: no samples yet)
         t = np.arange(len(traj)) * self.dt
         for j in range(self.n_dof):
             ax.plot(t, traj[:, j], lw=1.5)
