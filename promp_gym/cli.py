@@ -127,8 +127,7 @@ def _policy_to_show(env_id: str, given: str | None) -> str:
 
     if given is not None:
         return given
-    path = _policy_path(env_id)
-    path = _policy_path(env_id, default_policies_dir(os.path.basename(path)))
+    path = _policy_path(env_id, default_policies_dir(os.path.basename(_policy_path(env_id))))
     if not os.path.isfile(path):
         raise FileNotFoundError(f"no shipped policy {path!r} here or in the source checkout (run from the repository "
                                 f"root or pass --policy)")

@@ -179,7 +179,6 @@ def evaluate_shipped(policies_dir: str | None = None, tasks=None, n_episodes: in
     """Evaluate every ``policies_dir/<Task>-vN.npz`` (or only those of ``tasks``).
 
     :param policies_dir: the folder; ``None`` (default): :func:`default_policies_dir`.
-
     :param errors: ``None`` (default): a file that cannot be loaded raises its ``ValueError``.  A
         list: such a file is skipped and ``(path, message)`` appended, so one broken file does not
         hide the other rows (``promp-gym evaluate`` prints them and exits with status 1).
