@@ -20,10 +20,14 @@ Decisions the thesis leaves open (all parameters):
 
 * ``h`` in Eq. 2.6 is a *variance* (the Gaussian is ``exp(-(z-c)^2 / (2h))``).  The
   default width for the Gaussian basis is ``h = (width_factor * spacing)**2`` with
-  ``spacing = 1 / (n_basis - 1)`` and ``width_factor = 1.0``, i.e. neighbouring
-  centres one standard deviation apart.
+  ``spacing = 1 / (n_basis - 1)`` and ``width_factor = 1.0``: the nominal spacing of the
+  centres over ``[0, 1]`` is one standard deviation.
 * Centres of the Gaussian basis are spread uniformly over ``[-2h, 1 + 2h]`` as the
-  thesis states (Sec. 2.4.1).  Von Mises centres are spread uniformly over ``[0, 1)``
+  thesis states (Sec. 2.4.1), so neighbouring centres lie ``(1 + 4h) / (n_basis - 1)``
+  apart, ``(1 + 4h)`` standard deviations at the default width: about one for many
+  functions (``h`` small), but 5 for ``n_basis = 2`` (``h = 1``: centres at -2 and 3) and 2
+  for ``n_basis = 3``, where the basis over ``[0, 1]`` is nearly flat and cannot follow a
+  straight line; use several functions, or a smaller ``width_factor``, for such fits.  Von Mises centres are spread uniformly over ``[0, 1)``
   since the phase is periodic.
 """
 from __future__ import annotations

@@ -194,11 +194,22 @@ class ProMP:
                       velocity: str = "analytic"):
         """Joint Gaussian of ``(y(z_t), y(z_next_t))`` for each pair (Eq. 2.41).
 
+        ``z`` and ``z_next`` must lie in the basis's domain (for a stroke ``[0, 1]``, ``z_next`` up
+        to 1e-6 past it, read at ``1 + 1e-6``); :meth:`ModelBasedController.phases` clips its
+        phases to it, so the step after the last one is the end state.
+
         :return: mean ``(T, 4d)`` and covariance ``(T, 4d, 4d)``; the off-diagonal block
             is the cross-covariance ``C_t = Psi_t Sigma_w Psi_{t+1}^T``.
         """
         z = np.atleast_1d(np.asarray(z, dtype=float))
         z_next = np.atleast_1d(np.asarray(z_next, dtype=float))
+        if z_next.shape != z.shape:
+            raise ValueError(f"z_next must have the shape of z {z.shape}, got {z_next.shape}")
+        if not np.all(np.isfinite(z_next)):
+            raise ValueError("z_next must be finite")
+        outside = (z_next < -1e-9) | (z_next > 1 + 1e-6)
+        if not self.basis.periodic and np.any(outside):
+            raise ValueError(f"z_next must lie in the stroke's domain [0, 1], got {z_next[outside][:3].tolist()}")
         a = self.basis_matrix(z, speed, dt, velocity)
         b = self._basis_matrix_unchecked(z_next, speed, dt, velocity)
         psi = np.concatenate([a, b], axis=1)
@@ -451,7 +462,7 @@ class ProMP:
     def fit_periodic(cls, trajectory, dt: float, n_basis: int = 10, width: float | None = None,
                      width_factor: float = 1.0, period: float | None = None, n_segments: int | None = None,
                      segment_length=(0.3, 0.7), ridge: float = 1e-2, obs_noise: float | None = None,
-                     max_iter: int = 200, tol: float = 1e-6, seed=None) -> "ProMP":
+                     max_iter: int = 200, tol: float = 1e-6, seed=None, max_harmonic: int = 4) -> "ProMP":
         """Learn a rhythmic ProMP from one trajectory of several periods (Alg. 2, Eq. 2.15-2.19).
 
         Alg. 2: the base frequency by FFT, the periodic phase ``z = mod(t f, 1)``, a random split
@@ -465,7 +476,13 @@ class ProMP:
 
         * the frequency: the peak of the Hann-windowed power spectrum summed over the DoFs (mean
           removed, the zero-frequency bin excluded), refined by a parabola through the log power of
-          the peak bin and its neighbours, then, within one bin of that, the frequency whose
+          the peak bin and its neighbours; the peak need not be the base frequency (a figure
+          eight whose faster DoF has the larger amplitude peaks at twice it), so of the peak
+          frequency divided by ``m = 1 .. max_harmonic`` (default 4; keeping at least two
+          periods) the base frequency is the highest whose periodic fit of the whole trajectory
+          leaves a squared residual within twice the least of them, once some division leaves
+          less than a quarter of the peak's own (the movement is then not periodic at the peak
+          frequency); then, within one bin of that, the frequency whose
           periodic basis fits the whole trajectory with the least squared residual (bounded
           scalar search): an error of 5e-5 of the period drifts the phase by 2 % over 400 periods,
           which moved the learned mean by 0.45 of its standard deviation in the test; ``period``
@@ -493,7 +510,8 @@ class ProMP:
             covering at least two periods.  A drift or trend is not removed: the model is
             periodic, so detrend first if the movement wanders.
         :return: the ProMP; ``fit_info`` holds the period, the frequency, the segments' starts
-            and lengths (samples) and EM's log-likelihoods.
+            and lengths (samples), EM's log-likelihoods and whether EM converged (``converged``;
+            a ``UserWarning`` says when it stopped at ``max_iter`` instead).
         """
         if hasattr(trajectory, "positions") and callable(trajectory.positions):
             raise TypeError("trajectory must be one (T, n_dof) array of several periods, got a "
@@ -511,6 +529,7 @@ class ProMP:
         if isinstance(dt, bool) or not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
         max_iter = count("max_iter", max_iter)   # (0 would return the initial guess as the fit)
+        max_harmonic = count("max_harmonic", max_harmonic)
         if not is_number(tol) or tol < 0:
             raise ValueError(f"tol must be a number >= 0, got {tol!r}")
         lo, hi = (float(v) for v in segment_length)
@@ -532,13 +551,20 @@ class ProMP:
                 shift = 0.5 * (left - right) / den if den < 0 else 0.0
             bin_width = 1.0 / (n_t * dt)
             coarse = (k + shift) * bin_width
-            # refine within one bin: the frequency whose periodic basis fits the whole trajectory best
-            # (a phase drift of a small fraction of a period over many periods biases the shape)
             times = np.arange(n_t) * dt
 
             def residual(f):
                 phi = b(np.mod(times * f, 1.0))
                 return float(np.sum((y - phi @ fit_weights(phi, y, ridge=ridge).T) ** 2))
+
+            # the peak may be a harmonic of the base frequency (docstring)
+            divisors = [m for m in range(1, int(max_harmonic) + 1) if n_t * dt * coarse / m >= 2] or [1]
+            fits = np.array([residual(coarse / m) for m in divisors])
+            if fits.min() < 0.25 * fits[0]:
+                m = divisors[int(np.flatnonzero(fits <= 2 * fits.min())[0])]
+                coarse, bin_width = coarse / m, bin_width / m
+            # refine within one bin: the frequency whose periodic basis fits the whole trajectory best
+            # (a phase drift of a small fraction of a period over many periods biases the shape)
 
             lo_f, hi_f = max(coarse - bin_width, 0.5 * coarse), coarse + bin_width
             frequency = float(optimize.minimize_scalar(residual, bounds=(lo_f, hi_f), method="bounded",
@@ -576,10 +602,16 @@ class ProMP:
             ys.append(seg.T.reshape(-1))
         _, cov0 = weight_distribution(np.array(seg_w))
         mean, cov, ll = em_weight_distribution(phis, ys, mean0, cov0, obs_noise=obs_noise, max_iter=max_iter, tol=tol)
+        converged = len(ll) > 1 and abs(ll[-1] - ll[-2]) < tol * max(1.0, abs(ll[-2]))   # (EM's own stopping rule)
+        if not converged:
+            warnings.warn(f"EM stopped at max_iter={max_iter} with the log-likelihood still gaining more than tol={tol} "
+                          f"per iteration (last gain {ll[-1] - ll[-2] if len(ll) > 1 else float('nan'):.3g}); raise "
+                          f"max_iter for the converged fit", UserWarning, stacklevel=2)
         promp = cls(b, d, mean, cov, period)
         promp.fit_info = {"period": period, "frequency": frequency, "n_periods": n_periods,
                           "obs_noise": float(obs_noise), "segment_starts": starts.tolist(),
-                          "segment_lengths": lengths.tolist(), "log_likelihoods": ll.tolist(), "iterations": int(len(ll))}
+                          "segment_lengths": lengths.tolist(), "log_likelihoods": ll.tolist(), "iterations": int(len(ll)),
+                          "converged": bool(converged)}
         return promp
 
     # ---------------------------------------------------------- serialisation
@@ -671,7 +703,14 @@ class ContextualProMP:
         x = np.hstack([s, np.ones((len(s), 1))])
         reg = context_ridge * np.eye(x.shape[1])
         reg[-1, -1] = 0.0
-        coef = linalg.solve(x.T @ x + reg, x.T @ w, assume_a="sym")  # (n_ctx+1, D)
+        try:
+            if context_ridge == 0 and np.linalg.matrix_rank(x) < x.shape[1]:
+                raise linalg.LinAlgError("rank-deficient contexts")   # (solve may only warn)
+            coef = linalg.solve(x.T @ x + reg, x.T @ w, assume_a="sym")  # (n_ctx+1, D)
+        except (linalg.LinAlgError, np.linalg.LinAlgError):
+            raise ValueError(f"the contexts' Gram matrix [s, 1]^T [s, 1] + context_ridge I is singular: the contexts "
+                             f"are collinear or constant (rank {np.linalg.matrix_rank(x)} of {x.shape[1]}); pass "
+                             f"context_ridge > 0 or independent contexts") from None
         resid = w - x @ coef
         _, cov = weight_distribution(resid + 0.0, prior_scale=fit_kwargs.get("prior_scale", 1e-6),
                                      prior_dof=fit_kwargs.get("prior_dof", 0.0), alpha=fit_kwargs.get("alpha"),
@@ -741,12 +780,13 @@ class BlendedDistribution:
             pi = np.linalg.solve(c, np.broadcast_to(np.eye(n), c.shape)) * acts[on, i, None, None]
             prec[on] += pi
             info[on] += np.einsum("tij,tj->ti", pi, means[on, i])
-        # a primitive alone returns its own moments exactly
+        # a primitive alone: Eq. 2.26 with one term, Sigma / alpha, without the jitter's round trip
+        # through an inverse (so that alpha = 1 returns its own moments exactly)
         single = (acts > 0).sum(axis=1) == 1
         cov = np.empty_like(prec)
         mean = np.empty_like(info)
         idx = np.argmax(acts > 0, axis=1)
-        cov[single] = covs[single, idx[single]]
+        cov[single] = covs[single, idx[single]] / acts[single, idx[single], None, None]
         mean[single] = means[single, idx[single]]
         multi = ~single
         if np.any(multi):

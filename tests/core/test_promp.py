@@ -405,6 +405,22 @@ def test_blend_half_half_matches_eq_2_26():
     np.testing.assert_allclose(c, 2 * c11, rtol=1e-8, atol=1e-12)
 
 
+def test_blend_of_a_primitive_alone_at_half_activation_is_eq_2_26_without_a_jump():
+    """One active primitive with activation a: Eq. 2.26 gives Sigma / a (as ProMP.product does); the
+    covariance must not jump by 1/a when a second activation falls from 1e-9 to exactly 0."""
+    p1, p2 = make_promp(seed=46), make_promp(seed=47)
+    z = np.linspace(0, 1, 11)
+    m1, c1 = p1.state_distribution(z)
+    m, c = blend([p1], _constant((0.5,))).state_distribution(z)
+    np.testing.assert_array_equal(m, m1)
+    np.testing.assert_allclose(c, 2 * c1, rtol=1e-14)
+    _, c_tiny = blend([p1, p2], _constant((0.5, 1e-9))).state_distribution(z)
+    _, c_zero = blend([p1, p2], _constant((0.5, 0.0))).state_distribution(z)
+    np.testing.assert_allclose(c_zero, c_tiny, rtol=1e-5, atol=1e-6 * np.abs(c_tiny).max())
+    np.testing.assert_allclose(c_zero, ProMP.product([p1], activations=(0.5,)).state_distribution(z)[1],
+                               rtol=1e-8, atol=1e-12)
+
+
 def test_blend_time_varying_activations():
     p1, p2 = make_promp(seed=44), make_promp(seed=45)
     z = np.linspace(0, 1, 9)
@@ -553,6 +569,22 @@ def test_contextual_promp_rejects_bad_contexts():
         cp.promp([1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="context must be finite"):
         cp.promp([1.0, np.inf])
+    collinear = np.stack([s[:, 0], 2 * s[:, 0]], axis=1)   # without the ridge the map is not determined
+    with pytest.raises(ValueError, match=r"Gram matrix .* is singular: the contexts are collinear .*rank 2 of 3"):
+        ContextualProMP.fit(demos, collinear, n_basis=6, context_ridge=0.0)
+    ContextualProMP.fit(demos, collinear, n_basis=6)   # the default ridge fixes it
+
+
+def test_joint_moments_refuses_phases_outside_the_stroke():
+    """``z_next`` was clamped silently to the end (1.5 read as 1) and extrapolated below 0."""
+    p = make_promp(seed=48)
+    z = np.array([0.9, 1.0])
+    p.joint_moments(z, [1.0, 1.0 + 1e-7])   # (a hair past the end is the end)
+    for bad in ([1.0, 1.5], [-0.5, 1.0], [np.nan, 1.0]):
+        with pytest.raises(ValueError, match="z_next must"):
+            p.joint_moments(z, bad)
+    with pytest.raises(ValueError, match="z_next must have the shape of z"):
+        p.joint_moments(z, [1.0])
 
 
 def test_contextual_promp_constructor_checks_its_arguments():
@@ -641,6 +673,10 @@ def test_fit_periodic_recovers_the_period_and_the_weight_distribution():
     assert ratio.min() > 0.85 and ratio.max() < 1.05, (ratio.min(), ratio.max())
     ll = np.array(p.fit_info["log_likelihoods"])
     assert np.all(np.diff(ll) >= -1e-8 * np.abs(ll[:-1]))
+    assert p.fit_info["converged"] and p.fit_info["iterations"] < 200
+    with pytest.warns(UserWarning, match="EM stopped at max_iter=2 with the log-likelihood still gaining"):
+        capped = ProMP.fit_periodic(y, 0.01, n_basis=8, seed=1, period=0.8, max_iter=2)
+    assert not capped.fit_info["converged"] and capped.fit_info["iterations"] == 2
     known = ProMP.fit_periodic(y, 0.01, n_basis=8, seed=1, period=0.8)
     assert np.max(np.abs(psi @ known.weight_mean - psi @ w.mean(0)) / sd) < 0.1
     again = ProMP.fit_periodic(y, 0.01, n_basis=8, seed=1)
@@ -651,6 +687,29 @@ def test_fit_periodic_recovers_the_period_and_the_weight_distribution():
     np.testing.assert_allclose(c1, c0, atol=1e-12)
 
 
+@pytest.mark.filterwarnings("ignore:EM stopped at max_iter")   # (capped for time: the shape converges first)
+@pytest.mark.parametrize("fast_amplitude", [0.5, 1.0, 1.2])
+def test_fit_periodic_finds_the_base_frequency_when_a_harmonic_has_the_larger_peak(fast_amplitude):
+    """A figure eight (DoF 0 at 1 Hz, DoF 1 at 2 Hz): with the faster DoF the larger, the spectrum peaks
+    at 2 Hz, which is not Alg. 2's base frequency.  At 0.5 s DoF 0 is not periodic (its mean would
+    collapse to 0 and its shape become 'variability'); the fit finds 1 s and DoF 0's sine."""
+    rng = np.random.default_rng(0)
+    dt, t = 0.01, np.arange(1000) * 0.01
+    y = np.stack([np.sin(2 * np.pi * t), fast_amplitude * np.sin(4 * np.pi * t)], 1) + 0.01 * rng.normal(size=(1000, 2))
+    p = ProMP.fit_periodic(y, dt, n_basis=12, seed=0, max_iter=50)
+    assert p.fit_info["period"] == pytest.approx(1.0, abs=1e-4)
+    z = np.linspace(0, 1, 8, endpoint=False)
+    m, c = p.state_distribution(z)
+    np.testing.assert_allclose(m[:, 0], np.sin(2 * np.pi * z), atol=0.02)
+    np.testing.assert_allclose(m[:, 1], fast_amplitude * np.sin(4 * np.pi * z), atol=0.02)
+    assert np.sqrt(c[:, 0, 0]).max() < 0.02
+    # max_harmonic=1 keeps the peak, as the docstring's rule says (the period halves)
+    if fast_amplitude > 1:
+        assert ProMP.fit_periodic(y, dt, n_basis=12, seed=0, max_iter=5,
+                                  max_harmonic=1).fit_info["period"] == pytest.approx(0.5, abs=1e-4)
+
+
+@pytest.mark.filterwarnings("ignore:EM stopped at max_iter")   # (capped at 60 iterations for time)
 def test_fit_periodic_noisy_estimates_the_observation_noise():
     """A sine and a cosine of period 1.3 s over 10 s, the sine with white noise of std 0.05 (seed 0),
     60 EM iterations.  With the default (the noise variance estimated from per-period fits: measured
