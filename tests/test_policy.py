@@ -365,6 +365,16 @@ def test_mixture_history_is_per_environment_and_reset_at_episode_start(box_primi
     assert not np.allclose(policy.controller.scores[0], fresh.controller.scores[0])
 
 
+def _assert_same_deterministic_actions(policy, back, steps):
+    """A saved and loaded box-pushing policy acts as the original on two environments' observations."""
+    obs = _box_obs(2, seed=5)
+    s1 = s2 = None
+    for _ in range(steps):
+        a1, s1 = policy.predict(obs, state=s1, deterministic=True)
+        a2, s2 = back.predict(obs, state=s2, deterministic=True)
+        np.testing.assert_array_equal(a1, a2)
+
+
 @pytest.mark.parametrize("kind", ["model_free", "mixture"])
 def test_model_free_save_load_round_trip(box_primitives, kind, tmp_path):
     promp = box_primitives[1] if kind == "model_free" else box_primitives
@@ -386,12 +396,7 @@ def test_model_free_save_load_round_trip(box_primitives, kind, tmp_path):
     meta = ProMPPolicy.read_metadata(str(path))
     assert meta["task"] == BOX_ID and meta["note"] == kind and meta["format_version"] == 2
     assert len(meta["primitives"]) == len(prims)
-    obs = _box_obs(2, seed=5)
-    s1 = s2 = None
-    for _ in range(4):
-        a1, s1 = policy.predict(obs, state=s1, deterministic=True)
-        a2, s2 = back.predict(obs, state=s2, deterministic=True)
-        np.testing.assert_array_equal(a1, a2)
+    _assert_same_deterministic_actions(policy, back, steps=4)
     with np.load(str(path), allow_pickle=False) as data:
         assert all(data[k].dtype != object for k in data.files)
         assert "p0_weight_mean" in data.files and "weight_mean" not in data.files
@@ -406,12 +411,7 @@ def test_controller_settings_save_in_their_documented_numpy_forms(box_primitives
     policy.save(str(path))
     back = ProMPPolicy.load(str(path))
     assert back.controller_kwargs == {"offsets": [o.tolist() for o in offsets], "horizon": 150}
-    obs = _box_obs(2, seed=5)
-    s1 = s2 = None
-    for _ in range(3):
-        a1, s1 = policy.predict(obs, state=s1, deterministic=True)
-        a2, s2 = back.predict(obs, state=s2, deterministic=True)
-        np.testing.assert_array_equal(a1, a2)
+    _assert_same_deterministic_actions(policy, back, steps=3)
     odd = ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", kp=np.array([1.0, 1, 1, 1]), seed=0)
     odd.controller_kwargs["kp"] = {1, 2}   # (a set: no JSON form)
     with pytest.raises(TypeError, match="the controller setting 'kp' cannot be written"):

@@ -263,12 +263,18 @@ def _step(opt, rng, n=6):
     return x
 
 
-@pytest.mark.parametrize("name", sorted(OPTIMIZERS))
-def test_state_dict_round_trip_resumes_identically(name, tmp_path):
+def _stepped(name, n_steps):
+    """Optimiser ``name`` after ``n_steps`` ask/tell steps on the test objective (rng seed 0)."""
     opt = _make(name)
     rng = np.random.default_rng(0)
-    for _ in range(5):
+    for _ in range(n_steps):
         _step(opt, rng)
+    return opt
+
+
+@pytest.mark.parametrize("name", sorted(OPTIMIZERS))
+def test_state_dict_round_trip_resumes_identically(name, tmp_path):
+    opt = _stepped(name, 5)
     state = opt.state_dict()
     # only arrays and JSON values; survives np.savez(allow_pickle=False) + json
     loaded = roundtrip(state, tmp_path)
@@ -335,10 +341,7 @@ def test_load_state_dict_rejects_foreign_states():
 @pytest.mark.parametrize("name", sorted(OPTIMIZERS))
 def test_a_state_with_nan_numbers_is_refused_not_resumed(name, tmp_path):
     """An edited checkpoint with a NaN in any array (or the step size) is refused by name."""
-    opt = _make(name)
-    rng = np.random.default_rng(0)
-    for _ in range(3):
-        _step(opt, rng)
+    opt = _stepped(name, 3)
     state = roundtrip(opt.state_dict(), tmp_path)
     keys = [k for k, v in state.items() if isinstance(v, (float, np.ndarray)) and np.asarray(v).dtype.kind == "f"
             and np.asarray(v).size]
