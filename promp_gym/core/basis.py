@@ -25,10 +25,11 @@ Decisions the thesis leaves open (all parameters):
 * Centres of the Gaussian basis are spread uniformly over ``[-2h, 1 + 2h]`` as the
   thesis states (Sec. 2.4.1), so neighbouring centres lie ``(1 + 4h) / (n_basis - 1)``
   apart, ``(1 + 4h)`` standard deviations at the default width: about one for many
-  functions (``h`` small), but 5 for ``n_basis = 2`` (``h = 1``: centres at -2 and 3) and 2
-  for ``n_basis = 3``, where the basis over ``[0, 1]`` is nearly flat and cannot follow a
-  straight line; use several functions, or a smaller ``width_factor``, for such fits.  Von Mises centres are spread uniformly over ``[0, 1)``
-  since the phase is periodic.
+  functions (``h`` small), but 2 for ``n_basis = 3`` and 5 for ``n_basis = 2`` (``h = 1``:
+  centres at -2 and 3; over ``[0, 1]`` the first function falls only from 0.92 to 0.08, a
+  shallow logistic ramp that cannot follow a straight line); use more functions, or a smaller
+  ``width_factor``, for such fits.
+* Von Mises centres are spread uniformly over ``[0, 1)`` since the phase is periodic.
 """
 from __future__ import annotations
 

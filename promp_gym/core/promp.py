@@ -565,7 +565,6 @@ class ProMP:
                 coarse, bin_width = coarse / m, bin_width / m
             # refine within one bin: the frequency whose periodic basis fits the whole trajectory best
             # (a phase drift of a small fraction of a period over many periods biases the shape)
-
             lo_f, hi_f = max(coarse - bin_width, 0.5 * coarse), coarse + bin_width
             frequency = float(optimize.minimize_scalar(residual, bounds=(lo_f, hi_f), method="bounded",
                                                        options={"xatol": 1e-9 * coarse}).x)
