@@ -326,8 +326,14 @@ def reps_dual_weights(returns, epsilon: float, features=None, eta_range=(1e-8, 1
     a = (rn - phi @ x[1:]) / eta
     p = _exp_shifted(a - a.max())
     p /= p.sum()
-    info = {"eta": eta * scale, "kl": kl_to_uniform(p), "n_eff": float(1.0 / np.sum(p ** 2)),
-            "dual_converged": bool(res.success), "v": (x[1:] * scale).tolist()}
+    kl = kl_to_uniform(p)
+    # L-BFGS-B can end on a line-search failure at the optimum (ftol 1e-15): the dual's own optimality
+    # conditions decide too -- the bound binds (or eta sits at its lower bound with KL below it) and
+    # the weighted features match their mean
+    features_ok = m == 0 or float(np.max(np.abs(phi_hat - p @ phi))) <= 1e-6 * (1.0 + float(np.max(np.abs(phi))))
+    kl_ok = abs(kl - epsilon) <= 1e-6 * max(1.0, epsilon) or (x[0] <= lo + 1e-9 and kl <= epsilon)
+    info = {"eta": eta * scale, "kl": kl, "n_eff": float(1.0 / np.sum(p ** 2)),
+            "dual_converged": bool(res.success or (features_ok and kl_ok)), "v": (x[1:] * scale).tolist()}
     return p, info
 
 
@@ -1094,7 +1100,11 @@ class ContextualREPS(Optimizer):
         resid = xs - design @ coef
         if self.residual_dof and self.unbiased_cov:
             # E[sum p_i r_i r_i^T] = (1 - sum_i p_i^2 d_i^T G^-1 d_i) Sigma for the weighted fit
-            lev = float(np.sum(p ** 2 * np.einsum("ij,ji->i", design, linalg.solve(gram, design.T, assume_a="pos"))))
+            try:
+                g_inv_d = linalg.solve(gram, design.T, assume_a="pos")
+            except (linalg.LinAlgError, ValueError):   # (singular design with ridge 0: as the fit, least squares)
+                g_inv_d = linalg.lstsq(gram, design.T)[0]
+            lev = float(np.sum(p ** 2 * np.einsum("ij,ji->i", design, g_inv_d)))
             sw = _weighted_cov(resid, p, False) / max(1.0 - lev, 1e-12)
         else:
             sw = _weighted_cov(resid, p, self.unbiased_cov)
@@ -1235,8 +1245,9 @@ class CMAES(Optimizer):
     @property
     def cov(self) -> np.ndarray:
         """``sigma^2 D C D``: ``cma``'s step size, diagonal scaling ``D`` and covariance ``C``."""
-        c = np.array(self._es.sm.covariance_matrix if hasattr(self._es.sm, "covariance_matrix")
-                     else self._es.C, dtype=float)
+        c = getattr(self._es.sm, "covariance_matrix", None)   # None with CMA_diagonal: C is diagonal
+        c = (np.diag(np.broadcast_to(np.asarray(getattr(self._es.sm, "variances", 1.0), dtype=float), (self.dim,)))
+             if c is None else np.array(c, dtype=float))
         d = np.broadcast_to(np.asarray(self._es.sigma_vec.scaling, dtype=float), (self.dim,))
         return float(self._es.sigma) ** 2 * (d[:, None] * c * d[None, :])
 

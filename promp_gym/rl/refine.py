@@ -404,7 +404,8 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
         end past it; ``provenance["episodes_used"]`` records the number run.
     :param n_envs: worker processes for the rollouts (1: in-process).
     :param seed: seed of everything random in the run.
-    :param batch_size: rollouts per iteration (default 10; CMA-ES: its default population).
+    :param batch_size: rollouts per iteration (default 10; CMA-ES: its population, by default
+        ``cma``'s ``4 + 3 ln dim``).
     :param eval_every: evaluate the current mean every this many iterations (and at the end).
     :param eval_episodes: episodes of each evaluation.
     :param out_dir: where checkpoints and the curve go (None: nothing is written).
@@ -504,7 +505,12 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
                   else np.random.default_rng(episode_seed(seed, 7_000_001)).standard_normal(dim))
     ckpt_path = os.path.join(out_dir, "checkpoint.npz") if out_dir else None
     curve, iteration, used = [], 0, 0
-    opt = make_optimizer(algorithm, dim, mean=start_mean, sigma=1.0, seed=seed, **(optimizer_kwargs or {}))
+    opt_kwargs = dict(optimizer_kwargs or {})
+    if algorithm == "cmaes" and batch_size is not None:   # a CMA-ES batch is its population
+        if opt_kwargs.setdefault("popsize", batch_size) != batch_size:
+            raise ValueError(f"batch_size={batch_size} and optimizer_kwargs popsize={opt_kwargs['popsize']} disagree: "
+                             f"a CMA-ES iteration is one population; give one of the two")
+    opt = make_optimizer(algorithm, dim, mean=start_mean, sigma=1.0, seed=seed, **opt_kwargs)
     popsize = int(batch_size or getattr(opt, "required_batch_size", None) or DEFAULT_BATCH)
     settings["popsize"] = popsize
     n_iter = math.ceil(episodes / popsize)
@@ -550,7 +556,9 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
                   "unstable_rollouts": int(sum(c["unstable"] for c in curve)),
                   "wall_time_s": time.perf_counter() - t0, "n_envs": int(n_envs),
                   "mean_offset_whitened": float(np.linalg.norm(opt.mean))}
-    refined = _refined_policy(policy, env_id, opt.mean, scale, refined_metadata(policy, provenance), n_components)
+    # the rollouts ran the action m / scale (whitened offset m): the same offset, as an action
+    refined = _refined_policy(policy, env_id, np.asarray(opt.mean) / scale, scale, refined_metadata(policy, provenance),
+                              n_components)
     return RefineResult(refined, curve, provenance)
 
 

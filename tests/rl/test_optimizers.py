@@ -124,6 +124,18 @@ def test_reps_weights_meet_the_kl_bound(epsilon, scale):
     assert info["eta"] == pytest.approx(math.exp(ref.x), rel=1e-4)
 
 
+def test_reps_dual_reports_convergence_where_its_optimality_conditions_hold():
+    """On 500 random return vectors (seed 0) every solve meets the bound to 1e-6 and says it converged;
+    L-BFGS-B's own flag had said False on about 1.6 % of such solves (line-search ends at ftol 1e-15)."""
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        n = int(rng.integers(5, 200))
+        epsilon = float(rng.uniform(0.1, 1.0))
+        _, info = reps_dual_weights(rng.standard_normal(n) * rng.uniform(0.1, 100), epsilon)
+        assert info["kl"] == pytest.approx(epsilon, abs=1e-6)   # (epsilon <= 1 < log 5: the bound binds)
+        assert info["dual_converged"]
+
+
 def test_reps_dual_edge_cases():
     # equal returns: uniform weights, KL 0
     p, info = reps_dual_weights(np.full(8, 3.0), 0.5)
@@ -229,6 +241,32 @@ def test_cmaes_is_started_at_the_mean_with_sigma_and_leaves_global_random_state_
     np.testing.assert_array_equal(other.ask(), x1)
     third = CMAES(DIM, mean=mean, seed=1)
     assert not np.array_equal(third.ask(), x1)
+
+
+def test_contextual_reps_without_ridge_survives_a_context_constant_within_the_batch():
+    """ridge=0 with residual_dof: the leverage of a singular design falls back to least squares, as
+    the regression does (it raised LinAlgError)."""
+    rng = np.random.default_rng(0)
+    opt = ContextualREPS(3, seed=0, n_context=2, ridge=0.0, residual_dof=True)
+    contexts = np.c_[rng.uniform(-1, 1, 20), np.full(20, 0.7)]
+    x = opt.ask(20, contexts)
+    opt.tell(x, -np.sum(x ** 2, axis=1), contexts)
+    assert np.all(np.isfinite(opt.cov)) and np.linalg.eigvalsh(opt.cov).min() > 0
+
+
+@pytest.mark.parametrize("options", [{}, {"CMA_diagonal": True}])
+def test_cmaes_cov_is_the_covariance_of_its_samples(options):
+    """``cov`` (sigma^2 D C D) against 16,000 asked samples after 30 updates on an ill-conditioned
+    quadratic, seed 0: every variance within 5 % (SE of a variance 1.1 %).  With ``CMA_diagonal``
+    (the docstring's example option) ``cma`` keeps no covariance matrix; ``cov`` was all NaN."""
+    opt = CMAES(4, seed=0, popsize=8, cma_options=options)
+    for _ in range(30):
+        x = opt.ask()
+        opt.tell(x, -np.sum((x - np.arange(4)) ** 2 * np.array([1.0, 1e2, 1e4, 1e6]), axis=1))
+    cov = opt.cov
+    assert np.all(np.isfinite(cov)) and np.all(np.linalg.eigvalsh(cov) > 0)
+    samples = np.concatenate([opt._ask_raw() for _ in range(2000)])
+    np.testing.assert_allclose(np.var(samples, axis=0), np.diag(cov), rtol=0.05)
 
 
 def test_cmaes_maximises():

@@ -41,6 +41,37 @@ def test_refinement_improves_the_imperfect_imitation(imitation, algorithm):
     assert result.policy.metadata["training"]["refinement"]["algorithm"] == algorithm
 
 
+@pytest.mark.parametrize("scale", [1.0, 2.0])
+def test_the_refined_policy_is_the_mean_the_loop_evaluated_at_any_action_scale(imitation, scale):
+    """The loop runs the optimiser's whitened mean m as the action m / scale; the refined policy is
+    mu_w + L m (it was mu_w + L (scale m) for scale != 1), so its evaluation on the loop's own
+    evaluation episodes repeats the curve's last row."""
+    from promp_gym.rl.refine import EVAL_STREAM, episode_seed
+    from promp_gym.rl.wrapper import whitening_factor
+
+    result = refine(imitation, algorithm="power", episodes=40, seed=1, eval_every=100, eval_episodes=4,
+                    progress=False, action_scale=scale)
+    chol = whitening_factor(imitation.promp.weight_cov)[0]
+    offset = np.linalg.solve(chol, result.policy.promp.weight_mean - imitation.promp.weight_mean)
+    assert np.linalg.norm(offset) == pytest.approx(result.provenance["mean_offset_whitened"], rel=1e-9)
+    last = result.curve[-1]
+    env = promp_gym.rl.EpisodicWeightSpace(ENV_ID, result.policy)
+    returns = []
+    for k in range(4):
+        env.reset(seed=episode_seed(1, EVAL_STREAM, k))
+        returns.append(env.step(np.zeros(env.action_space.shape, dtype=np.float32))[1])
+    assert np.mean(returns) == pytest.approx(last["eval_return"], rel=1e-9)
+
+
+def test_cmaes_takes_batch_size_as_its_population(imitation):
+    result = refine(imitation, algorithm="cmaes", episodes=24, batch_size=12, seed=1, eval_every=100,
+                    eval_episodes=2, progress=False)
+    assert result.provenance["popsize"] == 12 and result.provenance["episodes_used"] == 24
+    with pytest.raises(ValueError, match="batch_size=12 and optimizer_kwargs popsize=8 disagree"):
+        refine(imitation, algorithm="cmaes", episodes=24, batch_size=12, optimizer_kwargs={"popsize": 8},
+               progress=False)
+
+
 def test_refined_policy_keeps_how_its_imitation_was_made(tmp_path):
     """Nothing of the input policy's record is lost: its fit, through two refinements and a file."""
     demos = promp_gym.collect_demonstrations(ENV_ID, n=30, seed=0, demonstrator_kwargs={"bias": 0.1})
