@@ -52,7 +52,6 @@ foreign or mismatched files raise ``ValueError`` with the reason.
 """
 from __future__ import annotations
 
-import inspect
 import json
 import zipfile
 
@@ -309,7 +308,7 @@ class ProMPPolicy:
             self.controller = None
             self._controllers: list = []
             # the controllers are built per episode: their settings are checked now, not at the first predict
-            accepted = set(inspect.signature(ModelBasedController).parameters) - {"distribution", "dynamics"}
+            accepted = _controller_settings("model_based")
             unknown = sorted(set(self.controller_kwargs) - accepted)
             if unknown:
                 raise TypeError(f"controller settings {unknown} are not arguments of ModelBasedController "
@@ -321,8 +320,8 @@ class ProMPPolicy:
         if self.contextual:
             pass  # per-episode controllers, built in predict from the episode's context
         elif primitives is None:
-            self.controller = ModelBasedController(promp, base.dynamics_model(),
-                                                   **{"horizon": base.horizon, **controller_kwargs})
+            self.controller = _make_controller("model_based", promp, controller_kwargs, horizon=base.horizon,
+                                              dynamics=base.dynamics_model())
         else:
             n_sensor = primitives[0].n_sensor
             if n_sensor:
@@ -337,11 +336,7 @@ class ProMPPolicy:
             if primitives[0].n_control != base.action_space.shape[0]:
                 raise ValueError(f"the ProMP has {primitives[0].n_control} controls but the environment's action "
                                  f"space has {base.action_space.shape[0]}")
-            kwargs = {"dt": float(base.dt), "horizon": int(base.horizon), **controller_kwargs}
-            if controller == "model_free":
-                self.controller = ModelFreeController(promp, **kwargs)
-            else:
-                self.controller = PrimitiveMixture(promp, **kwargs)
+            self.controller = _make_controller(controller, promp, controller_kwargs, horizon=base.horizon, dt=base.dt)
         self.metadata = dict(metadata or {})
         self.rng = np.random.default_rng(check_seed(seed, allow_none=True))
 
@@ -500,8 +495,9 @@ class ProMPPolicy:
         out = []
         for i in range(n):
             if t[i] == 0 or self._controllers[i] is None:
-                self._controllers[i] = ModelBasedController(self.promp_for_context(ctx[i]), self._dynamics,
-                                                            **{"horizon": self._horizon, **self.controller_kwargs})
+                self._controllers[i] = _make_controller("model_based", self.promp_for_context(ctx[i]),
+                                                        self.controller_kwargs, horizon=self._horizon,
+                                                        dynamics=self._dynamics)
             out.append(np.asarray(self._controllers[i].act(y[i], int(t[i]), self.rng, deterministic=deterministic)))
         return np.stack(out)
 
@@ -635,6 +631,17 @@ class ProMPPolicy:
                              f"controller {name!r}: {unknown}")
         return cls(promp, env, controller=name, seed=seed, metadata=keep,
                    env_kwargs=None if given_object else env_kwargs, **context, **ctrl)
+
+
+def _make_controller(kind: str, promp, controller_kwargs: dict, *, horizon: int, dt: float | None = None,
+                     dynamics=None):
+    """The controller a :class:`ProMPPolicy` of ``kind`` runs: its ``controller_kwargs`` over the env's
+    ``horizon`` (a setting may override it) and, for the model-free kinds, the env's ``dt``;
+    ``dynamics`` is the model-based controller's plant."""
+    if kind == "model_based":
+        return ModelBasedController(promp, dynamics, **{"horizon": horizon, **controller_kwargs})
+    cls = ModelFreeController if kind == "model_free" else PrimitiveMixture
+    return cls(promp, **{"dt": float(dt), "horizon": int(horizon), **controller_kwargs})
 
 
 def _controller_settings(name: str) -> set:
