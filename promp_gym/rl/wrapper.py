@@ -356,8 +356,8 @@ class EpisodicWeightSpace(gym.Env):
             kind = PrimitiveMixture if self.mixture else ModelFreeController
             return kind(self.promp_for(action, context), **{"dt": float(self.base.dt), "horizon": int(self.base.horizon),
                                                             **self.policy.controller_kwargs})
-        return ModelBasedController(self.promp_for(action, context), self._dynamics, horizon=self.base.horizon,
-                                    **self.policy.controller_kwargs)
+        return ModelBasedController(self.promp_for(action, context), self._dynamics,
+                                    **{"horizon": self.base.horizon, **self.policy.controller_kwargs})
 
     def _context_obs(self):
         if self.contextual:

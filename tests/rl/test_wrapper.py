@@ -92,6 +92,18 @@ def test_blow_ups_get_the_stated_penalty_and_never_raise(policy, monkeypatch):
     assert reward == -123.0 and info["unstable"] and "singular" in info["error"]
 
 
+def test_a_policy_that_states_its_horizon_runs_its_episodes(policy):
+    """A model-based policy may state the horizon in its controller settings (ProMPPolicy allows it;
+    the wrapper requires the env's); the episode's controller raised 'multiple values for keyword
+    argument horizon'."""
+    stated = ProMPPolicy(policy.promp, ENV_ID, horizon=100, seed=0)
+    env = _env(stated)
+    env.reset(seed=0)
+    assert env.controller_for(np.zeros(env.action_space.shape)).horizon == 100
+    _, reward, _, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+    assert np.isfinite(reward) and not info["unstable"]
+
+
 def test_bad_arguments(policy):
     with pytest.raises(TypeError, match="policy"):
         EpisodicWeightSpace(gym.make(ENV_ID), "not a policy")
