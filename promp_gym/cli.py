@@ -127,7 +127,8 @@ def _policy_to_show(env_id: str, given: str | None) -> str:
 
     if given is not None:
         return given
-    path = _policy_path(env_id, default_policies_dir(os.path.basename(_policy_path(env_id))))
+    name = os.path.basename(_policy_path(env_id))
+    path = os.path.join(default_policies_dir(name), name)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"no shipped policy {path!r} here or in the source checkout (run from the repository "
                                 f"root or pass --policy)")
@@ -327,7 +328,8 @@ def check_demonstration_files(env_id: str, paths) -> list:
     task_sets = spec.get("demonstration_sets", {})
     sets = [DemonstrationSet.load(path) for path in paths]
     for name, path, d in zip(names, paths, sets):
-        want = {k: json.loads(json.dumps(task_sets.get(name, {}).get(k) or {})) for k in ("env_kwargs", "demonstrator_kwargs")}
+        want = {k: json.loads(json.dumps(task_sets.get(name, {}).get(k) or {}))
+                for k in ("env_kwargs", "demonstrator_kwargs")}
         got = {k: json.loads(json.dumps(d.metadata.get(k) or {})) for k in want}
         if got != want:
             raise ValueError(f"--demos {path}: recorded with {got}, the task's set {name!r} with {want}; record it "
@@ -368,10 +370,11 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
     ``fit["n_demos"]`` demonstrations recorded with ``seed``; model-free tasks (``fit["kind"] ==
     "model_free"``) fit their one primitive to their demonstration set recorded with ``seed``
     (:func:`build_model_free_policy`); a mixture (``"mixture"``, box pushing) fits one primitive per
-    set and is refined as one vector, its primitives' weights stacked.  Goal-conditioned tasks (``train["kind"] == "contextual"``, Hockey-v0) build their
-    contextual policy with the function ``train["policy"]`` names (``module:function``, called with
-    ``seed`` and ``context_features``; it records its own demonstrations) and refine it with
-    ``"contextual_reps"``; the rows are evaluated on that policy's task (its ``env_kwargs``).
+    set and is refined as one vector, its primitives' weights stacked.  Goal-conditioned tasks
+    (``train["kind"] == "contextual"``, Hockey-v0) build their contextual policy with the function
+    ``train["policy"]`` names (``module:function``, called with ``seed`` and ``context_features``; it
+    records its own demonstrations) and refine it with ``"contextual_reps"``; the rows are evaluated
+    on that policy's task (its ``env_kwargs``).
 
     :param refine_kwargs: arguments of :func:`promp_gym.rl.refine` replacing the task's (e.g. a smaller
         ``batch_size`` or ``eval_episodes`` for a quick run); they are recorded in the provenance.

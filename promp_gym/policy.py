@@ -321,7 +321,7 @@ class ProMPPolicy:
             pass  # per-episode controllers, built in predict from the episode's context
         elif primitives is None:
             self.controller = _make_controller("model_based", promp, controller_kwargs, horizon=base.horizon,
-                                              dynamics=base.dynamics_model())
+                                               dynamics=base.dynamics_model())
         else:
             n_sensor = primitives[0].n_sensor
             if n_sensor:
@@ -445,7 +445,8 @@ class ProMPPolicy:
             raise TypeError(f"deterministic must be True or False, got {deterministic!r}")
         if episode_start is not None:
             raw_start = np.asarray(episode_start)
-            if raw_start.dtype.kind not in "biu" or (raw_start.dtype.kind in "iu" and not np.isin(raw_start, (0, 1)).all()):
+            if raw_start.dtype.kind not in "biu" or (raw_start.dtype.kind in "iu"
+                                                     and not np.isin(raw_start, (0, 1)).all()):
                 raise ValueError(f"episode_start must be booleans (or 0/1) per environment, got {episode_start!r}")
             start = raw_start.astype(bool).reshape(-1)
             if start.shape != (n,):

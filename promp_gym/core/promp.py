@@ -558,7 +558,7 @@ class ProMP:
                 return float(np.sum((y - phi @ fit_weights(phi, y, ridge=ridge).T) ** 2))
 
             # the peak may be a harmonic of the base frequency (docstring)
-            divisors = [m for m in range(1, int(max_harmonic) + 1) if n_t * dt * coarse / m >= 2] or [1]
+            divisors = [m for m in range(1, max_harmonic + 1) if n_t * dt * coarse / m >= 2] or [1]
             fits = np.array([residual(coarse / m) for m in divisors])
             if fits.min() < 0.25 * fits[0]:
                 m = divisors[int(np.flatnonzero(fits <= 2 * fits.min())[0])]

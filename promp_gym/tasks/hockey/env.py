@@ -395,33 +395,34 @@ class HockeyEnv(MujocoEnv, GoalEnv):
                              f"(angle, distance), got shapes {a.shape} and {d.shape}")
         cost = (wrap_degrees(a[..., 0] - d[..., 0]) / self.angle_tolerance) ** 2 \
             + ((a[..., 1] - d[..., 1]) / self.distance_tolerance) ** 2
-        mask = self._final_mask(info, cost.shape)
-        return np.where(mask > 0, -cost, 0.0)   # non-final steps are 0 whatever the goals (no NaN * 0)
+        # non-final steps are 0 whatever the goals (no NaN * 0)
+        return np.where(self._final_mask(info, cost.shape), -cost, 0.0)
 
     @staticmethod
     def _final_mask(info, shape):
+        """Which goals are scored: a bool array of ``shape``."""
         if info is None:
-            return np.ones(shape)
+            return np.ones(shape, dtype=bool)
         if isinstance(info, dict):
             final = np.asarray(info.get("final", False))
             if final.ndim == 0:
-                return np.full(shape, float(bool(final)))
+                return np.full(shape, bool(final))
             # a vector env's info: a dict of per-env arrays ("final" one flag per goal)
             if final.size != int(np.prod(shape)):
                 raise ValueError(f"info['final'] must be one flag or one per goal ({int(np.prod(shape))}), got "
                                  f"{final.size}")
-            return final.astype(bool).astype(float).reshape(shape)
+            return final.astype(bool).reshape(shape)
         items = np.ravel(np.asarray(info, dtype=object))
         if not all(isinstance(i, dict) for i in items):
             raise ValueError(f"info must be a dict or one dict per goal, got {type(info).__name__} holding "
                              f"{sorted({type(i).__name__ for i in items})}")
-        flags = np.array([bool(i.get("final", False)) for i in items], dtype=float)
+        flags = np.array([bool(i.get("final", False)) for i in items], dtype=bool)
         if flags.size != int(np.prod(shape)):
             raise ValueError(f"info must be a dict or one dict per goal ({int(np.prod(shape))}), got {flags.size}")
         return flags.reshape(shape)
 
     def compute_terminated(self, achieved_goal, desired_goal, info):
-        return self._final_mask(info, np.shape(np.asarray(achieved_goal))[:-1]).astype(bool)
+        return self._final_mask(info, np.shape(np.asarray(achieved_goal))[:-1])
 
     def compute_truncated(self, achieved_goal, desired_goal, info):
         return np.zeros(np.shape(np.asarray(achieved_goal))[:-1], dtype=bool)
