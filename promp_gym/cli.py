@@ -20,6 +20,7 @@ import argparse
 import functools
 import json
 import os
+import shlex
 import sys
 
 import numpy as np
@@ -28,7 +29,7 @@ import promp_gym  # noqa: F401  (registers the environments)
 from .tasks import TASKS
 
 __all__ = ["main", "fit_task", "train_task", "check_trainable", "check_demonstration_files", "fit_primitive",
-           "merge_demonstrations", "build_model_free_policy"]
+           "merge_demonstrations", "build_model_free_policy", "recorded_command"]
 
 
 def _one_blas_thread(fn):
@@ -157,9 +158,47 @@ def _check_fittable(env_id: str, spec: dict) -> None:
                          "promp-gym plot promp_gym/Hockey-v0, its refinement promp-gym train promp_gym/Hockey-v0)")
 
 
+#: ``promp-gym fit`` options of ``fit_task``'s fit-setting overrides
+_FIT_FLAGS = {"n_basis": "--n-basis", "width_factor": "--width-factor", "regularization": "--regularization",
+              "alpha": "--alpha"}
+#: the default of ``--eval-episodes`` (fit and train), left out of a recorded command
+_EVAL_EPISODES = 100
+
+
+def recorded_command(verb: str, env_id: str, options) -> str:
+    """The ``promp-gym`` command line a policy file records as its ``command``.
+
+    ``options`` are ``(flag, value)`` pairs in the order written; a None value (the task's
+    default was used) is left out, a list gives the flag once per element.  The command is
+    canonical, not the line typed: the full task ID, options in one order, ``--out`` and
+    options that do not change the file (``--n-envs``, ``--no-progress``) left out, so the
+    same run records the same command however it was spelt.
+    """
+    parts = ["promp-gym", verb, env_id]
+    for flag, value in options:
+        for v in (value if isinstance(value, (list, tuple)) else [] if value is None else [value]):
+            parts += [flag, str(v)]
+    return shlex.join(parts)
+
+
+def _fit_command(env_id, demos, seed, n_demos, eval_episodes, overrides):
+    """``fit_task``'s call as the ``promp-gym fit`` command that makes the same file, or None when
+    it has none: demonstrations passed in memory, or a fit setting the command line cannot set."""
+    if demos is not None and not (isinstance(demos, str) or
+                                  (isinstance(demos, (list, tuple)) and all(isinstance(d, str) for d in demos))):
+        return None
+    given = {k: v for k, v in overrides.items() if v is not None}
+    if set(given) - set(_FIT_FLAGS):
+        return None
+    return recorded_command("fit", env_id, [
+        ("--demos", [demos] if isinstance(demos, str) else demos), ("--seed", seed), ("--n-demos", n_demos),
+        *((_FIT_FLAGS[k], given.get(k)) for k in _FIT_FLAGS),
+        ("--eval-episodes", None if eval_episodes == _EVAL_EPISODES else eval_episodes)])
+
+
 @_one_blas_thread
 def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int = 100, seed: int | None = None,
-             n_demos: int | None = None, **overrides):
+             n_demos: int | None = None, command: str | None = None, **overrides):
     """Demonstrations -> ProMP -> policy, evaluated and saved with its provenance.
 
     The task's ``fit`` settings choose the kind: ``"model_based"`` (default; a ProMP fitted with
@@ -169,13 +208,20 @@ def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int
 
     :param demos: a :class:`~promp_gym.demonstrations.DemonstrationSet` or a file; for the
         model-free kinds also a list of them, one per primitive (default: record the task's sets).
+    :param command: the ``command`` the provenance records (``promp-gym fit`` passes its own, with
+        the files it loaded); None: the ``promp-gym fit`` command equivalent to this call
+        (:func:`recorded_command`), or None when the call has none (demonstrations in memory, a fit
+        setting without a command-line option): the ``fit`` settings and demonstrations are recorded
+        either way.
     :return: ``(policy, evaluation row)``.
     """
     spec = TASKS[env_id]
     _check_fittable(env_id, spec)
+    if command is None:
+        command = _fit_command(env_id, demos, seed, n_demos, eval_episodes, overrides)
     kind = spec.get("fit", {}).get("kind", "model_based")
     if kind in ("model_free", "mixture"):
-        return _fit_model_free(env_id, kind, demos, out, eval_episodes, seed, n_demos, **overrides)
+        return _fit_model_free(env_id, kind, demos, out, eval_episodes, seed, n_demos, command, **overrides)
     if kind != "model_based":
         raise ValueError(f"TASKS[{env_id!r}]['fit']['kind'] must be model_based, model_free or mixture, got {kind!r}")
     from .demonstrations import DemonstrationSet, collect_demonstrations
@@ -203,8 +249,7 @@ def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int
     ctrl = dict(spec.get("controller", {}))
     policy = ProMPPolicy(promp, env_id, env_kwargs=demos.metadata.get("env_kwargs", {}), seed=seed, **ctrl)
     training = {"method": "imitation", "demonstrations": len(demos), "demo_seed": demos.metadata.get("seed"),
-                "demonstrator": demos.metadata.get("demonstrator"), "fit": fit_cfg,
-                "command": f"promp-gym fit {env_id}"}
+                "demonstrator": demos.metadata.get("demonstrator"), "fit": fit_cfg, "command": command}
     if demos.metadata.get("demonstrator_kwargs"):   # another demonstrator than the task's (absent otherwise)
         training["demonstrator_kwargs"] = demos.metadata["demonstrator_kwargs"]
     if "selected" in demos.metadata:   # a subset of a recorded set (DemonstrationSet indexing)
@@ -310,8 +355,7 @@ def build_model_free_policy(env_id: str, demos=None, seed: int | None = None, **
                                 "env_kwargs": d.metadata.get("env_kwargs"),
                                 "demonstrator_kwargs": d.metadata.get("demonstrator_kwargs"),
                                 "demo_success_rate": d.success_rate()} for n, d in zip(names, sets)],
-        "demo_seed": seed, "demonstrator": sets[0].metadata.get("demonstrator"), "fit": cfg,
-        "command": f"promp-gym fit {env_id}"}}
+        "demo_seed": seed, "demonstrator": sets[0].metadata.get("demonstrator"), "fit": cfg}}
     return policy, sets, cfg, seed
 
 
@@ -337,13 +381,14 @@ def check_demonstration_files(env_id: str, paths) -> list:
     return sets
 
 
-def _fit_model_free(env_id, kind, demos, out, eval_episodes, seed, n_demos, **overrides):
+def _fit_model_free(env_id, kind, demos, out, eval_episodes, seed, n_demos, command, **overrides):
     from .evaluation import evaluate
 
     if n_demos is not None:
         raise ValueError(f"n_demos: {env_id} uses its named demonstration sets ({', '.join(TASKS[env_id]['fit']['primitives'])}); "
                          "change TASKS or pass demos")
     policy, _, _, seed = build_model_free_policy(env_id, demos, seed, **overrides)
+    policy.metadata["training"]["command"] = command
     row = evaluate(policy, n_episodes=eval_episodes, seed=10_000_000 + seed)
     policy.metadata.update({
         "success_rate": row["success_rate"], "success_ci95": row["ci95"], "eval_episodes": row["episodes"],
@@ -424,7 +469,10 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
                    {"demonstration_sets": imitation.metadata["training"]["demonstration_sets"]}),
                 "fit": imitation.metadata["training"]["fit"],
                 **({"task_env_kwargs": task_kwargs} if task_kwargs else {})}
-    return _finish_training(env_id, algorithm, episodes, seed, training, before, result, eval_episodes, out)
+    # a call with settings the command line cannot give has no command (the record holds them)
+    has_command = not refine_kwargs and demo_kwargs == dict(cfg.get("demonstrator_kwargs", {}))
+    return _finish_training(env_id, algorithm, episodes, seed, training, before, result, eval_episodes, out,
+                            has_command)
 
 
 def check_trainable(env_id: str, algorithm: str | None = None) -> None:
@@ -477,16 +525,21 @@ def _train_contextual(env_id, cfg, algorithm, episodes, seed, n_envs, out, out_d
                     out_dir=out_dir, resume=resume, progress=progress, **kwargs)
     training = {"policy": cfg["policy"], "demo_seed": seed, "demonstrations": imitation.metadata.get("demonstrations"),
                 "context_features": imitation.context_features}
-    return _finish_training(env_id, algorithm, episodes, seed, training, before, result, eval_episodes, out)
+    return _finish_training(env_id, algorithm, episodes, seed, training, before, result, eval_episodes, out,
+                            has_command=not refine_kwargs)
 
 
-def _finish_training(env_id, algorithm, episodes, seed, training, before, result, eval_episodes, out):
+def _finish_training(env_id, algorithm, episodes, seed, training, before, result, eval_episodes, out, has_command):
     """Both ``train`` paths' end: evaluate the refined policy, record its provenance (``training``: how
-    the imitation policy came about), save it.  :return: ``(policy, before, after, result)``."""
+    the imitation policy came about, and the ``promp-gym train`` command that makes the same file,
+    None when ``has_command`` is false: a Python call with ``refine_kwargs`` or another demonstrator),
+    save it.  :return: ``(policy, before, after, result)``."""
     from .evaluation import evaluate
 
     policy = result.policy
-    command = f"promp-gym train {env_id} --algo {algorithm} --episodes {episodes} --seed {seed}"
+    command = recorded_command("train", env_id, [
+        ("--algo", algorithm), ("--episodes", episodes), ("--seed", seed),
+        ("--eval-episodes", None if eval_episodes == _EVAL_EPISODES else eval_episodes)]) if has_command else None
     record = {"method": "imitation+rl", **training,
               # wall time stays out of the file so that the same command rewrites it byte for byte
               "refinement": {k: v for k, v in result.provenance.items() if k != "wall_time_s"},
@@ -613,9 +666,11 @@ def _run(args) -> int:
         demos = args.demos
         if demos and TASKS[env_id].get("fit", {}).get("kind") in ("model_free", "mixture"):
             demos = check_demonstration_files(env_id, demos)
+        overrides = {"n_basis": args.n_basis, "width_factor": args.width_factor,
+                     "regularization": args.regularization, "alpha": args.alpha}
+        command = _fit_command(env_id, args.demos, args.seed, args.n_demos, args.eval_episodes, overrides)
         _, row = fit_task(env_id, demos=demos, out=out, eval_episodes=args.eval_episodes, seed=args.seed,
-                          n_demos=args.n_demos, n_basis=args.n_basis, width_factor=args.width_factor,
-                          regularization=args.regularization, alpha=args.alpha)
+                          n_demos=args.n_demos, command=command, **overrides)
         print(format_table([row]))
         print(f"-> {out}")
         return 0

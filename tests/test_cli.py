@@ -1,12 +1,13 @@
 """The ``promp-gym`` command line: demos, fit (regenerates the shipped policy), evaluate, plot, render."""
 import json
 import os
+import shlex
 
 import numpy as np
 import pytest
 
 from promp_gym.cli import fit_task, main, train_task
-from promp_gym.demonstrations import DemonstrationSet
+from promp_gym.demonstrations import DemonstrationSet, collect_demonstrations
 from promp_gym.policy import ProMPPolicy
 
 SHIPPED = os.path.join(os.path.dirname(__file__), os.pardir, "policies", "ViaPoint-v0.npz")
@@ -102,6 +103,27 @@ def test_demos_then_fit_from_file_then_evaluate(tmp_path, capsys):
     from promp_gym.evaluation import evaluate_shipped
     with pytest.raises(ValueError, match="Broken-v0.npz"):
         evaluate_shipped(str(pol_dir), n_episodes=5)
+
+
+def test_fit_records_the_command_that_makes_the_same_file(tmp_path):
+    """The provenance's ``command`` holds the options that shaped the file, however they were spelt, and
+    running it again writes the same policy; a Python call with demonstrations in memory has no command."""
+    first, again = tmp_path / "a.npz", tmp_path / "b.npz"
+    assert main(["fit", "ViaPoint-v0", "--eval-episodes", "5", "--n-basis", "12", "--out", str(first),
+                 "--seed", "3", "--n-demos", "20"]) == 0
+    command = ProMPPolicy.read_metadata(str(first))["training"]["command"]
+    assert command == ("promp-gym fit promp_gym/ViaPoint-v0 --seed 3 --n-demos 20 --n-basis 12 "
+                       "--eval-episodes 5")
+    argv = shlex.split(command)
+    assert argv[0] == "promp-gym" and main(argv[1:] + ["--out", str(again)]) == 0
+    with np.load(first, allow_pickle=False) as a, np.load(again, allow_pickle=False) as b:
+        assert sorted(a.files) == sorted(b.files)
+        for key in a.files:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    demos = collect_demonstrations("promp_gym/ViaPoint-v0", n=20, seed=3)
+    policy, _ = fit_task("promp_gym/ViaPoint-v0", demos=demos, eval_episodes=2, n_basis=12)
+    assert policy.metadata["training"]["command"] is None
+    assert policy.metadata["training"]["fit"]["n_basis"] == 12
 
 
 def test_fit_from_a_single_demonstration_needs_the_prior_alpha(tmp_path, capsys):
@@ -396,7 +418,8 @@ def test_train_refines_a_model_free_primitive_for_its_moved_via_point(tmp_path, 
     printed = capsys.readouterr().out
     assert "imitation + cmaes" in printed
     rows = json.loads((tmp_path / "rows.json").read_text())
-    assert rows["command"] == "promp-gym train promp_gym/QuadLinkViaPoint-v1 --algo cmaes --episodes 28 --seed 1"
+    assert rows["command"] == ("promp-gym train promp_gym/QuadLinkViaPoint-v1 --algo cmaes --episodes 28 --seed 1 "
+                               "--eval-episodes 10")
     assert rows["imitation"]["episodes"] == rows["refined"]["episodes"] == 10
     assert rows["refinement"]["n_components"] == 29 and rows["refinement"]["env_id"] == "promp_gym/QuadLinkViaPoint-v1"
     policy = ProMPPolicy.load(str(out))
@@ -427,7 +450,8 @@ def test_train_refines_the_conditioned_hockey_primitive_by_contextual_reps(tmp_p
     assert loaded.env_kwargs["goal_angle_range"] == [-30.0, 30.0]
     meta = loaded.metadata["training"]
     assert meta["demonstrations"] == {"set": "angle", "seed": 0, "n": 10}
-    assert meta["command"] == "promp-gym train promp_gym/Hockey-v0 --algo contextual_reps --episodes 4 --seed 0"
+    assert meta["command"] is None    # refine_kwargs: no command line gives this run (the record holds them)
+    assert meta["refinement"]["batch_size"] == 4
     assert main(["train", "Hockey-v0", "--algo", "power", "--out", str(tmp_path / "x.npz"), "--out-dir",
                  str(tmp_path / "r" / "run"), "--no-progress"]) == 2
     assert "--algo must be contextual_reps, got 'power'" in capsys.readouterr().err
