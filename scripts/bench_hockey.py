@@ -121,7 +121,7 @@ the iterations (largest 11,000 -> 44,000 s^-2 at 3 / 30, regularized 3,600), and
 context, ``--context-features linear``).
 
 Results (demonstration seed 0, 50 executions per primitive, 100 target angles, 100 teacher shots
-and 200 playbacks per diagnosis row per set; 261-311 s on the 2-core machine;
+and 200 playbacks per diagnosis row per set; about 5 min on the 2-core machine, ``seconds`` in the JSON;
 ``OMP_NUM_THREADS=1 python scripts/bench_hockey.py --json scripts/results/bench_hockey.json
 --figure scripts/results/bench_hockey.png --conditioned-deterministic``), mean +- std:
 

@@ -227,6 +227,10 @@ def run_trial(i, args, envs, lqrs, log):
     evaluate("combination", "optimal", _Fn(lqr_policy(lqrs["combination"])), env_c)
     p_b = promp_gym.ProMP.fit(demos_b, regularization="ridge", **fit)
     p_comb = promp_gym.ProMP.product([p_ridge, p_b])
+    # how far the product's own mean passes from the four via-points (the controller reproduces it)
+    vias = tuple(DEFAULT_VIA_POINTS) + tuple(COMBINATION_VIA_POINTS)
+    comb_mean, _ = p_comb.state_distribution(np.array([t / env_c.duration for t, _ in vias]))
+    res["product_mean_via_miss"] = [float(comb_mean[k, 0] - q) for k, (_, q) in enumerate(vias)]
     evaluate("combination", "promp", ModelBasedController(p_comb, env_c.dynamics_model(), **ctrl_kw), env_c)
 
     def make_dmp_comb(stiffness, damping_ratio):
@@ -314,6 +318,11 @@ def main(argv=None):
                 e["agreement_tolerance_se"] = 3.0
                 e["agrees_with_exact"] = bool(abs(e["z_score"]) <= 3.0)
             out[section][name] = e
+    misses = [t["product_mean_via_miss"] for t in trials]
+    out["combination"]["promp"]["product_mean_via_miss"] = {
+        "per_trial": misses, "via_points": [list(v) for v in tuple(DEFAULT_VIA_POINTS) + tuple(COMBINATION_VIA_POINTS)],
+        "abs_min": float(np.min(np.abs(misses))), "abs_max": float(np.max(np.abs(misses))),
+        "abs_median": float(np.median(np.abs(misses)))}
     exact = lqrs["reproduction"].expected_cost
     for name in trials[0]["extra"]:
         e = summarise([t["extra"][name][0] for t in trials], [t["extra"][name][1] for t in trials], exact)

@@ -46,8 +46,8 @@ def test_quick_run_writes_the_curve_and_before_after(tmp_path):
 @pytest.mark.slow
 def test_full_measurement_reproduces_the_documented_numbers(tmp_path):
     """The documented measurement with the script's defaults (rbf context features, entropy bound
-    0.99; demonstration seed 0, seed 0, 2,000 episodes, 100 targets over [-30, 30] degrees; about
-    6-12 min with 2 workers, 5 min 43 s on an idle machine): before 53/100, after 65/100 (script docstring; the earlier quadratic
+    0.99; demonstration seed 0, seed 0, 2,000 episodes, 100 targets over [-30, 30] degrees; 6-12 min
+    with 2 workers, the README's "Slow checks" has the last measured time): before 53/100, after 65/100 (script docstring; the earlier quadratic
     row, 58/100, is ``--context-features quadratic --entropy-gamma 0``).  The run is seeded, so on
     this machine it reproduces exactly; the tolerance of 2 / 3 shots allows for floating-point
     differences of other BLAS builds flipping marginal shots."""

@@ -41,6 +41,10 @@ def test_quick_run_writes_the_table_2_2_layout(tmp_path):
     assert abs(data["reproduction"]["optimal"]["exact_expected_cost"] - 32079) < 1
     # the model-based ProMP controller is close to optimal even in the quick run
     assert data["reproduction"]["promp_ridge"]["ratio_to_optimal"] < 1.3
+    # the product's mean misses the four via-points by a few centimetres (README, Table 2.2 discussion)
+    miss = data["combination"]["promp"]["product_mean_via_miss"]
+    assert np.shape(miss["per_trial"]) == (2, 4) and len(miss["via_points"]) == 4
+    assert 0 < miss["abs_min"] <= miss["abs_median"] <= miss["abs_max"] < 0.2
     assert "x optimal" in proc.stdout and "wall time" in proc.stdout
 
 
