@@ -26,6 +26,7 @@ import sys
 import numpy as np
 
 import promp_gym  # noqa: F401  (registers the environments)
+from .files import atomic_imsave, atomic_write_json
 from .tasks import TASKS
 
 __all__ = ["main", "fit_task", "train_task", "check_trainable", "check_demonstration_files", "fit_primitive",
@@ -709,9 +710,8 @@ def _run(args) -> int:
         print(f"refinement: {used} episodes{rounded}, "
               f"{result.provenance['unstable_rollouts']} unstable; curve in {out_dir}/curve.png")
         if args.json:
-            with open(args.json, "w") as fh:
-                json.dump({"command": refined.metadata["training"]["command"], "imitation": before, "refined": after,
-                           "refinement": result.provenance}, fh, indent=2)
+            atomic_write_json(args.json, {"command": refined.metadata["training"]["command"], "imitation": before,
+                                          "refined": after, "refinement": result.provenance})
         print(f"-> {out}")
         return 0
     if args.cmd == "evaluate":
@@ -731,8 +731,7 @@ def _run(args) -> int:
             return 1
         print(format_table(rows))
         if args.json:
-            with open(args.json, "w") as fh:
-                json.dump(rows, fh, indent=2)
+            atomic_write_json(args.json, rows)
         return 1 if unreadable else 0
     if args.cmd == "plot":
         from .demonstrations import collect_demonstrations
@@ -784,7 +783,6 @@ def _run(args) -> int:
         return 0
     if args.cmd == "render":
         import gymnasium as gym
-        from matplotlib.image import imsave
 
         env_id = _task(args.task)
         _image_out(args.out)
@@ -807,7 +805,7 @@ def _run(args) -> int:
             act, state = act_of(obs, t, state)
             obs, _, term, trunc, _ = env.step(act)
             done, t = term or trunc, t + 1
-        imsave(args.out, env.render())
+        atomic_imsave(args.out, env.render())
         env.close()
         print(f"{env_id}, last frame of one episode of {who} -> {args.out}")
         return 0

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 
@@ -20,40 +18,12 @@ import gymnasium as gym
 import numpy as np
 
 from .core.checks import seed as check_seed
+from .files import atomic_save_npz
 
 __all__ = ["DemonstrationSet", "collect_demonstrations", "collect_demonstration_sets", "make_demonstrator",
            "atomic_save_npz", "npz_problem"]
 
 _FORMAT = "promp-gym-demonstrations"
-
-
-def atomic_save_npz(path: str, arrays: dict) -> None:
-    """Write ``arrays`` to ``path`` as npz through a temporary file and a rename.
-
-    A process killed at any moment leaves either the previous file or the new one.
-    """
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    try:
-        os.makedirs(folder, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=folder)
-    except OSError as exc:
-        raise type(exc)(exc.errno, f"cannot write {path!r}: its folder {folder!r} cannot hold a new file "
-                                   f"({exc.strerror})") from None
-    try:
-        # mkstemp creates the file 0600; give it the permissions a plain open() would (0666 less the umask)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _check_task(env_id) -> None:

@@ -11,6 +11,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from .files import atomic_savefig
+
 __all__ = ["rollout_states", "rollout_observations", "plot_distributions"]
 
 
@@ -127,5 +129,5 @@ def plot_distributions(demo_states: np.ndarray, repro_states: np.ndarray, dt: fl
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(out)
+    atomic_savefig(fig, out)
     return fig

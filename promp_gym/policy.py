@@ -65,7 +65,8 @@ from .core.basis import basis_from_config, normalised_gaussians
 from .core.checks import seed as check_seed
 from .core.learning import check_psd
 from .core.promp import BlendedDistribution, ContextualProMP, ProMP
-from .demonstrations import atomic_save_npz, npz_problem
+from .demonstrations import npz_problem
+from .files import atomic_save_npz
 
 __all__ = ["ProMPPolicy", "context_feature_vector", "context_feature_params", "n_context_features", "CONTEXT_FEATURES",
            "RBF_CENTRES", "RBF_WIDTH"]

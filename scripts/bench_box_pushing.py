@@ -122,7 +122,6 @@ everywhere (mixture in band 87-96% against 81-90%; via-point correction 10.7% ag
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -134,6 +133,7 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
+from promp_gym.files import atomic_write_json  # noqa: E402
 import promp_gym  # noqa: E402
 from promp_gym.cli import build_model_free_policy, fit_primitive, merge_demonstrations  # noqa: E402
 from promp_gym.demonstrations import collect_demonstration_sets, collect_demonstrations  # noqa: E402
@@ -467,8 +467,7 @@ def main(argv=None) -> int:
     result = run(args.quick, args.demo_seed)
     folder = os.path.dirname(os.path.abspath(args.json))
     os.makedirs(folder, exist_ok=True)
-    with open(args.json, "w") as fh:
-        json.dump(result, fh, indent=2)
+    atomic_write_json(args.json, result, indent=2)
     _print(result)
     print(f"-> {args.json} ({result['wall_time_s']:.0f} s)")
     return 0

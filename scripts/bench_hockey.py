@@ -237,6 +237,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+from promp_gym.files import atomic_write_json  # noqa: E402
 from promp_gym.control.model_based import COVARIANCE_TARGETS  # noqa: E402
 from promp_gym.experiments.hockey import (CONTEXT_FEATURES, FEEDBACK, N_BASIS, REGULARIZATION,  # noqa: E402
                                           TRACKING_GAINS, cost_ratio_interval, costs, plot_resting_positions,
@@ -375,8 +376,7 @@ def main(argv=None) -> dict:
                 for row in ("demo_fits", "promp_samples")}
             for n in keys}
     result["seconds"] = time.perf_counter() - t_start
-    with open(args.json, "w") as f:
-        json.dump(result, f, indent=2)
+    atomic_write_json(args.json, result, indent=2)
     if args.figure:
         plot_resting_positions(result, args.figure)
     table = {k: {c: round(v[c]["mean"], 3) for c in ("distance_cost", "angle_cost", "combination_cost")}

@@ -141,7 +141,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -150,6 +149,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
+from promp_gym.files import atomic_savefig, atomic_write_json  # noqa: E402
 from promp_gym.evaluation import wilson_interval  # noqa: E402
 from promp_gym.experiments.hockey_rl import TABLE_ANGLE_RANGE, conditioned_policy  # noqa: E402
 from promp_gym.policy import RBF_CENTRES, RBF_WIDTH  # noqa: E402
@@ -218,7 +218,7 @@ def plot(result, path):
                  f"{result['settings'].get('context_features', 'quadratic')} features, entropy bound "
                  f"{result['settings'].get('entropy_gamma') or 'none'})")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    atomic_savefig(fig, path, dpi=100)
     plt.close(fig)
 
 
@@ -310,9 +310,7 @@ def main(argv=None) -> dict:
               "curve": res.curve, "eval_contexts": contexts, "eval_seeds": res.provenance["eval_seeds"],
               "episodes_used": res.provenance["episodes_used"], "unstable_rollouts": res.provenance["unstable_rollouts"],
               "wall_time_s": time.perf_counter() - t0}
-    with open(args.json + ".tmp", "w") as fh:
-        json.dump(result, fh, indent=1)
-    os.replace(args.json + ".tmp", args.json)
+    atomic_write_json(args.json, result, indent=1)
     if args.png:
         plot(result, args.png)
     if args.save_policy:

@@ -32,6 +32,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+from promp_gym.files import atomic_write_json  # noqa: E402
 from promp_gym.tasks.hockey.demonstrator import HockeyDemonstrator  # noqa: E402
 from promp_gym.tasks.hockey.env import HockeyEnv  # noqa: E402
 
@@ -88,8 +89,7 @@ def main(argv=None) -> dict:
               **bench(args.episodes)}
     result["meets_target"] = bool(result["zero_action"]["steps_per_s"] >= 2000
                                   and result["strike"]["steps_per_s"] >= 2000)
-    with open(args.json, "w") as f:
-        json.dump(result, f, indent=2)
+    atomic_write_json(args.json, result, indent=2)
     print(json.dumps({k: result[k] for k in ("zero_action", "strike", "raw_mj_step", "meets_target")}, indent=2))
     return result
 

@@ -52,7 +52,6 @@ test that ``tests/scripts/test_bench_rl.py`` runs.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
@@ -452,10 +451,9 @@ def format_table(out: dict) -> str:
 
 
 def write_json(path: str, out: dict) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "w") as fh:
-        json.dump(out, fh, indent=1)
-    os.replace(tmp, path)
+    from promp_gym.files import atomic_write_json
+
+    atomic_write_json(path, out, indent=1)
 
 
 # ----------------------------------------------------------------------------- main

@@ -39,7 +39,6 @@ import argparse
 import contextlib
 import gc
 import io
-import json
 import math
 import os
 import platform
@@ -49,6 +48,7 @@ import timeit
 
 import numpy as np
 
+from promp_gym.files import atomic_write_json
 import promp_gym
 from promp_gym.control import ModelBasedController
 
@@ -352,8 +352,7 @@ def main(argv=None) -> int:
 
     out_dir = os.path.dirname(os.path.abspath(args.json))
     os.makedirs(out_dir, exist_ok=True)
-    with open(args.json, "w") as f:
-        json.dump(_clean(result), f, indent=2)
+    atomic_write_json(args.json, _clean(result), indent=2)
     print(f"\nwrote {args.json}")
     return 0
 

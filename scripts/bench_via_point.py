@@ -65,7 +65,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import os
 import platform
 import sys
@@ -73,6 +72,7 @@ import time
 
 import numpy as np
 
+from promp_gym.files import atomic_write_json
 import promp_gym
 from promp_gym.control import ModelBasedController
 from promp_gym.control.baselines import DMPController, InverseCovarianceController, ModelFreeGaussianController
@@ -350,8 +350,7 @@ def main(argv=None):
     }
     folder = os.path.dirname(os.path.abspath(args.json))
     os.makedirs(folder, exist_ok=True)
-    with open(args.json, "w") as fh:
-        json.dump(out, fh, indent=2)
+    atomic_write_json(args.json, out, indent=2)
     print(format_table(out))
     print(f"wall time {wall:.1f} s; wrote {args.json}")
     return out

@@ -21,7 +21,6 @@ numbers are in the env docstrings' version history and the README.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -32,6 +31,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import gymnasium as gym  # noqa: E402
 
+from promp_gym.files import atomic_write_json  # noqa: E402
 from promp_gym.policy import ProMPPolicy  # noqa: E402
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
@@ -84,8 +84,7 @@ def main(argv=None) -> int:
     print(f"{out['episodes']} episodes of {out['policy']}: the v0 reading was {out['gap_mm_mean']:.1f} mm off on "
           f"average, {out['gap_mm_max']:.1f} mm at most; success {100 * out['success_v0_reading']:.0f} % (v0 reading) "
           f"vs {100 * out['success_v1_reading']:.0f} % (v1), {out['episodes_changing_verdict']} episodes changing")
-    with open(args.json, "w") as fh:
-        json.dump(out, fh, indent=2)
+    atomic_write_json(args.json, out, indent=2)
     print(f"-> {args.json} ({out['wall_time_s']:.0f} s)")
     return 0
 

@@ -26,7 +26,6 @@ The measured numbers are in ``scripts/bench_hockey.py``'s docstring.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -35,6 +34,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+from promp_gym.files import atomic_write_json  # noqa: E402
 import promp_gym.experiments.hockey as hx  # noqa: E402
 from promp_gym.core.promp import ProMP  # noqa: E402
 from promp_gym.demonstrations import SET_SEED_STRIDE, collect_demonstrations  # noqa: E402
@@ -88,8 +88,7 @@ def main(argv=None) -> dict:
     result = {"env_id": hx.ENV_ID, "settings": {"seed": args.seed, "half_ranges": args.half_ranges, "n": args.n,
                                                  "n_basis": hx.N_BASIS, "tracking_gains": list(hx.TRACKING_GAINS)},
               "rows": rows, "seconds": time.perf_counter() - t0}
-    with open(args.json, "w") as f:
-        json.dump(result, f, indent=2)
+    atomic_write_json(args.json, result, indent=2)
     for r in rows:
         s = r["impact_speed"]
         print(f"+-{r['half_range_deg']:g} deg (demo angle std {r['demo_angle_std_deg']:.1f}): cost / demos "

@@ -23,7 +23,6 @@ The measured numbers are in :mod:`promp_gym.experiments.hockey`'s docstring and 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -32,6 +31,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+from promp_gym.files import atomic_write_json  # noqa: E402
 import promp_gym.experiments.hockey as hx  # noqa: E402
 from promp_gym.core.promp import ContextualProMP  # noqa: E402
 from promp_gym.demonstrations import collect_demonstration_sets  # noqa: E402
@@ -72,8 +72,7 @@ def main(argv=None) -> dict:
     env.close()
     out = {"env_id": hx.ENV_ID, "n_basis": hx.N_BASIS, "t_impact": hx.IMPACT_TIME,
            "rows": rows, "seconds": time.perf_counter() - t0}
-    with open(args.json, "w") as f:
-        json.dump(out, f, indent=1)
+    atomic_write_json(args.json, out, indent=1)
     for r in rows:
         print(f"seed {r['seed']}: impact-speed range of the conditioned means "
               + ", ".join(f"{k} {r[k]['range']:.3f} m/s" for k in hx.CONTEXT_FEATURES))

@@ -47,6 +47,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+from promp_gym.files import atomic_write_json  # noqa: E402
 from promp_gym.control.model_based import COVARIANCE_TARGETS, ModelBasedController  # noqa: E402
 from promp_gym.core.promp import ProMP  # noqa: E402
 from promp_gym.demonstrations import collect_demonstration_sets  # noqa: E402
@@ -194,8 +195,7 @@ def main(argv=None) -> dict:
                                 for k, v in rows.items() if k != "model_plant"}, indent=1), flush=True)
     env.close()
     out["seconds"] = time.perf_counter() - t_start
-    with open(args.json, "w") as f:
-        json.dump(out, f, indent=2)
+    atomic_write_json(args.json, out, indent=2)
     return out
 
 

@@ -44,7 +44,6 @@ null-space correlation that holds the end-effector on the second via-point.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -55,6 +54,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import gymnasium as gym  # noqa: E402
 
+from promp_gym.files import atomic_write_json  # noqa: E402
 from promp_gym.demonstrations import collect_demonstration_sets, collect_demonstrations  # noqa: E402
 from promp_gym.plotting import rollout_observations  # noqa: E402
 from promp_gym.policy import ProMPPolicy  # noqa: E402
@@ -176,8 +176,7 @@ def main(argv=None) -> int:
         corr = f"{100 * r['correction_fraction']:.1f}%" if "correction_fraction" in r else "-"
         print(f"{name:<32}{100 * r['success_rate']:>7.1f}%{corr:>7}  {str(np.round(r['joint_spread_ratio'], 2)):<29}"
               f"{np.round(r['ee_spread_mm_at_via_points'], 1)}")
-    with open(args.json, "w") as fh:
-        json.dump(out, fh, indent=2)
+    atomic_write_json(args.json, out, indent=2)
     print(f"-> {args.json} ({out['wall_time_s']:.0f} s)")
     return 0
 

@@ -29,6 +29,7 @@ import json
 import os
 import time
 
+from promp_gym.files import atomic_write_json
 from promp_gym.evaluation import evaluate
 from promp_gym.policy import ProMPPolicy
 from promp_gym.rl import refine
@@ -84,9 +85,7 @@ def main(argv=None) -> dict:
     out = {"env_id": env_id, "task_env_kwargs": task, "demo_seed": 0, "refinement_seed": 1, "episodes": episodes,
            "final_eval": {"episodes": final_episodes, "seed": 123}, "imitation_success": imitation["success_rate"],
            "runs": runs, "quick": bool(args.quick)}
-    with open(args.json + ".tmp", "w") as fh:
-        json.dump(out, fh, indent=1, default=list)
-    os.replace(args.json + ".tmp", args.json)
+    atomic_write_json(args.json, out, indent=1, default=list)
     print(f"imitation {100 * imitation['success_rate']:.0f} %")
     return out
 

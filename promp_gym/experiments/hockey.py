@@ -65,6 +65,7 @@ import numpy as np
 from ..control.model_based import COVARIANCE_TARGETS, ModelBasedController
 from ..core.promp import ContextualProMP, ProMP
 from ..demonstrations import SET_SEED_STRIDE, collect_demonstration_sets, collect_demonstrations
+from ..files import atomic_savefig
 from ..policy import context_feature_vector
 from ..tasks.hockey import scene
 from ..tasks.hockey.demonstrator import IMPACT_TIME
@@ -332,7 +333,7 @@ def plot_resting_positions(result: dict, path: str) -> None:
     axes[0].set_ylabel("forward displacement (m)")
     axes[0].legend(loc="lower left", fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
 
 

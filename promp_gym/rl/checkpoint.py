@@ -13,7 +13,7 @@ import zipfile
 
 import numpy as np
 
-from ..demonstrations import atomic_save_npz
+from ..files import atomic_save_npz
 
 __all__ = ["save_state", "load_state", "split_state"]
 

@@ -65,6 +65,7 @@ import numpy as np
 
 from ..core.checks import count, is_number, positive
 from ..core.promp import ProMP
+from ..files import atomic_write, atomic_write_json
 from .checkpoint import load_state, save_state, split_state
 from .wrapper import (DEFAULT_UNSTABLE_RETURN, EpisodicWeightSpace, principal_factor, require_weight_vector,
                       weight_distribution)
@@ -336,9 +337,7 @@ def _refined_policy(policy, env_id, mean_action, action_scale, metadata, n_compo
 
 
 def _write_curve(out_dir, curve, title):
-    with open(os.path.join(out_dir, "curve.json.tmp"), "w") as fh:
-        json.dump(curve, fh, indent=1)
-    os.replace(os.path.join(out_dir, "curve.json.tmp"), os.path.join(out_dir, "curve.json"))
+    atomic_write_json(os.path.join(out_dir, "curve.json"), curve, indent=1)
     evals = [c for c in curve if c.get("eval_success") is not None]
     if not evals:
         return
@@ -361,10 +360,10 @@ def _write_curve(out_dir, curve, title):
     a2.set_xlabel("training episodes")
     a2.legend(loc="lower right")
     fig.tight_layout()
-    tmp = os.path.join(out_dir, "curve.tmp.png")
-    fig.savefig(tmp, dpi=90)
-    plt.close(fig)
-    os.replace(tmp, os.path.join(out_dir, "curve.png"))
+    try:
+        atomic_write(os.path.join(out_dir, "curve.png"), lambda fh: fig.savefig(fh, format="png", dpi=90))
+    finally:
+        plt.close(fig)
 
 
 def _check_loop_args(seed, batch_size, eval_every, eval_episodes, checkpoint_every, target_success,

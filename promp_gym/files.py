@@ -1,0 +1,76 @@
+"""Files written whole or not at all: a temporary file in the target's folder, then a rename.
+
+A process killed at any moment (or a full disk, or an exception while writing) leaves either
+the previous file or the new one, never a truncated mix.  Policy files, demonstration files,
+checkpoints, learning curves, the CLI's JSON and images and the benchmarks' JSON all go
+through :func:`atomic_write`.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+
+import numpy as np
+
+__all__ = ["atomic_write", "atomic_save_npz", "atomic_write_json", "atomic_savefig", "atomic_imsave"]
+
+
+def atomic_write(path, write, suffix: str = "") -> None:
+    """Call ``write(fh)`` on a binary file handle of a temporary file beside ``path``, then rename
+    it to ``path``.  The folder is created if missing; a folder that cannot hold a new file gives
+    an ``OSError`` naming it."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    try:
+        os.makedirs(folder, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=folder)
+    except OSError as exc:
+        raise type(exc)(exc.errno, f"cannot write {path!r}: its folder {folder!r} cannot hold a new file "
+                                   f"({exc.strerror})") from None
+    try:
+        # mkstemp creates the file 0600; give it the permissions a plain open() would (0666 less the umask)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_save_npz(path, arrays: dict) -> None:
+    """Write ``arrays`` to ``path`` as npz, atomically (:func:`atomic_write`)."""
+    atomic_write(path, lambda fh: np.savez(fh, **arrays), suffix=".npz")
+
+
+def atomic_write_json(path, obj, indent: int | None = 2, default=None) -> None:
+    """Write ``obj`` to ``path`` as JSON, atomically (:func:`atomic_write`); ``indent`` and ``default``
+    as in :func:`json.dumps`.  The text is made before the temporary file: an object JSON cannot
+    hold raises ``TypeError`` and writes nothing."""
+    text = json.dumps(obj, indent=indent, default=default).encode()
+    atomic_write(path, lambda fh: fh.write(text), suffix=".json")
+
+
+def _image_format(path) -> str | None:
+    """The image format of ``path``'s extension (None: matplotlib's default, png)."""
+    return os.path.splitext(os.fspath(path))[1].lower().lstrip(".") or None
+
+
+def atomic_savefig(fig, path, **kwargs) -> None:
+    """``fig.savefig(path, **kwargs)``, atomically (:func:`atomic_write`); the format is the extension's."""
+    fmt = _image_format(path)
+    atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, **kwargs), suffix="." + (fmt or "png"))
+
+
+def atomic_imsave(path, image) -> None:
+    """``matplotlib.image.imsave(path, image)``, atomically (:func:`atomic_write`)."""
+    from matplotlib.image import imsave
+
+    fmt = _image_format(path)
+    atomic_write(path, lambda fh: imsave(fh, image, format=fmt), suffix="." + (fmt or "png"))

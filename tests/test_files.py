@@ -1,0 +1,54 @@
+"""promp_gym.files: every file is written whole or not at all."""
+import json
+import os
+
+import numpy as np
+import pytest
+
+from promp_gym.files import atomic_imsave, atomic_save_npz, atomic_savefig, atomic_write, atomic_write_json
+
+
+def _left(folder):
+    return sorted(os.listdir(folder))
+
+
+def test_a_failed_write_leaves_the_previous_file_and_no_temporary(tmp_path):
+    path = tmp_path / "r.json"
+    atomic_write_json(path, {"a": 1})
+
+    def half_then_fail(fh):
+        fh.write(b'{"a": ')
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        atomic_write(path, half_then_fail)
+    assert json.loads(path.read_text()) == {"a": 1} and _left(tmp_path) == ["r.json"]
+    # an object JSON cannot hold is refused before any file is opened
+    with pytest.raises(TypeError):
+        atomic_write_json(path, {"a": object()})
+    assert json.loads(path.read_text()) == {"a": 1} and _left(tmp_path) == ["r.json"]
+
+
+def test_the_writers_make_their_folder_and_the_formats_of_their_extensions(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    atomic_save_npz(tmp_path / "a" / "x.npz", {"w": np.arange(3.0)})
+    with np.load(tmp_path / "a" / "x.npz") as f:
+        np.testing.assert_array_equal(f["w"], np.arange(3.0))
+    atomic_write_json(tmp_path / "b" / "x.json", [1, 2], indent=None)
+    assert (tmp_path / "b" / "x.json").read_text() == "[1, 2]"
+    fig = plt.figure()
+    atomic_savefig(fig, tmp_path / "f.pdf")
+    atomic_savefig(fig, tmp_path / "f.png")
+    plt.close(fig)
+    atomic_imsave(tmp_path / "i.png", np.zeros((4, 4, 3)))
+    assert (tmp_path / "f.pdf").read_bytes()[:4] == b"%PDF"
+    assert (tmp_path / "f.png").read_bytes()[:4] == (tmp_path / "i.png").read_bytes()[:4] == b"\x89PNG"
+    assert _left(tmp_path) == ["a", "b", "f.pdf", "f.png", "i.png"]
+    # written with the permissions a plain open() gives, not mkstemp's 0600
+    umask = os.umask(0)
+    os.umask(umask)
+    assert os.stat(tmp_path / "f.png").st_mode & 0o777 == 0o666 & ~umask
