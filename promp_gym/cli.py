@@ -57,21 +57,24 @@ def _one_blas_thread(fn):
 
 
 def _task(name: str) -> str:
+    """The task ID of ``name``: a full ID, ``ViaPoint-v0`` or ``ViaPoint`` (with or without the
+    ``promp_gym/`` prefix).  A task's name wins over a file of that name in the working folder."""
     if name in TASKS:
         return name
-    if name.endswith(".npz") or os.path.exists(name):
-        raise SystemExit(f"error: {name!r} is a file, not a task; give the task (one of {', '.join(TASKS)}) and the "
-                         f"file with --policy (plot, render) or --policies FOLDER (evaluate)")
-    base = name.split("/", 1)[-1].rsplit("-v", 1)[0]
+    short_name = name[len("promp_gym/"):] if name.startswith("promp_gym/") else name
     for env_id in TASKS:  # accept "ViaPoint-v0" and "ViaPoint"
         short = env_id.split("/", 1)[1]
-        if name in (short, short.rsplit("-", 1)[0]):
+        if short_name in (short, short.rsplit("-", 1)[0]):
             return env_id
+    if name.endswith(".npz") or os.path.exists(name):
+        raise ValueError(f"{name!r} is a file, not a task; give the task (one of {', '.join(TASKS)}) and the "
+                         f"file with --policy (plot, render) or --policies FOLDER (evaluate)")
+    base = short_name.rsplit("-v", 1)[0]
     for env_id in TASKS:  # another version of a known task (BoxPushing-v0 became v1)
         if env_id.split("/", 1)[1].rsplit("-v", 1)[0] == base:
-            raise SystemExit(f"error: unknown task {name!r}: this promp-gym has {env_id} (its env docstring's "
+            raise ValueError(f"unknown task {name!r}: this promp-gym has {env_id} (its env docstring's "
                              f"version history says what changed)")
-    raise SystemExit(f"error: unknown task {name!r}; known tasks: {', '.join(TASKS)}")
+    raise ValueError(f"unknown task {name!r}; known tasks: {', '.join(TASKS)}")
 
 
 def _seed(text: str) -> int:
@@ -105,6 +108,43 @@ def _writable(path: str, flag: str = "--out") -> None:
     except OSError as exc:
         raise ValueError(f"{flag} {path!r} cannot be written: its folder {folder!r} cannot hold a new file "
                          f"({exc.strerror or exc})") from None
+
+
+def _file_format(path: str) -> str | None:
+    """The ``format`` of a promp-gym npz file at ``path`` (policy or demonstrations), None for
+    anything else (no file, another kind of file, unreadable)."""
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return json.loads(str(f["metadata"])).get("format") if "metadata" in f.files else None
+    except Exception:   # noqa: BLE001  (any unreadable file is "not ours")
+        return None
+
+
+def _not_another_kind(path: str, keeps: str, flag: str = "--out") -> None:
+    """Refuse to write a file of kind ``keeps`` over a promp-gym file of the other kind (a policy
+    over demonstrations or the reverse): that is a slip, not a replacement."""
+    found = _file_format(path) if os.path.isfile(path) else None
+    if found is not None and found != keeps:
+        raise ValueError(f"{flag} {path} is a {found.replace('promp-gym-', '')} file; writing "
+                         f"{keeps.replace('promp-gym-', '')} over it would destroy it: choose another path")
+
+
+def _replacing_another_policy(path: str, given: bool, command: str) -> None:
+    """Refuse to replace, at the *default* ``--out`` (``policies/``), a policy file that another
+    command wrote: ``promp-gym fit TASK`` / ``train TASK`` regenerate the shipped files, but a
+    run with other settings would silently put its policy where ``evaluate`` reads the shipped
+    one.  An explicit ``--out`` (also the same path) is the user's choice."""
+    if given or not os.path.isfile(path) or _file_format(path) != "promp-gym-policy":
+        return
+    from .policy import ProMPPolicy
+
+    try:
+        recorded = (ProMPPolicy.read_metadata(path).get("training") or {}).get("command")
+    except (ValueError, OSError):
+        return
+    if recorded != command:
+        raise ValueError(f"{path} holds the policy written by {recorded!r}; this run ({command}) would replace it "
+                         f"with another: pass --out FILE (--out {path} replaces it on purpose)")
 
 
 def _image_out(path: str, flag: str = "--out") -> None:
@@ -182,6 +222,13 @@ def recorded_command(verb: str, env_id: str, options) -> str:
     return shlex.join(parts)
 
 
+def _train_command(env_id, algorithm, episodes, seed, eval_episodes) -> str:
+    """The ``promp-gym train`` command of a run (algorithm and budget resolved to the task's defaults)."""
+    return recorded_command("train", env_id, [
+        ("--algo", algorithm), ("--episodes", episodes), ("--seed", seed),
+        ("--eval-episodes", None if eval_episodes == _EVAL_EPISODES else eval_episodes)])
+
+
 def _fit_command(env_id, demos, seed, n_demos, eval_episodes, overrides):
     """``fit_task``'s call as the ``promp-gym fit`` command that makes the same file, or None when
     it has none: demonstrations passed in memory, or a fit setting the command line cannot set."""
@@ -218,6 +265,9 @@ def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int
     """
     spec = TASKS[env_id]
     _check_fittable(env_id, spec)
+    if n_demos is not None and demos is not None:
+        raise ValueError(f"n_demos (--n-demos {n_demos}): the demonstrations are the ones given (--demos); "
+                         "record a set of that size with promp-gym demos --n, or leave n_demos out")
     if command is None:
         command = _fit_command(env_id, demos, seed, n_demos, eval_episodes, overrides)
     kind = spec.get("fit", {}).get("kind", "model_based")
@@ -246,6 +296,11 @@ def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int
         demos = DemonstrationSet.load(demos)
     if demos.env_id != env_id:
         raise ValueError(f"the demonstrations are of {demos.env_id!r}, not {env_id!r}")
+    if fit_cfg.get("alpha") is not None and len(demos) > 1:
+        # the fit would not use it (Eq. 2.14 has the sample covariance), yet the record would say it did
+        raise ValueError(f"alpha (--alpha) is the prior covariance of a fit from a single demonstration (thesis "
+                         f"footnote 2); these {len(demos)} demonstrations have a sample covariance (Eq. 2.14): "
+                         "leave alpha out")
     promp = promp_gym.ProMP.fit(demos, **fit_cfg)
     ctrl = dict(spec.get("controller", {}))
     policy = ProMPPolicy(promp, env_id, env_kwargs=demos.metadata.get("env_kwargs", {}), seed=seed, **ctrl)
@@ -356,7 +411,9 @@ def build_model_free_policy(env_id: str, demos=None, seed: int | None = None, **
                                 "env_kwargs": d.metadata.get("env_kwargs"),
                                 "demonstrator_kwargs": d.metadata.get("demonstrator_kwargs"),
                                 "demo_success_rate": d.success_rate()} for n, d in zip(names, sets)],
-        "demo_seed": seed, "demonstrator": sets[0].metadata.get("demonstrator"), "fit": cfg}}
+        # given sets carry their own seeds (demonstration_sets); seed recorded them only when none were given
+        "demo_seed": seed if demos is None else None, "demonstrator": sets[0].metadata.get("demonstrator"),
+        "fit": cfg}}
     return policy, sets, cfg, seed
 
 
@@ -538,9 +595,7 @@ def _finish_training(env_id, algorithm, episodes, seed, training, before, result
     from .evaluation import evaluate
 
     policy = result.policy
-    command = recorded_command("train", env_id, [
-        ("--algo", algorithm), ("--episodes", episodes), ("--seed", seed),
-        ("--eval-episodes", None if eval_episodes == _EVAL_EPISODES else eval_episodes)]) if has_command else None
+    command = _train_command(env_id, algorithm, episodes, seed, eval_episodes) if has_command else None
     record = {"method": "imitation+rl", **training,
               # wall time stays out of the file so that the same command rewrites it byte for byte
               "refinement": {k: v for k, v in result.provenance.items() if k != "wall_time_s"},
@@ -645,6 +700,7 @@ def _run(args) -> int:
     if args.cmd == "demos":
         env_id = _task(args.task)
         _writable(args.out)
+        _not_another_kind(args.out, "promp-gym-demonstrations")
         if args.set is not None:
             from .demonstrations import collect_demonstration_sets
 
@@ -664,12 +720,17 @@ def _run(args) -> int:
             raise ValueError(f"--eval-episodes must be a positive integer, got {args.eval_episodes}")
         out = args.out or _policy_path(env_id)
         _writable(out)
-        demos = args.demos
-        if demos and TASKS[env_id].get("fit", {}).get("kind") in ("model_free", "mixture"):
-            demos = check_demonstration_files(env_id, demos)
+        if any(os.path.abspath(out) == os.path.abspath(d) for d in args.demos or []):
+            raise ValueError(f"--out {out} is one of the --demos files; writing the policy over it would destroy the "
+                             "demonstrations: choose another path")
+        _not_another_kind(out, "promp-gym-policy")
         overrides = {"n_basis": args.n_basis, "width_factor": args.width_factor,
                      "regularization": args.regularization, "alpha": args.alpha}
         command = _fit_command(env_id, args.demos, args.seed, args.n_demos, args.eval_episodes, overrides)
+        _replacing_another_policy(out, args.out is not None, command)
+        demos = args.demos
+        if demos and TASKS[env_id].get("fit", {}).get("kind") in ("model_free", "mixture"):
+            demos = check_demonstration_files(env_id, demos)
         _, row = fit_task(env_id, demos=demos, out=out, eval_episodes=args.eval_episodes, seed=args.seed,
                           n_demos=args.n_demos, command=command, **overrides)
         print(format_table([row]))
@@ -695,11 +756,19 @@ def _run(args) -> int:
                 raise ValueError(f"{flag} {path} would overwrite {taken[os.path.abspath(path)]}; choose another path")
             taken[os.path.abspath(path)] = "the policy file (--out)"
         _writable(out)
+        _not_another_kind(out, "promp-gym-policy")
+        _replacing_another_policy(out, args.out is not None, _train_command(
+            env_id, *_train_budget(TASKS[env_id].get("train", {}), algo, args.episodes), args.seed,
+            args.eval_episodes))
         _writable(os.path.join(out_dir, "curve.json"), "--out-dir")
         if args.json:
             _writable(args.json, "--json")
-        if args.resume and not os.path.exists(os.path.join(out_dir, "checkpoint.npz")):
+        has_checkpoint = os.path.exists(os.path.join(out_dir, "checkpoint.npz"))
+        if args.resume and not has_checkpoint:
             print(f"--resume: no checkpoint in {out_dir}, starting a new run", file=sys.stderr)
+        elif has_checkpoint and not args.resume:
+            print(f"starting a new run in {out_dir}: its checkpoint and learning curve are replaced "
+                  "(--resume continues that run)", file=sys.stderr)
         refined, before, after, result = train_task(
             env_id, algorithm=algo, episodes=args.episodes, seed=args.seed, n_envs=args.n_envs, out=out,
             out_dir=out_dir, resume=args.resume, eval_episodes=args.eval_episodes, progress=not args.no_progress)
@@ -716,18 +785,21 @@ def _run(args) -> int:
         return 0
     if args.cmd == "evaluate":
         tasks = [_task(t) for t in args.tasks] or None
+        if args.episodes < 1:
+            raise ValueError(f"--episodes must be a positive integer, got {args.episodes}")
         if args.json:
             _writable(args.json, "--json")
         unreadable: list = []
-        if args.policies is None:
-            args.policies = default_policies_dir()
-            if args.policies != "policies":
-                print(f"(no policies/ here: the shipped policies of {args.policies})", file=sys.stderr)
+        folder = args.policies
+        if folder is None:
+            folder = default_policies_dir()
+            if folder != "policies" and os.path.isdir(folder):
+                print(f"(no policies/ here: the shipped policies of {folder})", file=sys.stderr)
         rows = evaluate_shipped(args.policies, tasks, n_episodes=args.episodes, seed=args.seed, errors=unreadable)
         for path, message in unreadable:
             print(f"error: skipped {path}: {message}", file=sys.stderr)
         if not rows:
-            print(f"no {'readable ' if unreadable else ''}policies under {args.policies!r}", file=sys.stderr)
+            print(f"no {'readable ' if unreadable else ''}policies under {folder!r}", file=sys.stderr)
             return 1
         print(format_table(rows))
         if args.json:
@@ -739,6 +811,8 @@ def _run(args) -> int:
 
         env_id = _task(args.task)
         _image_out(args.out)
+        if args.n is not None and args.n < 1:
+            raise ValueError(f"--n must be a positive integer, got {args.n}")
         if env_id == "promp_gym/Hockey-v0":
             if args.policy is not None:
                 raise ValueError("plot Hockey-v0 draws Fig. 2.12 from the five primitives it fits afresh; it takes no "

@@ -185,23 +185,26 @@ def evaluate_shipped(policies_dir: str | None = None, tasks=None, n_episodes: in
     """
     from .policy import ProMPPolicy
 
+    hint = ""
     if policies_dir is None:
-        policies_dir = default_policies_dir()
+        policies_dir, hint = default_policies_dir(), " (run from the repository root or pass --policies)"
     if not os.path.isdir(policies_dir):
-        raise ValueError(f"policies_dir {policies_dir!r} is not a folder (run from the repository root or pass --policies)")
+        raise ValueError(f"policies_dir {policies_dir!r} is not a folder{hint}")
     # checked here, before any file is read, so that a bad argument is not reported as a bad file
     count("seed", seed, minimum=0)
     count("n_episodes", n_episodes)
     rows = []
     for path in sorted(glob.glob(os.path.join(policies_dir, "*.npz"))):
         try:
+            if tasks and ProMPPolicy.read_metadata(path).get("task") not in tasks:
+                continue   # another task's file, readable or not, is not this evaluation's business
             policy = ProMPPolicy.load(path, seed=seed)
-        except ValueError as exc:
+        except (ValueError, TypeError) as exc:
+            # TypeError: a file whose arrays do not fit its task's env (e.g. a model-based file of a task
+            # without a plant model); named here, so that one such file neither stops nor hides the rest
             if errors is None:
-                raise
+                raise ValueError(f"{path}: {exc}") from exc
             errors.append((path, str(exc)))
-            continue
-        if tasks and policy.env_id not in tasks:
             continue
         row = evaluate(policy, n_episodes=n_episodes, seed=seed)
         row["policy_file"] = path

@@ -86,6 +86,12 @@ def test_demos_then_fit_from_file_then_evaluate(tmp_path, capsys):
     assert rows[0]["task"] == "promp_gym/ViaPoint-v0" and rows[0]["episodes"] == 20
     lo, hi = rows[0]["ci95"]
     assert lo <= rows[0]["success_rate"] <= hi
+    # the printed row says what the JSON row holds
+    line = next(ln for ln in table.splitlines() if ln.startswith("promp_gym/ViaPoint-v0"))
+    r = rows[0]
+    for cell in (f"{100 * r['success_rate']:.1f}%", f"[{100 * lo:.1f}, {100 * hi:.1f}]", f"{r['mean_return']:.5g}",
+                 f"{r['episodes_per_second']:.1f}"):
+        assert f" {cell} " in f" {line} ", (cell, line)
     # next to the thesis's figure for the task: Table 2.2's cost over the optimal controller's
     from promp_gym.tasks.via_point.demonstrator import LQRDemonstrator
     import gymnasium as gym
@@ -185,6 +191,31 @@ def test_plot_compares_with_the_demonstrator_the_policy_learned_from():
         demonstrator_kwargs_of(mixed)
 
 
+def test_plot_records_its_fresh_demonstrations_with_the_policys_demonstrator(tmp_path, monkeypatch):
+    """``plot`` of the refined via-point policy draws demonstrations of the biased demonstrator it learned
+    from and says so in the title."""
+    import promp_gym.demonstrations
+    import promp_gym.plotting
+
+    seen = {}
+    record = promp_gym.demonstrations.collect_demonstrations
+    draw = promp_gym.plotting.plot_distributions
+
+    def recording(*args, **kwargs):
+        seen["demonstrator_kwargs"] = kwargs.get("demonstrator_kwargs")
+        return record(*args, **kwargs)
+
+    def drawing(*args, **kwargs):
+        seen["title"] = kwargs.get("title")
+        return draw(*args, **kwargs)
+
+    monkeypatch.setattr(promp_gym.demonstrations, "collect_demonstrations", recording)
+    monkeypatch.setattr(promp_gym.plotting, "plot_distributions", drawing)
+    refined = os.path.join(os.path.dirname(SHIPPED), "ViaPoint-v0.refined.npz")
+    assert main(["plot", "ViaPoint-v0", "--policy", refined, "--n", "3", "--out", str(tmp_path / "p.png")]) == 0
+    assert seen["demonstrator_kwargs"] == {"bias": 0.1} and "(demonstrator: bias=0.1)" in seen["title"]
+
+
 def test_plot_of_box_pushing_shows_the_end_effector_path_and_the_force(tmp_path):
     """BoxPushing-v1: joint rows, then the end-effector path (Fig. 3.3) and the fingertip force
     (Fig. 3.4), demonstrated and reproduced."""
@@ -269,10 +300,11 @@ def test_bad_demonstration_and_policy_files_are_named(tmp_path, capsys):
 
 
 def test_bad_input_is_reported_not_raised(tmp_path, capsys):
-    with pytest.raises(SystemExit, match="unknown task"):
-        main(["fit", "NoSuchTask-v0"])
-    with pytest.raises(SystemExit, match=r"unknown task 'BoxPushing-v0': this promp-gym has promp_gym/BoxPushing-v1"):
-        main(["evaluate", "BoxPushing-v0"])
+    assert main(["fit", "NoSuchTask-v0"]) == 2
+    assert "unknown task 'NoSuchTask-v0'; known tasks:" in capsys.readouterr().err
+    assert main(["evaluate", "BoxPushing-v0"]) == 2
+    assert ("unknown task 'BoxPushing-v0': this promp-gym has promp_gym/BoxPushing-v1"
+            in capsys.readouterr().err)
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"garbage")
     assert main(["render", "ViaPoint-v0", "--out", str(tmp_path / "x.png"), "--policy", str(bad)]) == 2
@@ -357,15 +389,19 @@ def test_train_rejects_a_non_positive_budget(tmp_path, capsys):
     assert not (tmp_path / "p.npz").exists()
 
 
-def test_train_with_another_algorithm_and_resume(tmp_path):
+def test_train_with_another_algorithm_and_resume(tmp_path, capsys):
     args = ["train", "ViaPoint-v0", "--algo", "reps", "--episodes", "40", "--eval-episodes", "10",
             "--out", str(tmp_path / "p.npz"), "--out-dir", str(tmp_path / "run"), "--no-progress"]
     assert main(args) == 0
+    assert "starting a new run" not in capsys.readouterr().err
     first = ProMPPolicy.load(str(tmp_path / "p.npz"))
     assert main(args + ["--resume"]) == 0      # the checkpoint is complete: nothing left to do
     again = ProMPPolicy.load(str(tmp_path / "p.npz"))
     np.testing.assert_array_equal(first.promp.weight_mean, again.promp.weight_mean)
     assert first.metadata["training"]["refinement"]["algorithm"] == "reps"
+    capsys.readouterr()
+    assert main(args) == 0     # the same folder without --resume: said, not silent
+    assert "starting a new run in " in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("task", ["QuadLinkViaPoint-v1", "BoxPushing-v1"])
@@ -466,8 +502,8 @@ def test_mistakes_found_by_an_audit_get_clear_errors_before_any_work(tmp_path, c
     run = tmp_path / "run"
     assert main(["train", "ViaPoint-v0", "--out-dir", str(run), "--out", str(run / "checkpoint.npz")]) == 2
     assert "a file of the run in --out-dir" in capsys.readouterr().err and not run.exists()
-    with pytest.raises(SystemExit, match="is a file, not a task"):
-        main(["evaluate", "policies/ViaPoint-v0.npz"])
+    assert main(["evaluate", "policies/ViaPoint-v0.npz"]) == 2
+    assert "is a file, not a task" in capsys.readouterr().err
     assert main(["plot", "Hockey-v0", "--policy", "x.npz", "--out", str(tmp_path / "h.png")]) == 2
     assert "takes no --policy" in capsys.readouterr().err
     # refused before the demonstrations are recorded and before any folder is made
@@ -502,6 +538,14 @@ def test_demos_records_a_named_set_and_fit_refuses_a_file_of_other_settings(tmp_
     assert "plain.npz: recorded with {'env_kwargs': {}, 'demonstrator_kwargs': {}}, the task's set 'default' with " in err
     assert "{'env_kwargs': {}, 'demonstrator_kwargs': {'posture_noise_std': 0.15" in err
     assert "promp-gym demos promp_gym/QuadLinkViaPoint-v1 --set default" in err and not (tmp_path / "p.npz").exists()
+    # a set recorded so is fitted, and the provenance gives its own seed, not fit's default 0
+    named = str(tmp_path / "named.npz")
+    assert main(["demos", "QuadLinkViaPoint-v1", "--set", "default", "--seed", "5", "--out", named]) == 0
+    assert main(["fit", "QuadLinkViaPoint-v1", "--demos", named, "--out", str(tmp_path / "p.npz"),
+                 "--eval-episodes", "2"]) == 0
+    training = ProMPPolicy.read_metadata(str(tmp_path / "p.npz"))["training"]
+    assert training["demo_seed"] is None and training["demonstration_sets"][0]["seed"] == 5
+    assert training["command"] == f"promp-gym fit promp_gym/QuadLinkViaPoint-v1 --demos {named} --eval-episodes 2"
     assert main(["demos", "BoxPushing-v1", "--set", "no_box", "--seed", "7", "--out", str(tmp_path / "nb.npz")]) == 0
     recorded = DemonstrationSet.load(str(tmp_path / "nb.npz"))
     assert len(recorded) == 20 and recorded.metadata["env_kwargs"] == {"no_box": True}
@@ -525,3 +569,72 @@ def test_train_refines_the_box_pushing_mixture_for_a_heavier_box(tmp_path, capsy
     assert [s["name"] for s in meta["demonstration_sets"]] == ["box_2m", "box_3m", "no_box"]
     assert meta["refinement"]["algorithm"] == "reps" and meta["refinement"]["n_components"] == 57
     assert meta["task_env_kwargs"] == {"box_mass": 4.0, "box_weight": 1e5, "path_weight": 1e5}
+
+
+def test_files_a_user_would_lose_are_refused_before_any_work(tmp_path, capsys, monkeypatch):
+    """A run with other settings than the shipped file's own command does not replace it at the default
+    --out (it did, silently: evaluate then read that policy as the shipped one); a policy is not written
+    over its own --demos file, demonstrations not over a policy; each refusal leaves the file as it was."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "policies").mkdir()
+    shipped_dir = os.path.dirname(SHIPPED)
+    for name in ("ViaPoint-v0.npz", "ViaPoint-v0.refined.npz"):
+        (tmp_path / "policies" / name).write_bytes(open(os.path.join(shipped_dir, name), "rb").read())
+    before = {p.name: p.read_bytes() for p in (tmp_path / "policies").iterdir()}
+    assert main(["fit", "ViaPoint-v0", "--n-basis", "10", "--eval-episodes", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "holds the policy written by 'promp-gym fit promp_gym/ViaPoint-v0'" in err and "--out" in err
+    assert main(["train", "ViaPoint-v0", "--episodes", "20", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert ("holds the policy written by 'promp-gym train promp_gym/ViaPoint-v0 --algo power --episodes 1000 "
+            "--seed 0'") in err and "--episodes 20" in err
+    assert not (tmp_path / "runs").exists()
+    demos = tmp_path / "d.npz"
+    assert main(["demos", "ViaPoint-v0", "--n", "3", "--out", str(demos)]) == 0
+    demo_bytes = demos.read_bytes()
+    assert main(["fit", "ViaPoint-v0", "--demos", str(demos), "--out", str(demos)]) == 2
+    assert "is one of the --demos files" in capsys.readouterr().err
+    assert main(["demos", "ViaPoint-v0", "--n", "2", "--out", "policies/ViaPoint-v0.npz"]) == 2
+    assert "is a policy file; writing demonstrations over it" in capsys.readouterr().err
+    assert main(["fit", "ViaPoint-v0", "--demos", str(demos), "--out", str(demos.with_name("e.npz")),
+                 "--n-demos", "2"]) == 2
+    assert "the demonstrations are the ones given (--demos)" in capsys.readouterr().err
+    assert main(["fit", "ViaPoint-v0", "--demos", str(demos), "--out", "x.npz", "--alpha", "1e-4"]) == 2
+    assert "these 3 demonstrations have a sample covariance" in capsys.readouterr().err
+    assert demos.read_bytes() == demo_bytes and not (tmp_path / "x.npz").exists()
+    assert {p.name: p.read_bytes() for p in (tmp_path / "policies").iterdir()} == before
+    with pytest.raises(ValueError, match="alpha must be a positive number, got -1"):
+        from promp_gym.core.learning import weight_distribution
+        weight_distribution(np.eye(3), alpha=-1.0)      # checked also where the sample covariance exists
+
+
+def test_task_names_win_over_files_and_take_the_package_prefix(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "ViaPoint-v0").mkdir()      # e.g. left by `demos --out ViaPoint-v0`
+    assert main(["demos", "ViaPoint-v0", "--n", "1", "--out", "one.npz"]) == 0
+    assert main(["demos", "promp_gym/ViaPoint", "--n", "1", "--out", "two.npz"]) == 0
+    assert DemonstrationSet.load("two.npz").env_id == "promp_gym/ViaPoint-v0"
+
+
+def test_evaluate_names_a_file_that_does_not_fit_its_task_and_goes_on(tmp_path, capsys):
+    """A model-based file whose metadata names a task without a plant model raised a TypeError that
+    stopped the whole table without naming the file; with a task filter, other tasks' files are not read."""
+    folder = tmp_path / "pols"
+    folder.mkdir()
+    with np.load(SHIPPED, allow_pickle=False) as f:
+        arrays = {k: f[k] for k in f.files}
+    meta = json.loads(str(arrays["metadata"]))
+    meta["task"] = "promp_gym/QuadLinkViaPoint-v1"
+    arrays["metadata"] = np.array(json.dumps(meta))
+    np.savez(folder / "Odd.npz", **arrays)
+    (folder / "ViaPoint-v0.npz").write_bytes(open(SHIPPED, "rb").read())
+    assert main(["evaluate", "--policies", str(folder), "--episodes", "3"]) == 1
+    captured = capsys.readouterr()
+    assert "skipped" in captured.err and "Odd.npz" in captured.err and "promp_gym/ViaPoint-v0" in captured.out
+    assert main(["evaluate", "ViaPoint-v0", "--policies", str(folder), "--episodes", "3"]) == 0
+    assert "Odd.npz" not in capsys.readouterr().err
+    from promp_gym.evaluation import evaluate_shipped
+    with pytest.raises(ValueError, match="Odd.npz"):
+        evaluate_shipped(str(folder), n_episodes=3)
+    assert main(["evaluate", "--policies", str(folder), "--episodes", "-2"]) == 2
+    assert "--episodes must be a positive integer, got -2" in capsys.readouterr().err

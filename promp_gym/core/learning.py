@@ -135,6 +135,8 @@ def weight_distribution(weights: np.ndarray, prior_scale: float = 1e-6, prior_do
     w = np.asarray(weights, dtype=float)
     n = w.shape[0]
     mean = w.mean(axis=0)
+    if alpha is not None and not (np.isfinite(alpha) and alpha > 0):   # checked even where it is not needed
+        raise ValueError(f"alpha must be a positive number, got {alpha!r}")
     if n_fitted > 1 and n <= n_fitted and alpha is None:
         raise ValueError(f"{n} demonstrations cannot estimate a covariance after fitting {n_fitted} "
                          "parameters per weight: give more demonstrations or pass alpha")
@@ -143,8 +145,6 @@ def weight_distribution(weights: np.ndarray, prior_scale: float = 1e-6, prior_do
             raise ValueError(
                 "a single demonstration has no sample covariance: pass alpha (> 0) for the "
                 "prior covariance alpha*I (thesis footnote 2), or give at least two demonstrations")
-        if not np.isfinite(alpha) or alpha <= 0:
-            raise ValueError(f"alpha must be a positive number, got {alpha!r}")
         return mean, float(alpha) * np.eye(w.shape[1])
     if prior_scale < 0 or prior_dof < 0:
         raise ValueError(f"prior_scale and prior_dof must be >= 0, got {prior_scale!r}, {prior_dof!r}")
