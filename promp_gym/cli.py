@@ -850,6 +850,8 @@ def _run(args) -> int:
                        getattr(base, "sensor_labels", [f"sensor {j + 1}" for j in range(base.sensor_dim)]))
         title = env_id + (f"  (demonstrator: {', '.join(f'{k}={v}' for k, v in demo_kwargs.items())})"
                           if demo_kwargs else "")
+        if policy.env_kwargs:   # both rows run on the policy's task variant (e.g. a refined policy's moved via-point)
+            title += f"  (task: {', '.join(f'{k}={v}' for k, v in policy.env_kwargs.items())})"
         plot_distributions(demo_states, repro, base.dt, args.out, via_t, via_q, title=title,
                            units=getattr(base, "state_units", ("rad", "rad/s")), task_space=task_space,
                            sensors=sensors)

@@ -214,6 +214,15 @@ def test_plot_records_its_fresh_demonstrations_with_the_policys_demonstrator(tmp
     refined = os.path.join(os.path.dirname(SHIPPED), "ViaPoint-v0.refined.npz")
     assert main(["plot", "ViaPoint-v0", "--policy", refined, "--n", "3", "--out", str(tmp_path / "p.png")]) == 0
     assert seen["demonstrator_kwargs"] == {"bias": 0.1} and "(demonstrator: bias=0.1)" in seen["title"]
+    assert "(task:" not in seen["title"]
+    # a policy of a task variant: both rows run on it, and the title says which
+    shipped = ProMPPolicy.load(SHIPPED)
+    variant = ProMPPolicy(shipped.promp, "promp_gym/ViaPoint-v0", env_kwargs={"tolerance": 0.2},
+                          metadata=shipped.metadata, **shipped.controller_kwargs)
+    variant.save(str(tmp_path / "variant.npz"))
+    assert main(["plot", "ViaPoint-v0", "--policy", str(tmp_path / "variant.npz"), "--n", "3",
+                 "--out", str(tmp_path / "v.png")]) == 0
+    assert "(task: tolerance=0.2)" in seen["title"]
 
 
 def test_plot_of_box_pushing_shows_the_end_effector_path_and_the_force(tmp_path):
