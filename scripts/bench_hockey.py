@@ -29,7 +29,11 @@ Costs (Table 2.4; the thesis does not give its cost functions, only what they pe
 distance-dataset cost penalises the angle's deviation from straight, ``(angle / 3 deg)^2``; the
 angle-dataset cost penalises the distance's deviation from 1.5 m, ``((d - 1.5 m) / 0.1 m)^2``; the
 combination cost is their sum.  Both are normalised by the env's success tolerances (3 degrees,
-0.1 m), so a cost of 1 is a shot on the tolerance's edge.
+0.1 m), so a cost of 1 is a shot on the tolerance's edge.  A shot whose simulation blew up or whose
+blade missed the puck rests at angle 0, distance 0 and would score the best distance-set cost: it
+is left out of the costs (and of the bootstrap intervals and the teacher pools below) and counted
+in its row's ``unscored`` (``unstable`` + ``missed``; :func:`promp_gym.experiments.hockey.stats`),
+which the printed table shows next to the costs.  Every row of the shipped JSON has 0.
 
 Decision: ``--n-basis`` 15 per joint, not the thesis' 10, chosen on a pilot with the sets of
 demonstration seed 1 (this script measures seed 0): the conditioned primitive (f) on 12 target
@@ -241,7 +245,7 @@ from promp_gym.files import atomic_write_json  # noqa: E402
 from promp_gym.control.model_based import COVARIANCE_TARGETS  # noqa: E402
 from promp_gym.experiments.hockey import (CONTEXT_FEATURES, FEEDBACK, N_BASIS, REGULARIZATION,  # noqa: E402
                                           TRACKING_GAINS, cost_ratio_interval, costs, plot_resting_positions,
-                                          run_experiments)
+                                          run_experiments, scored_mask)
 
 
 def perfect_reproduction_pass_probability(pools: dict, n_demos: dict, n_reproductions: int, n_draws: int = 20000,
@@ -327,11 +331,12 @@ def main(argv=None) -> dict:
         return reps[rep][key]["mean"] / demo_rows[demo][key]["mean"]
 
     def shot_costs(row, key):
-        pos = np.array(row["rest_positions"], dtype=float)
+        # the scored shots only: an unstable or missed shot rests at (0, 0) (stats)
+        pos = np.array(row["rest_positions"], dtype=float).reshape(-1, 2)[scored_mask(row)]
         return costs(pos[:, 0], pos[:, 1])[key]
 
     def interval(name, key):
-        if len(reps[name]["rest_positions"]) < 2:
+        if min(demo_rows[name]["scored"], reps[name]["scored"]) < 2:
             return None
         return cost_ratio_interval(shot_costs(demo_rows[name], key), shot_costs(reps[name], key), seed=args.seed)
 
@@ -357,7 +362,7 @@ def main(argv=None) -> dict:
             n: teacher[n][k]["mean"] / demo_rows[n][k]["mean"] for n, k in keys.items()}
         pools = {n: np.concatenate([shot_costs(demo_rows[n], k), shot_costs(teacher[n], k)]) for n, k in keys.items()}
         result["checks"]["1_perfect_reproduction_pass_probability"] = perfect_reproduction_pass_probability(
-            pools, n_demos={n: len(demo_rows[n]["rest_positions"]) for n in keys}, n_reproductions=n_ep, seed=args.seed)
+            pools, n_demos={n: demo_rows[n]["scored"] for n in keys}, n_reproductions=n_ep, seed=args.seed)
     diag = result["diagnosis"]
     if diag:
         keys = {"distance": "distance_cost", "angle": "angle_cost"}
@@ -379,7 +384,8 @@ def main(argv=None) -> dict:
     atomic_write_json(args.json, result, indent=2)
     if args.figure:
         plot_resting_positions(result, args.figure)
-    table = {k: {c: round(v[c]["mean"], 3) for c in ("distance_cost", "angle_cost", "combination_cost")}
+    table = {k: {**{c: round(v[c]["mean"], 3) for c in ("distance_cost", "angle_cost", "combination_cost")},
+                 "unscored": v["unscored"]}
              for k, v in {**{f"demo_{n}": r for n, r in demo_rows.items()},
                           **{f"teacher_{n}": r for n, r in result["teacher"].items()}, **reps}.items()}
     print(json.dumps({"costs": table, "checks": result["checks"]}, indent=2))

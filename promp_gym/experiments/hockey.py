@@ -35,6 +35,14 @@ cost penalises the angle's deviation from straight, ``(angle / 3 deg)^2``; the a
 distance's deviation from 1.5 m, ``((d - 1.5 m) / 0.1 m)^2`` (both normalised by the env's success
 tolerances); the combination cost is their sum.
 
+Unscored shots (a decision, :func:`stats`).  A shot whose simulation blew up (the env resets the
+data, ``info["sim_unstable"]``) or whose blade never moved the puck (``info["hit"]`` false) leaves
+the puck at its start, angle 0 and distance 0, which the distance-set cost would score 0, the best
+possible.  Such shots are left out of every cost and resting-angle/distance statistic and counted
+instead: each row has ``unstable``, ``missed`` (stable shots without a hit), their sum
+``unscored``, the indices ``unscored_shots`` and ``scored``; ``success_rate`` stays over all
+shots (an unscored shot fails), and ``rest_positions`` keeps every shot (the figure draws them).
+
 The context of (f) (a decision, ``context_features``).  Eq. 2.23 maps the task parameter ``s``
 linearly to the mean weights, ``w | s ~ N(O s + o, Sigma_w)``, with ``{O, o}`` from ridge
 regression and ``Sigma_w`` the covariance of the regression's residuals.  The angle set is a
@@ -74,7 +82,7 @@ from ..tasks.hockey.env import HockeyEnv
 __all__ = ["CONTEXT_FEATURES", "run_experiments", "plot_resting_positions", "costs", "cost_ratio_interval",
            "execute", "PRIMITIVES", "N_BASIS", "REGULARIZATION", "FEEDBACK", "TRACKING_GAINS", "playback",
            "impact_speeds",
-           "impact_speed_diagnosis", "own_fits", "fits_and_samples", "episode_rows", "stats"]
+           "impact_speed_diagnosis", "own_fits", "fits_and_samples", "episode_rows", "stats", "scored_mask"]
 
 #: the primitives of Fig. 2.12 (b)-(f), in the figure's order.
 PRIMITIVES = ("distance", "angle", "union", "product", "conditioned")
@@ -108,6 +116,14 @@ def costs(angle, distance) -> dict:
 
 
 def summary(angle, distance) -> dict:
+    """Mean and std of each cost of Table 2.4, and the resting angles' and distances' statistics;
+    all NaN for no shots (every shot of a row unscored, see :func:`stats`)."""
+    angle, distance = np.asarray(angle, dtype=float), np.asarray(distance, dtype=float)
+    if angle.size == 0:
+        nan = float("nan")
+        out = {k: {"mean": nan, "std": nan} for k in ("distance_cost", "angle_cost", "combination_cost")}
+        out.update({k: {"mean": nan, "std": nan, "min": nan, "max": nan} for k in ("angle", "distance")})
+        return out
     out = {}
     for k, v in costs(angle, distance).items():
         out[k] = {"mean": float(np.mean(v)), "std": float(np.std(v))}
@@ -286,10 +302,22 @@ def fits_and_samples(env, promp, fits, samples) -> dict:
     return {**rows, "impact_speed": impact_speed_diagnosis(env.model, promp, fits, samples, distances=dist)}
 
 
+#: resting distance (m) above which a shot without a recorded ``hit`` flag counts as a hit (the
+#: env's own threshold for ``info["hit"]``).
+HIT_DISTANCE = 0.01
+
+
 def _shot_row(info) -> dict:
-    """One shot's outcome from its final-step ``info``."""
+    """One shot's outcome from its final-step ``info``; ``hit`` from ``info["hit"]`` (infos recorded
+    before the env had the flag: resting distance above :data:`HIT_DISTANCE`)."""
+    hit = info.get("hit")
     return {"angle": info["rest_angle"], "distance": info["rest_distance"], "is_success": bool(info["is_success"]),
-            "n_torque_clipped": info["n_torque_clipped"], "sim_unstable": bool(info.get("sim_unstable", False))}
+            "n_torque_clipped": info["n_torque_clipped"], "sim_unstable": bool(info.get("sim_unstable", False)),
+            "hit": bool(info["rest_distance"] > HIT_DISTANCE) if hit is None else bool(hit)}
+
+
+def _is_scored(row) -> bool:
+    return bool(row.get("hit", True)) and not bool(row["sim_unstable"])
 
 
 def episode_rows(ds) -> list:
@@ -298,15 +326,35 @@ def episode_rows(ds) -> list:
 
 
 def stats(rows) -> dict:
-    """Summary of executions: costs, resting angles and distances, success, clipping."""
-    a = np.array([r["angle"] for r in rows])
-    d = np.array([r["distance"] for r in rows])
+    """Summary of executions: costs, resting angles and distances, success, clipping.
+
+    The costs and the resting angles' and distances' statistics are over the scored shots only:
+    a shot whose simulation blew up (``unstable``) or whose blade missed the puck (``missed``)
+    rests at angle 0, distance 0 and would score the best distance-set cost (module docstring,
+    "Unscored shots"); ``unscored`` counts both and ``unscored_shots`` lists their indices.
+    ``success_rate`` is over all ``episodes``; ``rest_positions`` holds every shot.
+    """
+    keep = [i for i, r in enumerate(rows) if _is_scored(r)]
+    a = np.array([rows[i]["angle"] for i in keep], dtype=float)
+    d = np.array([rows[i]["distance"] for i in keep], dtype=float)
     out = summary(a, d)
+    unstable = [bool(r["sim_unstable"]) for r in rows]
     out.update({"episodes": len(rows), "success_rate": float(np.mean([r["is_success"] for r in rows])),
                 "torque_clipped_steps_mean": float(np.mean([r["n_torque_clipped"] for r in rows])),
-                "unstable": int(sum(r["sim_unstable"] for r in rows)),
+                "unstable": int(sum(unstable)),
+                "missed": int(sum(not u and not bool(r.get("hit", True)) for r, u in zip(rows, unstable))),
+                "scored": len(keep), "unscored": len(rows) - len(keep),
+                "unscored_shots": sorted(set(range(len(rows))) - set(keep)),
                 "rest_positions": [[r["angle"], r["distance"]] for r in rows]})
     return out
+
+
+def scored_mask(row) -> np.ndarray:
+    """Which of a :func:`stats` row's ``rest_positions`` its costs score (bool, one per shot); rows
+    written before ``unscored_shots`` existed score every shot."""
+    mask = np.ones(len(row["rest_positions"]), dtype=bool)
+    mask[np.asarray(row.get("unscored_shots", []), dtype=int)] = False
+    return mask
 
 
 def plot_resting_positions(result: dict, path: str) -> None:
@@ -436,9 +484,12 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
         reps["conditioned_deterministic"]["target_angles"] = targets.tolist()
         variants.append("conditioned_deterministic")
     for key in variants:
-        errs = np.array([r[0] for r in reps[key]["rest_positions"]]) - targets
-        reps[key]["angle_error"] = {"mean": float(errs.mean()), "std": float(errs.std()),
-                                    "abs_max": float(np.abs(errs).max())}
+        keep = scored_mask(reps[key])
+        errs = np.array([r[0] for r in reps[key]["rest_positions"]])[keep] - targets[keep]
+        nan = float("nan")
+        reps[key]["angle_error"] = {"mean": float(errs.mean()) if errs.size else nan,
+                                    "std": float(errs.std()) if errs.size else nan,
+                                    "abs_max": float(np.abs(errs).max()) if errs.size else nan}
     diagnosis = {}
     if diagnose:
         # what the representation itself shoots (no controller): (i) each demonstration's own

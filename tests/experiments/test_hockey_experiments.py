@@ -29,6 +29,42 @@ def test_costs_of_table_2_4():
     np.testing.assert_allclose(c["combination_cost"], c["distance_cost"] + c["angle_cost"])
 
 
+def _info(angle, distance, hit=True, unstable=False, success=False):
+    info = {"rest_angle": angle, "rest_distance": distance, "is_success": success, "n_torque_clipped": 0, "hit": hit}
+    if unstable:
+        info["sim_unstable"] = True
+    return info
+
+
+def test_unstable_and_missed_shots_are_left_out_of_the_costs_and_counted():
+    """A blown-up shot (the env resets the data) and a shot whose blade missed the puck both rest at
+    angle 0, distance 0: the distance-set cost ``(angle / 3 deg)^2`` would score them 0, the best.
+    They are left out of every cost and counted (``unstable``, ``missed``, ``unscored``)."""
+    good = [hx._shot_row(_info(a, 1.5, success=True)) for a in (3.0, -3.0, 3.0)]     # distance cost 1 each
+    blown = hx._shot_row(_info(0.0, 0.0, unstable=True))
+    missed = hx._shot_row(_info(0.0, 0.0, hit=False))
+    assert (blown["sim_unstable"], blown["hit"], missed["sim_unstable"], missed["hit"]) == (True, True, False, False)
+    row = hx.stats(good + [blown, missed])
+    assert row["distance_cost"]["mean"] == pytest.approx(1.0, rel=1e-12)          # 0.6 with the two zeros kept
+    assert row["angle_cost"]["mean"] == pytest.approx(0.0, abs=1e-12)             # 45 with them
+    assert row["distance"]["mean"] == pytest.approx(1.5) and row["angle"]["min"] == -3.0
+    assert (row["episodes"], row["scored"], row["unscored"], row["unstable"], row["missed"]) == (5, 3, 2, 1, 1)
+    assert row["unscored_shots"] == [3, 4] and len(row["rest_positions"]) == 5
+    assert row["success_rate"] == pytest.approx(0.6)                               # over every shot
+    np.testing.assert_array_equal(hx.scored_mask(row), [True, True, True, False, False])
+    # the bad shots do not lower the cost, wherever they are; a clean row is unchanged
+    assert hx.stats([blown] + good + [missed])["distance_cost"]["mean"] == row["distance_cost"]["mean"]
+    clean = hx.stats(good)
+    assert clean["unscored"] == 0 and clean["distance_cost"] == row["distance_cost"]
+    # a row of nothing but bad shots has no cost rather than the best one
+    empty = hx.stats([blown, missed])
+    assert np.isnan(empty["distance_cost"]["mean"]) and empty["unscored"] == 2
+    # infos without the flag (recorded before it existed): a hit means the puck moved
+    legacy = {k: v for k, v in _info(0.0, 0.0).items() if k != "hit"}
+    assert not hx._shot_row(legacy)["hit"] and hx._shot_row({**legacy, "rest_distance": 1.2})["hit"]
+    assert hx.scored_mask({"rest_positions": [[0.0, 1.0]] * 2}).tolist() == [True, True]
+
+
 def test_bad_arguments_name_the_argument():
     with pytest.raises(ValueError, match="episodes"):
         hx.run_experiments(episodes=0)
@@ -160,7 +196,7 @@ def test_run_reports_every_primitive(result):
     assert set(result["reproductions"]) == set(hx.PRIMITIVES)
     assert result["settings"]["fit"]["n_basis"] == hx.N_BASIS == 15
     for name, row in {**result["demonstrations"], **result["reproductions"]}.items():
-        assert len(row["rest_positions"]) == row["episodes"] and row["unstable"] == 0, name
+        assert len(row["rest_positions"]) == row["episodes"] and row["unstable"] == 0 == row["unscored"], name
         for c in COSTS:
             assert np.isfinite(row[c]["mean"]) and row[c]["mean"] >= 0, (name, c)
         assert row["combination_cost"]["mean"] == pytest.approx(row["distance_cost"]["mean"] + row["angle_cost"]["mean"])
