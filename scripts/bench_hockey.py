@@ -156,10 +156,10 @@ Why (1) is missed, from the reference rows (seed 0):
   mostly luck.  (The thesis' own demonstration costs carry standard deviations as large as their
   means, 1.20 +- 1.18 and 2.21 +- 2.95.)
 * The representation, on the angle set (playback rows, 200 each): each demonstration's own fit
-  played back scores 1.11 (the basis and the playback keep the shots), and midpoints of random
-  pairs of demonstrations score 0.59 (distances 1.505 +- 0.037 m: interpolating two strikes
-  works), but samples of the angle ProMP score 3.56 (1.527 +- 0.087 m), and samples of a Gaussian
-  with the demonstrations' own mean and covariance alone 4.64.  The reproduction (3.07,
+  played back scores 1.13 (the basis and the playback keep the shots), and midpoints of random
+  pairs of demonstrations score 0.62 (distances 1.505 +- 0.038 m: interpolating two strikes
+  works), but samples of the angle ProMP score 3.53 (1.527 +- 0.087 m), and samples of a Gaussian
+  with the demonstrations' own mean and covariance alone 4.67.  The reproduction (3.07,
   1.508 +- 0.084 m) follows its ProMP.
 * Why the Gaussian's samples miss (``1_impact_speed_std``, kinematics of the same 200 samples,
   :func:`promp_gym.experiments.hockey.impact_speed_diagnosis`): the distance follows the blade's
@@ -181,10 +181,11 @@ Why (1) is missed, from the reference rows (seed 0):
   from the spread and, with the context ``[a, a^2]``, by following the curve with its mean (93 %
   success).
 * The miss grows with the demonstrated spread of angles, as the chord deficit says it should
-  (``OMP_NUM_THREADS=1 python scripts/diagnose_hockey_angle_spread.py --json OUT``, 88 s: the
+  (``OMP_NUM_THREADS=1 python scripts/diagnose_hockey_angle_spread.py --json OUT``, 88-152 s: the
   task's angle-set seeds with targets in [-h, h] degrees, 200 ProMP samples played back per row,
-  no controller).  ProMP samples over demonstrations' cost: 0.92 at h = 5 (angle std 3.2 degrees),
-  1.06 at h = 10 (5.5 degrees), 3.20 at h = 20 (10.2 degrees, the benchmark's set); the samples'
+  no controller; ``scripts/results/diag_angle_spread.json``).  ProMP samples over demonstrations'
+  cost: 0.94 at h = 5 (angle std 3.2 degrees),
+  1.07 at h = 10 (5.5 degrees), 3.21 at h = 20 (10.2 degrees, the benchmark's set); the samples'
   distance spread 0.044, 0.045 and 0.084 m against the demonstrations' 0.048 m each time, the
   impact-speed remainder 0.004, 0.014 and 0.043 m/s.  So with ten shots over +-10 degrees the
   representation itself would keep the demonstrations' cost; the task keeps its +-20 degree set

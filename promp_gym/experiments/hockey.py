@@ -199,11 +199,16 @@ def execute(env, promp, n, seed, goals=None, promp_for=None, regularization=REGU
 def playback(env, promp, weights, seed_offset: int = 10000):
     """Shots of given ProMP weight vectors, played back open loop through the env's reference.
 
-    Each ``weights[i]`` gives the trajectory ``q(z) = Psi(z) w``; the reference starts at its
-    first state and is driven by its accelerations (finite differences at the env's step), so the
-    reference *is* that trajectory and the arm tracks it with the env's PD.  Reset seed
-    ``seed_offset + i``; scored against the combination goal.  No stochastic controller: this
-    separates what the representation shoots from what the controller adds.
+    Each ``weights[i]`` gives the trajectory ``q[k] = Psi(k / horizon) w``, ``k = 0..horizon``; the
+    reference starts at ``q[0]`` and is driven by the accelerations of its finite differences at
+    the env's step, so the reference *is* that trajectory (after step ``t`` the env's
+    ``reference_state()`` holds ``q[t + 1]``, to rounding) and the arm tracks it with the env's PD
+    (thesis Sec. 2.5.5: the desired position is the second-order Euler integral of the
+    acceleration).  The env integrates velocity first (``q_ref += qd_ref dt`` with the new
+    ``qd_ref``), so the velocities are ``v[k] = (q[k] - q[k-1]) / dt`` for ``k >= 1`` with
+    ``v[0] = v[1]`` the reference's start velocity, and step ``t`` commands ``(v[t+1] - v[t]) / dt``.
+    Reset seed ``seed_offset + i``; scored against the combination goal.  No stochastic
+    controller: this separates what the representation shoots from what the controller adds.
     """
     z = np.arange(env.horizon + 1) / env.horizon
     psi = promp.basis_matrix(z)[:, : promp.n_dof]
@@ -211,7 +216,7 @@ def playback(env, promp, weights, seed_offset: int = 10000):
     for i, w in enumerate(np.asarray(weights, dtype=float)):
         q = psi @ w
         qd = np.diff(q, axis=0) / env.dt
-        qd = np.vstack([qd, qd[-1:]])
+        qd = np.vstack([qd[:1], qd])          # qd[k] = (q[k] - q[k-1]) / dt, the start's velocity qd[0] = qd[1]
         env.reset(seed=seed_offset + i, options={"goal": (0.0, ANGLE_SET_DISTANCE)})
         env.set_reference_state(np.r_[q[0], qd[0]])
         for t in range(env.horizon):

@@ -106,7 +106,7 @@ def test_context_features_are_checked_and_recorded(result):
 
 def test_playing_back_a_demonstrations_own_fit_repeats_its_shot(result):
     """The diagnosis rows: each demonstration's 15-basis fit, played back through the stiff reference
-    loop, lands where the demonstration did (seed 0, measured: worst 0.41 deg and 0.056 m over the 20,
+    loop, lands where the demonstration did (seed 0, measured: worst 0.40 deg and 0.057 m over the 20,
     +0.01 to +0.02 m on average; the fit smooths the impact, so not exactly); ProMP samples are
     ``episodes`` further shots."""
     for name in ("distance", "angle"):
@@ -116,6 +116,53 @@ def test_playing_back_a_demonstrations_own_fit_repeats_its_shot(result):
         assert np.max(np.abs(own[:, 0] - demo[:, 0])) < 1.0 and np.max(np.abs(own[:, 1] - demo[:, 1])) < 0.1, name
         for row in ("promp_samples", "demo_midpoints", "empirical_samples"):
             assert result["diagnosis"][name][row]["episodes"] == 2, row
+
+
+def test_playback_reference_is_the_played_trajectory():
+    """``playback``: the reference the env's computed-torque loop tracks is the weights' trajectory
+    itself, ``reference_state()[:7]`` after step ``t`` equal to ``q[t + 1] = Psi((t + 1) / T) w`` to
+    rounding (the env integrates velocity first; starting at the first difference and commanding
+    the differences of the differences left the reference one step early, q[t + 2] - (q[1] - q[0]),
+    2.9e-3 rad off on a strike)."""
+    from promp_gym.core.promp import ProMP
+    from promp_gym.tasks.hockey.demonstrator import StrikePlan
+    from promp_gym.tasks.hockey.env import HockeyEnv, start_posture
+
+    env = HockeyEnv(kp=hx.TRACKING_GAINS[0], kd=hx.TRACKING_GAINS[1])
+    plan = StrikePlan(env.model, start_posture(), 5.0, 1.5)
+    traj = np.array([plan(t)[0] for t in np.arange(env.horizon + 1) * env.dt])
+    promp = ProMP.fit([traj, traj], n_basis=hx.N_BASIS, dt=env.dt)
+    w = promp.weight_mean
+    q = promp.basis_matrix(np.arange(env.horizon + 1) / env.horizon)[:, : promp.n_dof] @ w
+
+    class Recorder:
+        """The env, recording the reference after reset()/set_reference_state() and every step."""
+
+        def __init__(self, inner):
+            self.inner, self.refs, self.clipped = inner, [], []
+
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+
+        def set_reference_state(self, y):
+            self.inner.set_reference_state(y)
+            self.refs.append(self.inner.reference_state()[: promp.n_dof].copy())
+
+        def step(self, action):
+            self.clipped.append(np.max(np.abs(action)) > self.inner.acceleration_limit)
+            out = self.inner.step(action)
+            self.refs.append(self.inner.reference_state()[: promp.n_dof].copy())
+            return out
+
+    rec = Recorder(env)
+    try:
+        row, = hx.playback(rec, promp, [w])
+    finally:
+        env.close()
+    refs = np.array(rec.refs)
+    assert refs.shape == q.shape and not any(rec.clipped) and not row["sim_unstable"]
+    assert np.max(np.abs(refs - q)) < 1e-12
+    assert row["hit"] and row["distance"] > 0.5
 
 
 def test_reference_feedback_starts_the_reference_in_the_promp_and_tracks_it():
