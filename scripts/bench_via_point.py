@@ -13,11 +13,20 @@ Per trial ``i`` (``--trials``, default 10):
    ``DEFAULT_VIA_POINTS``), and as many with seed ``seed + 10000 (i + 1) + 5000`` on the
    second task of the combination experiment (``COMBINATION_VIA_POINTS``).
 2. Every controller is built from them; the baselines' free parameters are searched on
-   the true cost (Eq. 2.4) with ``--tuning-rollouts`` rollouts whose plant noise is
-   seeded separately from the evaluation (tuning seed ``seed + 1000000 + i``, common to
-   all candidates; evaluation seed ``seed + 2000000 + i``, common to all controllers).
+   the true cost (Eq. 2.4) with ``--tuning-rollouts`` rollouts whose plant noise and
+   controller noise are both seeded separately from the evaluation's (tuning seed
+   ``seed + 1000000 + i`` and tuning controller seed ``seed + 4000000 + i``, common to all
+   candidates; evaluation seed ``seed + 2000000 + i`` and controller seed
+   ``seed + 3000000 + i``, common to all controllers).  Of the tuned controllers only
+   ``model_free_gaussian`` draws controller noise, so its search no longer sees the
+   evaluation's noise stream (it did until the audit; the DMP and inverse-covariance
+   searches are noise-free in the controller and unaffected).
 3. Each controller runs ``--reproductions`` (1000) episodes with the vectorised
    simulator :func:`promp_gym.tasks.via_point.batch.rollout_batch`.
+
+The offsets are ``SEED_OFFSETS``; :func:`seed_ranges` gives each kind's seeds and
+``--trials`` / ``--demos`` values whose ranges would overlap (more than 99 trials at
+200 demonstrations: the demonstration seeds would reach the tuning seeds) are refused.
 
 Rows.  ``reproduction``: ``optimal`` (the LQR demonstrator; its exact expected cost from
 the Riccati recursion is reported next to it and must agree within 3 standard errors),
@@ -97,7 +106,33 @@ THESIS = {  # Table 2.2 (mean cost), for the printed comparison
     "combination": {"optimal": 3.36e4, "promp": 5.46e4, "inv_cov": 6.54e4, "dmp": 208e4},
 }
 SEED_OFFSETS = {"demos": 10000, "combination_demos": 5000, "tuning": 1000000, "evaluation": 2000000,
-                "controller": 3000000}
+                "controller": 3000000, "tuning_controller": 4000000}
+
+
+def seed_ranges(trials: int, demos: int, seed: int = 0) -> dict:
+    """The seeds of each kind over ``trials`` trials, ``name -> (first, last)`` (inclusive).
+
+    Trial ``i`` records its demonstrations with episode seeds ``seed + 10000 (i + 1) + j`` and
+    ``seed + 10000 (i + 1) + 5000 + j`` (``j < demos``), and uses the plant-noise seeds
+    ``seed + 1000000 + i`` (tuning) and ``seed + 2000000 + i`` (evaluation) and the controller
+    seeds ``seed + 3000000 + i`` (evaluation) and ``seed + 4000000 + i`` (tuning).
+    """
+    o, last = SEED_OFFSETS, int(trials) - 1
+    out = {}
+    for i in range(int(trials)):
+        base = seed + o["demos"] * (i + 1)
+        out[f"demos_trial{i}"] = (base, base + demos - 1)
+        out[f"combination_demos_trial{i}"] = (base + o["combination_demos"], base + o["combination_demos"] + demos - 1)
+    for name in ("tuning", "evaluation", "controller", "tuning_controller"):
+        out[name] = (seed + o[name], seed + o[name] + last)
+    return out
+
+
+def overlapping_seed_ranges(ranges: dict) -> list:
+    """Pairs of names in ``ranges`` (from :func:`seed_ranges`) whose seed intervals share a seed."""
+    items = sorted(ranges.items(), key=lambda kv: kv[1])
+    return [(a, b) for k, (a, (a_lo, a_hi)) in enumerate(items) for b, (b_lo, b_hi) in items[k + 1:]
+            if b_lo <= a_hi and a_lo <= b_hi]
 
 
 # -------------------------------------------------------------- running
@@ -172,6 +207,7 @@ def run_trial(i, args, envs, lqrs, log):
     demo_seed = seed + SEED_OFFSETS["demos"] * (i + 1)
     tune_seed, eval_seed = seed + SEED_OFFSETS["tuning"] + i, seed + SEED_OFFSETS["evaluation"] + i
     ctrl_seed = seed + SEED_OFFSETS["controller"] + i
+    tune_ctrl_seed = seed + SEED_OFFSETS["tuning_controller"] + i    # the search's own controller noise
     n_eval, n_tune = args.reproductions, args.tuning_rollouts
     env, env_c = envs["reproduction"], envs["combination"]
     dt = env.dt
@@ -199,7 +235,7 @@ def run_trial(i, args, envs, lqrs, log):
     evaluate("reproduction", "promp_jerk", ModelBasedController(p_jerk, env.dynamics_model(), **ctrl_kw), env)
 
     def tuned(section, name, make, which_env, grid):
-        params, tune_cost, n_evals = search(make, grid, which_env, n_tune, tune_seed, ctrl_seed)
+        params, tune_cost, n_evals = search(make, grid, which_env, n_tune, tune_seed, tune_ctrl_seed)
         res["tuned"][section][name] = {**params, "tuning_cost": tune_cost, "evaluations": n_evals}
         return make(**params)
 
@@ -290,6 +326,11 @@ def main(argv=None):
             ap.error(f"--{name.replace('_', '-')} must be >= {2 if name == 'demos' else 1}, got {getattr(args, name)}")
     if args.demos > SEED_OFFSETS["combination_demos"]:
         ap.error(f"--demos must be <= {SEED_OFFSETS['combination_demos']} (seed ranges would overlap)")
+    clash = overlapping_seed_ranges(seed_ranges(args.trials, args.demos, args.seed))
+    if clash:
+        a, b = clash[0]
+        ap.error(f"--trials {args.trials} with --demos {args.demos}: the seeds of {a} and {b} would overlap "
+                 f"(SEED_OFFSETS {SEED_OFFSETS}); use fewer trials or demonstrations")
 
     start = time.perf_counter()
     envs = {"reproduction": ViaPointEnv(via_points=DEFAULT_VIA_POINTS),

@@ -62,3 +62,60 @@ def test_full_run_meets_the_issue_targets(tmp_path):
     assert data["combination"]["promp"]["ratio_to_optimal"] <= 1.625
     for section in ("reproduction", "combination"):
         assert data[section]["optimal"]["agrees_with_exact"]
+
+
+def _script():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_via_point", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_seed_ranges_are_disjoint_and_overlapping_trials_are_refused(tmp_path):
+    """Demonstration seeds ``seed + 10000 (i + 1) + j`` (and ``+ 5000``) must stay below the tuning seeds
+    ``seed + 1000000 + i``: 99 trials of 200 demonstrations do, 100 do not and are refused by argparse."""
+    b = _script()
+    assert len(set(b.SEED_OFFSETS.values())) == len(b.SEED_OFFSETS)
+    assert b.SEED_OFFSETS["tuning_controller"] not in (b.SEED_OFFSETS["controller"], b.SEED_OFFSETS["evaluation"])
+    ranges = b.seed_ranges(10, 200, seed=7)
+    assert ranges["demos_trial0"] == (10007, 10206) and ranges["combination_demos_trial9"] == (105007, 105206)
+    assert ranges["tuning"] == (1000007, 1000016) and ranges["tuning_controller"] == (4000007, 4000016)
+    assert b.overlapping_seed_ranges(ranges) == [] == b.overlapping_seed_ranges(b.seed_ranges(99, 200))
+    assert ("tuning", "demos_trial99") in b.overlapping_seed_ranges(b.seed_ranges(100, 200))
+    assert b.overlapping_seed_ranges({"a": (0, 100), "b": (10, 20), "c": (30, 40)}) == [("a", "b"), ("a", "c")]
+    out = tmp_path / "x.json"
+    proc = subprocess.run([sys.executable, SCRIPT, "--json", str(out), "--trials", "100"], capture_output=True,
+                          text=True, timeout=120, cwd=ROOT)
+    assert proc.returncode == 2 and "--trials 100" in proc.stderr and "overlap" in proc.stderr
+    assert not out.exists()
+
+
+def test_search_draws_its_own_controller_noise(monkeypatch):
+    """The baselines' search and the evaluation share no controller-noise seed (model_free_gaussian,
+    the one tuned controller that draws noise, was tuned on the evaluation's own stream)."""
+    import argparse
+
+    b = _script()
+    seen = {"search": set(), "evaluate": set()}
+    real = b.rollouts
+
+    def fake_search(make, grid, env, n, seed, controller_seed, rounds=2):
+        seen["search"].add(controller_seed)
+        return {k: float(v[len(v) // 2]) for k, v in grid.items()}, 0.0, 1
+
+    def spy(controller, env, n, seed, controller_seed):
+        seen["evaluate"].add(controller_seed)
+        return real(controller, env, n, seed, controller_seed)
+
+    monkeypatch.setattr(b, "search", fake_search)
+    monkeypatch.setattr(b, "rollouts", spy)
+    envs = {"reproduction": b.ViaPointEnv(via_points=b.DEFAULT_VIA_POINTS),
+            "combination": b.ViaPointEnv(via_points=tuple(b.DEFAULT_VIA_POINTS) + tuple(b.COMBINATION_VIA_POINTS))}
+    lqrs = {k: b.LQRDemonstrator(e) for k, e in envs.items()}
+    args = argparse.Namespace(seed=3, demos=20, reproductions=2, tuning_rollouts=2, trials=2)
+    res = b.run_trial(1, args, envs, lqrs, log=lambda msg: None)
+    assert seen["search"] == {3 + b.SEED_OFFSETS["tuning_controller"] + 1}
+    assert seen["evaluate"] == {3 + b.SEED_OFFSETS["controller"] + 1}
+    assert set(res["tuned"]["reproduction"]) == {"model_free_gaussian", "dmp", "inv_cov", "inv_cov_no_feedforward"}
