@@ -57,7 +57,8 @@ and -0.08 +- 0.04 m with 20 (60 %), so 15 stays.
 Executions of (b)-(e) are scored against the combination task's goal, straight at 1.5 m (so their
 ``success_rate`` says how often they solve both tasks at once); (f) against (target angle, 1.5 m).
 
-Acceptance checks written to the JSON (issue 5): (1) reproduction cost within 10 % of the
+Acceptance checks written to the JSON (issue 5; :func:`compute_checks`): (1) reproduction cost
+within 10 % of the
 demonstrations' on both sets, with a bootstrap 95 % interval of each ratio
 (:func:`promp_gym.experiments.hockey.cost_ratio_interval`: the 10 demonstrations and the
 executions both resampled; seeded with ``--seed``); (2) the product's combination cost below the
@@ -270,6 +271,82 @@ def perfect_reproduction_pass_probability(pools: dict, n_demos: dict, n_reproduc
     return out
 
 
+#: the cost each demonstration set is judged by (Table 2.4): the distance set's shots should go
+#: straight, the angle set's 1.5 m.
+SET_COSTS = {"distance": "distance_cost", "angle": "angle_cost"}
+
+
+def shot_costs(row, key) -> np.ndarray:
+    """Per-shot ``key`` cost (:func:`promp_gym.experiments.hockey.costs`) of a row's scored resting
+    positions (an unstable or missed shot rests at (0, 0) and is left out, ``scored_mask``)."""
+    pos = np.array(row["rest_positions"], dtype=float).reshape(-1, 2)[scored_mask(row)]
+    return costs(pos[:, 0], pos[:, 1])[key]
+
+
+def cost_ratio(result, rep: str, demo: str, key: str) -> float:
+    """Acceptance point 1's ratio: reproduction ``rep``'s mean ``key`` cost over demonstration set
+    ``demo``'s (each set by its own cost, :data:`SET_COSTS`)."""
+    return result["reproductions"][rep][key]["mean"] / result["demonstrations"][demo][key]["mean"]
+
+
+def compute_checks(result, seed: int, n_reproductions: int) -> dict:
+    """The acceptance checks of the module docstring from a :func:`run_experiments` result.
+
+    (1) reproduction over demonstration cost on each set by its own cost (:func:`cost_ratio`), with
+    bootstrap intervals seeded with ``seed``; (2) the product's combination cost below (b)'s and
+    (c)'s; (3) (f)'s success rate; and, when the result has them, the teacher's and the playback
+    diagnosis's ratios (``n_reproductions`` shots per perfect-reproduction draw) and the impact
+    speed's spreads.
+    """
+    demo_rows, reps = result["demonstrations"], result["reproductions"]
+
+    def interval(name, key):
+        if min(demo_rows[name]["scored"], reps[name]["scored"]) < 2:
+            return None
+        return cost_ratio_interval(shot_costs(demo_rows[name], key), shot_costs(reps[name], key), seed=seed)
+
+    r_dist = cost_ratio(result, "distance", "distance", SET_COSTS["distance"])
+    r_angle = cost_ratio(result, "angle", "angle", SET_COSTS["angle"])
+    comb = {k: reps[k]["combination_cost"]["mean"] for k in ("distance", "angle", "product")}
+    checks = {
+        "1_repro_over_demo_cost_distance_set": r_dist, "1_repro_over_demo_cost_angle_set": r_angle,
+        "1_within_10_percent": bool(abs(r_dist - 1) <= 0.1 and abs(r_angle - 1) <= 0.1),
+        "1_ratio_95_interval_distance_set": interval("distance", SET_COSTS["distance"]),
+        "1_ratio_95_interval_angle_set": interval("angle", SET_COSTS["angle"]),
+        "2_combination_costs": comb,
+        "2_product_below_both": bool(comb["product"] < comb["distance"] and comb["product"] < comb["angle"]),
+        "3_conditioned_success_rate": reps["conditioned"]["success_rate"],
+        "3_at_least_90_percent": bool(reps["conditioned"]["success_rate"] >= 0.9),
+    }
+    if "conditioned_deterministic" in reps:
+        checks["3_conditioned_deterministic_success_rate"] = reps["conditioned_deterministic"]["success_rate"]
+    teacher = result.get("teacher")
+    if teacher:
+        checks["1_teacher_over_demo_cost"] = {
+            n: teacher[n][k]["mean"] / demo_rows[n][k]["mean"] for n, k in SET_COSTS.items()}
+        pools = {n: np.concatenate([shot_costs(demo_rows[n], k), shot_costs(teacher[n], k)])
+                 for n, k in SET_COSTS.items()}
+        checks["1_perfect_reproduction_pass_probability"] = perfect_reproduction_pass_probability(
+            pools, n_demos={n: demo_rows[n]["scored"] for n in SET_COSTS}, n_reproductions=n_reproductions, seed=seed)
+    diag = result.get("diagnosis")
+    if diag:
+        checks["1_diagnosis_over_demo_cost"] = {
+            n: {row: diag[n][row][k]["mean"] / demo_rows[n][k]["mean"]
+                for row in ("demo_fits", "demo_midpoints", "empirical_samples", "promp_samples")}
+            for n, k in SET_COSTS.items()}
+        # the blade's speed at the planned impact (kinematics; impact_speed_diagnosis): the spread
+        # of the speed, of its first-order part and of the remainder, and how the two go together
+        checks["1_impact_speed_std"] = {
+            n: {row: {"speed": diag[n]["impact_speed"][row]["speed"]["std"],
+                      "linear": diag[n]["impact_speed"][row]["linear"]["std"],
+                      "remainder": diag[n]["impact_speed"][row]["remainder"]["std"],
+                      "corr_linear_remainder": diag[n]["impact_speed"][row]["corr_linear_remainder"],
+                      "corr_speed_distance": diag[n]["impact_speed"][row].get("corr_speed_distance")}
+                for row in ("demo_fits", "promp_samples")}
+            for n in SET_COSTS}
+    return checks
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", required=True, metavar="OUT", help="write the results to this JSON file")
@@ -326,65 +403,12 @@ def main(argv=None) -> dict:
                              conditioned_deterministic=args.conditioned_deterministic,
                              context_features=args.context_features)
     result["settings"]["quick"] = bool(args.quick)
-    demo_rows, reps = result["demonstrations"], result["reproductions"]
-
-    def ratio(rep, demo, key):
-        return reps[rep][key]["mean"] / demo_rows[demo][key]["mean"]
-
-    def shot_costs(row, key):
-        # the scored shots only: an unstable or missed shot rests at (0, 0) (stats)
-        pos = np.array(row["rest_positions"], dtype=float).reshape(-1, 2)[scored_mask(row)]
-        return costs(pos[:, 0], pos[:, 1])[key]
-
-    def interval(name, key):
-        if min(demo_rows[name]["scored"], reps[name]["scored"]) < 2:
-            return None
-        return cost_ratio_interval(shot_costs(demo_rows[name], key), shot_costs(reps[name], key), seed=args.seed)
-
-    r_dist = ratio("distance", "distance", "distance_cost")
-    r_angle = ratio("angle", "angle", "angle_cost")
-    comb = {k: reps[k]["combination_cost"]["mean"] for k in ("distance", "angle", "product")}
-    result["checks"] = {
-        "1_repro_over_demo_cost_distance_set": r_dist, "1_repro_over_demo_cost_angle_set": r_angle,
-        "1_within_10_percent": bool(abs(r_dist - 1) <= 0.1 and abs(r_angle - 1) <= 0.1),
-        "1_ratio_95_interval_distance_set": interval("distance", "distance_cost"),
-        "1_ratio_95_interval_angle_set": interval("angle", "angle_cost"),
-        "2_combination_costs": comb,
-        "2_product_below_both": bool(comb["product"] < comb["distance"] and comb["product"] < comb["angle"]),
-        "3_conditioned_success_rate": reps["conditioned"]["success_rate"],
-        "3_at_least_90_percent": bool(reps["conditioned"]["success_rate"] >= 0.9),
-    }
-    if "conditioned_deterministic" in reps:
-        result["checks"]["3_conditioned_deterministic_success_rate"] = reps["conditioned_deterministic"]["success_rate"]
-    teacher = result["teacher"]
-    if teacher:
-        keys = {"distance": "distance_cost", "angle": "angle_cost"}
-        result["checks"]["1_teacher_over_demo_cost"] = {
-            n: teacher[n][k]["mean"] / demo_rows[n][k]["mean"] for n, k in keys.items()}
-        pools = {n: np.concatenate([shot_costs(demo_rows[n], k), shot_costs(teacher[n], k)]) for n, k in keys.items()}
-        result["checks"]["1_perfect_reproduction_pass_probability"] = perfect_reproduction_pass_probability(
-            pools, n_demos={n: demo_rows[n]["scored"] for n in keys}, n_reproductions=n_ep, seed=args.seed)
-    diag = result["diagnosis"]
-    if diag:
-        keys = {"distance": "distance_cost", "angle": "angle_cost"}
-        result["checks"]["1_diagnosis_over_demo_cost"] = {
-            n: {row: diag[n][row][k]["mean"] / demo_rows[n][k]["mean"]
-                for row in ("demo_fits", "demo_midpoints", "empirical_samples", "promp_samples")}
-            for n, k in keys.items()}
-        # the blade's speed at the planned impact (kinematics; impact_speed_diagnosis): the spread
-        # of the speed, of its first-order part and of the remainder, and how the two go together
-        result["checks"]["1_impact_speed_std"] = {
-            n: {row: {"speed": diag[n]["impact_speed"][row]["speed"]["std"],
-                      "linear": diag[n]["impact_speed"][row]["linear"]["std"],
-                      "remainder": diag[n]["impact_speed"][row]["remainder"]["std"],
-                      "corr_linear_remainder": diag[n]["impact_speed"][row]["corr_linear_remainder"],
-                      "corr_speed_distance": diag[n]["impact_speed"][row].get("corr_speed_distance")}
-                for row in ("demo_fits", "promp_samples")}
-            for n in keys}
+    result["checks"] = compute_checks(result, seed=args.seed, n_reproductions=n_ep)
     result["seconds"] = time.perf_counter() - t_start
     atomic_write_json(args.json, result, indent=2)
     if args.figure:
         plot_resting_positions(result, args.figure)
+    demo_rows, reps = result["demonstrations"], result["reproductions"]
     table = {k: {**{c: round(v[c]["mean"], 3) for c in ("distance_cost", "angle_cost", "combination_cost")},
                  "unscored": v["unscored"]}
              for k, v in {**{f"demo_{n}": r for n, r in demo_rows.items()},

@@ -107,7 +107,9 @@ Learning curve of the rbf run (success of the upper-level mean at 0, 400, ..., 2
 52/11, 51/15, 52/15, 51/20, 51/14; mean return -4.45, -5.18, -9.53, -7.72, -5.31, -5.01.  732 s wall
 time, no unstable rollouts.  So: +12 percentage points in 2,000 episodes (quadratic: +5).  The
 Wilson intervals of before and after still overlap (43-62 % and 55-74 %); on the same 100 targets
-the change is 17 shots gained and 5 lost, an exact two-sided McNemar p = 0.017.  By angle (before
+the change is 17 shots gained and 5 lost, an exact two-sided McNemar p = 0.017 (:func:`paired_change`
+of the first and last evaluation's ``eval_successes``, ``paired_change`` in the JSON of later runs;
+``tests/scripts/test_bench_hockey_rl.py`` recomputes it from the shipped JSON's curve).  By angle (before
 -> after, of n): [-30, -20) 1 -> 6 of 11, [-20, -10) 21 -> 24 of 24, [-10, 0) 12 -> 10 of 12,
 [0, 10) 17 -> 14 of 17, [10, 20) 2 -> 10 of 20, [20, 30] 0 -> 1 of 16.
 
@@ -141,6 +143,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -162,7 +165,27 @@ TRAIN = TASKS["promp_gym/Hockey-v0"]["train"]
 OPT = TRAIN["optimizer_kwargs"]["contextual_reps"]
 
 
+def paired_change(before, after) -> dict:
+    """Shot-by-shot change between two evaluations on the same targets (thesis Sec. 5.2 refinement).
+
+    ``before`` and ``after`` are per-target success flags in the same order; ``gained`` counts the
+    targets that failed before and succeed after, ``lost`` the reverse, and ``mcnemar_p`` is the
+    exact two-sided McNemar test of ``gained`` against ``lost`` (binomial, p = 1/2, on the
+    ``gained + lost`` discordant targets; 1 when there are none).
+    """
+    b, a = np.asarray(before, dtype=bool), np.asarray(after, dtype=bool)
+    if b.shape != a.shape or b.ndim != 1:
+        raise ValueError(f"before and after must be flags for the same targets, got shapes {b.shape} and {a.shape}")
+    gained, lost = int(np.sum(~b & a)), int(np.sum(b & ~a))
+    n = gained + lost
+    tail = sum(math.comb(n, k) for k in range(min(gained, lost) + 1)) / 2 ** n
+    return {"gained": gained, "lost": lost, "both": int(np.sum(b & a)), "neither": int(np.sum(~b & ~a)),
+            "mcnemar_p": float(min(1.0, 2 * tail))}
+
+
 def _summary(row, contexts, demo_range):
+    """One evaluation's success, its Wilson 95 % interval and the split of the targets inside and
+    outside the demonstrated angles ``demo_range`` (closed interval; ``contexts[:, 0]`` the angles)."""
     succ = np.asarray(row["eval_successes"], dtype=bool)
     s = np.asarray(contexts, dtype=float)[:, 0]
     inside = (s >= demo_range[0]) & (s <= demo_range[1])
@@ -294,6 +317,7 @@ def main(argv=None) -> dict:
     evals = [c for c in res.curve if c.get("eval_success") is not None]
     contexts = res.provenance["eval_contexts"]
     before, after = _summary(evals[0], contexts, demonstrated), _summary(evals[-1], contexts, demonstrated)
+    change = paired_change(evals[0]["eval_successes"], evals[-1]["eval_successes"])
     settings = {"demo_seed": args.demo_seed, "seed": args.seed, "episodes": args.episodes,
                 "batch_size": args.batch_size, "eval_episodes": args.eval_episodes, "eval_every": args.eval_every,
                 "epsilon": args.epsilon, "n_reuse": args.n_reuse, "initial_std": args.initial_std, "n_components": args.n_components,
@@ -304,7 +328,7 @@ def main(argv=None) -> dict:
                 "demonstrated_range": demonstrated, "demo_angles": demo_info["demo_angles"],
                 "env_kwargs": {k: list(v) if isinstance(v, tuple) else v for k, v in policy.env_kwargs.items()}}
     result = {"env_id": "promp_gym/Hockey-v0", "settings": settings, "before": before, "after": after,
-              "improvement": after["success_rate"] - before["success_rate"],
+              "improvement": after["success_rate"] - before["success_rate"], "paired_change": change,
               "learning_curve": [{"episodes": c["episodes"], "success_rate": c["eval_success"],
                                   "mean_return": c["eval_return"]} for c in evals],
               "curve": res.curve, "eval_contexts": contexts, "eval_seeds": res.provenance["eval_seeds"],
@@ -324,7 +348,8 @@ def main(argv=None) -> dict:
               f"{r['outside_demonstrated']['successes']}/{r['outside_demonstrated']['n']}; mean return "
               f"{r['mean_return']:.3g}")
     print(f"improvement {100 * result['improvement']:+.0f} percentage points in {result['episodes_used']} episodes, "
-          f"{result['wall_time_s']:.0f} s")
+          f"{result['wall_time_s']:.0f} s; same targets: {change['gained']} gained, {change['lost']} lost, "
+          f"exact McNemar p = {change['mcnemar_p']:.3g}")
     return result
 
 

@@ -59,3 +59,62 @@ def test_full_measurement_reproduces_the_documented_numbers(tmp_path):
     assert abs(data["before"]["successes"] - 53) <= 2
     assert data["settings"]["context_features"] == "rbf" and data["settings"]["entropy_gamma"] == 0.99
     assert abs(data["after"]["successes"] - 65) <= 3
+
+
+def _script():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_hockey_rl", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_summary_splits_inside_and_outside_the_demonstrated_angles():
+    """``_summary`` on fixed inputs: the closed demonstrated range (both ends inside), the successes
+    per side, the Wilson interval of the whole evaluation."""
+    import numpy as np
+
+    b = _script()
+    row = {"episodes": 400, "eval_return": -3.5, "eval_successes": [True, False, True, True, False, True]}
+    contexts = np.array([[-20.0], [-10.0], [0.0], [10.0], [15.0], [-25.0]])
+    out = b._summary(row, contexts, (-10.0, 10.0))
+    assert (out["successes"], out["n"], out["success_rate"], out["episodes"], out["mean_return"]) == (4, 6, 4 / 6, 400, -3.5)
+    assert out["inside_demonstrated"] == {"n": 3, "successes": 2, "success_rate": 2 / 3}      # -10, 0, 10
+    assert out["outside_demonstrated"] == {"n": 3, "successes": 2, "success_rate": 2 / 3}     # -20, 15, -25
+    assert out["wilson95"] == list(b.wilson_interval(4, 6))
+    # every target inside: the outside has no rate rather than 0
+    assert b._summary(row, contexts, (-30.0, 30.0))["outside_demonstrated"] == {"n": 0, "successes": 0,
+                                                                                 "success_rate": None}
+
+
+def test_paired_change_counts_gained_and_lost_with_an_exact_mcnemar_test():
+    b = _script()
+    before = [True, True, False, False, False, True]
+    after = [True, False, True, True, False, True]
+    out = b.paired_change(before, after)
+    assert (out["gained"], out["lost"], out["both"], out["neither"]) == (2, 1, 2, 1)
+    assert out["mcnemar_p"] == pytest.approx(1.0)                 # 2 * P(X <= 1 | 3, 1/2) = 2 * 4/8, capped
+    assert b.paired_change([False] * 6, [True] * 6)["mcnemar_p"] == pytest.approx(2 / 64)
+    assert b.paired_change([True, False], [True, False]) == {"gained": 0, "lost": 0, "both": 1, "neither": 1,
+                                                             "mcnemar_p": 1.0}
+    # swapping before and after swaps gained and lost, the test is two-sided
+    rev = b.paired_change(after, before)
+    assert (rev["gained"], rev["lost"], rev["mcnemar_p"]) == (1, 2, out["mcnemar_p"])
+    with pytest.raises(ValueError, match="before and after"):
+        b.paired_change([True], [True, False])
+
+
+def test_shipped_json_before_after_and_paired_change_recompute():
+    """The shipped run's before/after rows are ``_summary`` of its first and last evaluation, and the
+    docstring's and README's "17 gained and 5 lost, exact two-sided McNemar p = 0.017" is
+    ``paired_change`` of the same evaluations."""
+    b = _script()
+    with open(os.path.join(ROOT, "scripts", "results", "bench_hockey_rl.json")) as f:
+        data = json.load(f)
+    evals = [c for c in data["curve"] if c.get("eval_success") is not None]
+    demo_range = data["settings"]["demonstrated_range"]
+    assert b._summary(evals[0], data["eval_contexts"], demo_range) == data["before"]
+    assert b._summary(evals[-1], data["eval_contexts"], demo_range) == data["after"]
+    change = b.paired_change(evals[0]["eval_successes"], evals[-1]["eval_successes"])
+    assert (change["gained"], change["lost"]) == (17, 5) and round(change["mcnemar_p"], 3) == 0.017
