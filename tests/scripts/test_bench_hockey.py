@@ -10,6 +10,8 @@ import sys
 import numpy as np
 import pytest
 
+from _script import load as _load
+
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SCRIPT = os.path.join(ROOT, "scripts", "bench_hockey.py")
 PRIMITIVES = {"distance", "angle", "union", "product", "conditioned"}
@@ -68,12 +70,7 @@ def test_rejects_bad_arguments(tmp_path):
 
 
 def _script():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("bench_hockey", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return _load("bench_hockey")
 
 
 def _row(shots):

@@ -7,6 +7,8 @@ import sys
 
 import pytest
 
+from _script import load as _load
+
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SCRIPT = os.path.join(ROOT, "scripts", "bench_hockey_rl.py")
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": ROOT}
@@ -62,12 +64,7 @@ def test_full_measurement_reproduces_the_documented_numbers(tmp_path):
 
 
 def _script():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("bench_hockey_rl", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return _load("bench_hockey_rl")
 
 
 def test_summary_splits_inside_and_outside_the_demonstrated_angles():

@@ -1,6 +1,5 @@
 """scripts/bench_rl.py (issue 3, acceptance 2 and 5): the --quick run's JSON layout and numbers,
 and the summary logic (median with "not reached", the 10x check) on synthetic results."""
-import importlib.util
 import json
 import math
 import os
@@ -9,15 +8,14 @@ import sys
 
 import pytest
 
+from _script import load as _load
+
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SCRIPT = os.path.join(ROOT, "scripts", "bench_rl.py")
 
 
 def _load_script():
-    spec = importlib.util.spec_from_file_location("bench_rl", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return _load("bench_rl")
 
 
 bench = _load_script()

@@ -7,6 +7,8 @@ import sys
 import numpy as np
 import pytest
 
+from _script import load as _load
+
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SCRIPT = os.path.join(ROOT, "scripts", "bench_via_point.py")
 
@@ -65,12 +67,7 @@ def test_full_run_meets_the_issue_targets(tmp_path):
 
 
 def _script():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("bench_via_point", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return _load("bench_via_point")
 
 
 def test_seed_ranges_are_disjoint_and_overlapping_trials_are_refused(tmp_path):
