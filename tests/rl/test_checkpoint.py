@@ -34,3 +34,17 @@ def test_bad_files_and_unstorable_objects(tmp_path):
     with pytest.raises(TypeError, match="without pickle"):
         save_state(str(path), {"f": object()})
     assert load_state(str(path))["a"].shape == (3,)   # the failed save left the old file
+
+
+def test_a_file_of_another_format_is_refused_by_name(tmp_path):
+    """An npz whose "state" entry is well-formed JSON of another format (or not a JSON object) is
+    refused with a ValueError naming the file -- not read as a checkpoint (the other-format tree
+    below would load silently) and not an AttributeError from inside the reader."""
+    other = tmp_path / "other_format.npz"
+    np.savez(other, state=np.array('{"format": "some-other-tool", "tree": {"iteration": 3}}'))
+    with pytest.raises(ValueError, match=r"other_format\.npz is not a promp-gym checkpoint"):
+        load_state(str(other))
+    listed = tmp_path / "a_list.npz"
+    np.savez(listed, state=np.array('[1, 2]'))
+    with pytest.raises(ValueError, match=r"a_list\.npz is not a promp-gym checkpoint"):
+        load_state(str(listed))

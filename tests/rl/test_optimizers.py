@@ -148,6 +148,26 @@ def test_reps_dual_edge_cases():
     assert p.argmax() == 4 and p[4] > 0.999
 
 
+def test_a_failed_dual_solve_is_reported_not_hidden(monkeypatch):
+    """When scipy's minimiser fails (here: it returns its start point with success=False) and the
+    weights it leaves miss the KL bound, ``dual_converged`` says False, in reps_dual_weights and in
+    the REPS update's ``info`` (the flag is how the training loop would notice a bad update)."""
+    from promp_gym.rl import optimizers as optimizers_module
+
+    def failed(fun, x0, **kwargs):
+        return optimize.OptimizeResult(x=np.asarray(x0, dtype=float), success=False, status=2,
+                                       message="ABNORMAL_TERMINATION_IN_LNSRCH")
+
+    monkeypatch.setattr(optimizers_module.optimize, "minimize", failed)
+    r = np.random.default_rng(6).standard_normal(50)
+    p, info = reps_dual_weights(r, 0.1)
+    assert abs(info["kl"] - 0.1) > 0.01      # eta = 1 return std: not the optimum of the dual
+    assert info["dual_converged"] is False
+    opt = EpisodicREPS(3, seed=0, epsilon=0.1)
+    opt.tell(np.random.default_rng(7).standard_normal((50, 3)), r)
+    assert opt.info["dual_converged"] is False
+
+
 def test_contextual_dual_matches_features_and_kl():
     rng = np.random.default_rng(5)
     s = rng.uniform(-1, 1, (60, 2))
@@ -173,6 +193,36 @@ def test_reps_update_respects_the_bound_and_fits_the_weighted_gaussian():
     np.testing.assert_allclose(opt.cov, (d * p[:, None]).T @ d, rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("target", ["scaled_previous", "previous"])
+def test_reps_covariance_is_the_documented_map_blend_with_its_target(target):
+    """Second update of a 4-d REPS (seed 2, 30 samples, default prior): the new covariance is
+    ``(nu T + N_eff Sigma_w) / (nu + N_eff)`` recomputed from ``last_weights``, with the documented
+    default ``nu`` (4 dim for "scaled_previous", dim for "previous"), ``T`` the previous covariance
+    rescaled to ``tr(Sigma_w)`` ("scaled_previous") or as it is ("previous"), and ``Sigma_w`` the
+    weighted second moment divided by ``1 - sum p^2``; rtol 1e-9.  (The floor min_std = 1e-3 is far
+    below the eigenvalues.)"""
+    dim = 4
+    target_point = np.arange(dim) / 2.0
+    opt = EpisodicREPS(dim, seed=2, cov_shrink_target=target)
+    x = opt.ask(30)
+    opt.tell(x, -np.sum((x - target_point) ** 2, axis=1))
+    old = opt.cov
+    assert np.ptp(np.linalg.eigvalsh(old)) > 0.05     # an anisotropic previous covariance
+    x = opt.ask(30)
+    opt.tell(x, -np.sum((x - target_point) ** 2, axis=1))
+    p = opt.last_weights
+    d = x - p @ x
+    sw = (d * p[:, None]).T @ d / (1.0 - np.sum(p ** 2))
+    n_eff = 1.0 / np.sum(p ** 2)
+    assert opt.info["n_eff"] == pytest.approx(n_eff, rel=1e-12)
+    nu = 4.0 * dim if target == "scaled_previous" else float(dim)
+    t = old * np.trace(sw) / np.trace(old) if target == "scaled_previous" else old
+    lam = n_eff / (n_eff + nu)
+    np.testing.assert_allclose(opt.cov, (1.0 - lam) * t + lam * sw, rtol=1e-9, atol=1e-14)
+    if target == "scaled_previous":   # the update sets the total variance fully
+        assert np.trace(opt.cov) == pytest.approx(np.trace(sw), rel=1e-9)
+
+
 # ----------------------------------------------------------------------------- PoWER specifics
 def test_power_update_is_the_reward_weighted_average_of_the_best_rollouts():
     opt = PoWER(3, seed=0, n_best=4, transform="raw", adapt_cov=False, reuse=False)
@@ -184,6 +234,19 @@ def test_power_update_is_the_reward_weighted_average_of_the_best_rollouts():
     np.testing.assert_allclose(opt.cov, np.eye(3))  # adapt_cov=False keeps sigma^2 I
     with pytest.raises(ValueError, match="returns must be > 0"):
         opt.tell(x, -r)
+
+
+@pytest.mark.parametrize("beta", [5.0, 2.0])
+def test_power_exp_transform_is_the_documented_one(beta):
+    """``transform="exp"``: ``w_i = exp(beta (R_i - max R) / (max R - min R))``; with one update from
+    mean 0 the new mean is that weighted average of the samples (to 1e-12)."""
+    opt = PoWER(1, seed=0, beta=beta, reuse=False, adapt_cov=False)
+    x = np.array([[0.0], [1.0], [2.0]])
+    r = np.array([0.0, 1.0, 2.0])
+    opt.tell(x, r)
+    w = np.exp(beta * (r - 2.0) / 2.0)
+    np.testing.assert_allclose(opt.mean, w @ x / w.sum(), rtol=0, atol=1e-12)
+    assert opt.info["n_eff"] == pytest.approx(w.sum() ** 2 / np.sum(w ** 2), rel=1e-12)
 
 
 def test_power_memory_keeps_the_best_rollouts_so_far():
@@ -243,6 +306,18 @@ def test_cmaes_is_started_at_the_mean_with_sigma_and_leaves_global_random_state_
     assert not np.array_equal(third.ask(), x1)
 
 
+def test_cmaes_uses_the_given_initial_step_size():
+    """``CMAES(sigma=0.3)``: cma's step size is 0.3, ``cov`` 0.09 I, and the std of 4000 asked samples
+    (seed 0, no tell) is 0.3 in every coordinate within 5 % (SE of a std 1.1 %)."""
+    opt = CMAES(DIM, sigma=0.3, seed=0)
+    assert opt.step_size == pytest.approx(0.3, rel=1e-12) and opt.sigma0 == 0.3
+    np.testing.assert_allclose(opt.cov, 0.09 * np.eye(DIM), atol=1e-5)
+    samples = np.concatenate([opt.ask() for _ in range(4000 // opt.popsize)])
+    assert samples.shape[0] >= 3990
+    np.testing.assert_allclose(samples.std(axis=0), 0.3, rtol=0.05)
+    np.testing.assert_allclose(samples.mean(axis=0), 0.0, atol=4 * 0.3 / np.sqrt(samples.shape[0]))
+
+
 def test_contextual_reps_without_ridge_survives_a_context_constant_within_the_batch():
     """ridge=0 with residual_dof: the leverage of a singular design falls back to least squares, as
     the regression does (it raised LinAlgError)."""
@@ -252,6 +327,50 @@ def test_contextual_reps_without_ridge_survives_a_context_constant_within_the_ba
     x = opt.ask(20, contexts)
     opt.tell(x, -np.sum(x ** 2, axis=1), contexts)
     assert np.all(np.isfinite(opt.cov)) and np.linalg.eigvalsh(opt.cov).min() > 0
+
+
+def test_contextual_reps_ridge_pulls_the_gain_towards_its_previous_value():
+    """Gain [[1], [2]], a huge ridge (1e12) and returns that do not depend on the context (seed 0): the
+    regression has no evidence about the gain, and the ridge keeps it at its previous value (the
+    docstring's ``ridge ||(A - A_old) D||^2``), not at 0."""
+    rng = np.random.default_rng(0)
+    opt = ContextualREPS(2, seed=0, n_context=1, gain=[[1.0], [2.0]], ridge=1e12)
+    for _ in range(2):
+        s = rng.uniform(-1, 1, (30, 1))
+        x = opt.ask(30, s)
+        opt.tell(x, rng.standard_normal(30), s)
+    np.testing.assert_allclose(opt.gain, [[1.0], [2.0]], atol=1e-3)
+
+
+def test_contextual_reps_quadratic_baseline_matches_every_feature_moment():
+    """``features="quadratic"``, 2 contexts: the REPS weights match the sample mean of every feature
+    ``s_1, s_2, s_1^2, s_1 s_2, s_2^2`` (the dual's optimality condition) to 1e-6 -- the cross term
+    too, although the return depends on the contexts through ``s_1 s_2`` only (seed 0, 40 samples)."""
+    rng = np.random.default_rng(0)
+    opt = ContextualREPS(2, seed=0, n_context=2, features="quadratic")
+    s = rng.uniform(-1, 1, (40, 2))
+    x = opt.ask(40, s)
+    opt.tell(x, 5.0 * s[:, 0] * s[:, 1] - np.sum(x ** 2, axis=1), s)
+    p = opt.last_weights
+    cz = (s - s.mean(axis=0)) / s.std(axis=0)   # the features are built from standardised contexts
+    feats = np.c_[cz, cz[:, 0] ** 2, cz[:, 0] * cz[:, 1], cz[:, 1] ** 2]
+    np.testing.assert_allclose(p @ feats, feats.mean(axis=0), rtol=0, atol=1e-6)
+    assert opt.info["kl"] == pytest.approx(0.5, abs=1e-6) and opt.info["dual_converged"]
+
+
+def test_contextual_reps_residual_dof_gives_the_textbook_residual_variance():
+    """``residual_dof=True``, ridge 0, no covariance prior, equal returns (uniform weights), N = 20,
+    two contexts: the covariance is ``RSS / (N - 3)`` of the least-squares fit of the samples on
+    ``[1, s]`` (the docstring's ``(N - k) / N`` correction, ``k = 3``), rtol 1e-9."""
+    rng = np.random.default_rng(1)
+    opt = ContextualREPS(3, seed=1, n_context=2, ridge=0.0, residual_dof=True, cov_prior_count=0)
+    s = rng.uniform(-1, 1, (20, 2))
+    x = opt.ask(20, s)
+    opt.tell(x, np.full(20, 3.0), s)
+    np.testing.assert_allclose(opt.last_weights, 1 / 20, rtol=1e-12)
+    design = np.c_[np.ones(20), s]
+    resid = x - design @ np.linalg.lstsq(design, x, rcond=None)[0]
+    np.testing.assert_allclose(opt.cov, resid.T @ resid / (20 - 3), rtol=1e-9)
 
 
 @pytest.mark.parametrize("options", [{}, {"CMA_diagonal": True}])

@@ -63,6 +63,66 @@ def test_the_refined_policy_is_the_mean_the_loop_evaluated_at_any_action_scale(i
     assert np.mean(returns) == pytest.approx(last["eval_return"], rel=1e-9)
 
 
+def _recorded_rollout_seeds(monkeypatch, imitation, **kwargs):
+    """The reset seeds of every batch the loop ran, in order (training batches, then evaluations)."""
+    import importlib
+
+    loop = importlib.import_module("promp_gym.rl.refine")
+    real, batches = loop._run_rollouts, []
+
+    def recording(env, actions, seeds):
+        batches.append([int(s) for s in seeds])
+        return real(env, actions, seeds)
+
+    monkeypatch.setattr(loop, "_run_rollouts", recording)
+    refine(imitation, algorithm="power", episodes=20, seed=1, eval_every=100, eval_episodes=2, progress=False,
+           **kwargs)
+    return batches
+
+
+def test_common_random_numbers_share_one_task_seed_per_batch_by_default(imitation, monkeypatch):
+    """PEGASUS (the default): all rollouts of an iteration reset with ``episode_seed(seed, i, 0)``, and
+    the iterations differ; ``common_random_numbers=False`` gives rollout ``j`` its own
+    ``episode_seed(seed, i, j)``.  The evaluation episodes keep their own stream either way."""
+    from promp_gym.rl.refine import EVAL_STREAM, episode_seed
+
+    evals = [episode_seed(1, EVAL_STREAM, k) for k in range(2)]
+    common = _recorded_rollout_seeds(monkeypatch, imitation)
+    assert common == [[episode_seed(1, 0, 0)] * 10, [episode_seed(1, 1, 0)] * 10, evals]
+    assert common[0][0] != common[1][0]
+    own = _recorded_rollout_seeds(monkeypatch, imitation, common_random_numbers=False)
+    assert own == [[episode_seed(1, i, j) for j in range(10)] for i in range(2)] + [evals]
+    assert len(set(own[0] + own[1])) == 20
+
+
+@pytest.mark.parametrize("start", ["imitation", "random"])
+def test_the_search_starts_where_start_says(imitation, monkeypatch, start):
+    """``start="imitation"``: the optimiser starts at 0 (the imitation mean, whitened); ``"random"``: at
+    the documented draw ``N(0, I)`` from the generator seeded ``episode_seed(seed, 7_000_001)``, a
+    different draw for another seed; sigma 1 for both."""
+    from promp_gym.rl import optimizers
+    from promp_gym.rl.refine import episode_seed
+
+    real, starts = optimizers.make_optimizer, []
+
+    def recording(name, dim, mean=None, sigma=1.0, seed=None, **kwargs):
+        starts.append((np.array(mean, dtype=float), sigma))
+        return real(name, dim, mean=mean, sigma=sigma, seed=seed, **kwargs)
+
+    monkeypatch.setattr(optimizers, "make_optimizer", recording)
+    for seed in (1, 2):
+        refine(imitation, algorithm="power", episodes=10, seed=seed, eval_every=100, eval_episodes=1,
+               progress=False, start=start)
+    dim = imitation.promp.dim
+    for (mean, sigma), seed in zip(starts, (1, 2)):
+        expected = (np.zeros(dim) if start == "imitation" else
+                    np.random.default_rng(episode_seed(seed, 7_000_001)).standard_normal(dim))
+        np.testing.assert_array_equal(mean, expected)
+        assert sigma == 1.0
+    if start == "random":
+        assert not np.array_equal(starts[0][0], starts[1][0])
+
+
 def test_cmaes_takes_batch_size_as_its_population(imitation):
     result = refine(imitation, algorithm="cmaes", episodes=24, batch_size=12, seed=1, eval_every=100,
                     eval_episodes=2, progress=False)

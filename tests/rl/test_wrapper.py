@@ -92,6 +92,45 @@ def test_blow_ups_get_the_stated_penalty_and_never_raise(policy, monkeypatch):
     assert reward == -123.0 and info["unstable"] and "singular" in info["error"]
 
 
+def test_a_final_sim_unstable_flag_gets_the_penalty_even_with_a_finite_return(policy):
+    """A task that reports ``info["sim_unstable"]`` on its last step (a blow-up the task caught, whose
+    return is still finite) is scored ``unstable_return``, marked unstable and never a success, even
+    when that step also claims ``is_success``."""
+
+    class BlowsUpAtTheEnd(gym.Wrapper):
+        def step(self, action):
+            obs, r, term, trunc, info = self.env.step(action)
+            if term or trunc:
+                info = {**info, "sim_unstable": True, "is_success": True}
+            return obs, r, term, trunc, info
+
+    env = EpisodicWeightSpace(BlowsUpAtTheEnd(gym.make(ENV_ID)), policy, unstable_return=-123.0)
+    env.reset(seed=0)
+    _, reward, terminated, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+    assert terminated and np.isfinite(info["episode_return"]) and info["episode_return"] != -123.0
+    assert reward == -123.0 and info["unstable"] and info["sim_unstable"] and not info["is_success"]
+
+
+def test_principal_factor_has_reproducible_signs(monkeypatch):
+    """``principal_factor(R diag(1, 4, 9) R^T, 2)`` (R a random rotation, seed 0) is ``[3 r_3, 2 r_2]``
+    with each column's sign chosen so that its largest-magnitude entry is positive, whatever signs
+    the eigensolver returns: the same factor for all 8 sign flips of ``eigh``'s eigenvectors (the
+    coordinates of a search, and of a refined policy file, must not depend on them)."""
+    from promp_gym.rl.wrapper import principal_factor
+
+    rot, _ = np.linalg.qr(np.random.default_rng(0).standard_normal((3, 3)))
+    cov = rot @ np.diag([1.0, 4.0, 9.0]) @ rot.T
+    factor = principal_factor(cov, 2)
+    expected = rot[:, [2, 1]] * np.array([3.0, 2.0])
+    expected *= np.sign(expected[np.argmax(np.abs(expected), axis=0), [0, 1]])
+    np.testing.assert_allclose(factor, expected, rtol=0, atol=1e-12)
+    assert np.all(factor[np.argmax(np.abs(factor), axis=0), [0, 1]] > 0)
+    real_eigh = np.linalg.eigh
+    for flips in np.array(np.meshgrid(*[[1.0, -1.0]] * 3)).reshape(3, -1).T:
+        monkeypatch.setattr(np.linalg, "eigh", lambda a, flips=flips: (real_eigh(a)[0], real_eigh(a)[1] * flips))
+        np.testing.assert_array_equal(principal_factor(cov, 2), factor)
+
+
 def test_a_policy_that_states_its_horizon_runs_its_episodes(policy):
     """A model-based policy may state the horizon in its controller settings (ProMPPolicy allows it;
     the wrapper requires the env's); the episode's controller raised 'multiple values for keyword
