@@ -321,6 +321,21 @@ def _box_obs(n, seed=0):
     return obs
 
 
+def test_a_loaded_policy_draws_the_noise_of_its_seed(box_primitives, tmp_path):
+    """``load(path, seed=s)`` seeds the controller noise as the constructor does: two loads with seed 3
+    act alike step by step, seed 4 acts otherwise (an evaluation from a file is reproducible).  The
+    model-free controller injects noise on every step (the via-point policy's exact gains need none)."""
+    path = str(tmp_path / "p.npz")
+    ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", seed=0).save(path)
+    obs = _box_obs(1)[0]
+    runs = {}
+    for name, seed in (("a", 3), ("b", 3), ("c", 4)):
+        loaded = ProMPPolicy.load(path, seed=seed)
+        runs[name] = np.array([loaded.predict(obs, state=(np.array([t]),))[0] for t in range(20)])
+    np.testing.assert_array_equal(runs["a"], runs["b"])
+    assert np.abs(runs["a"] - runs["c"]).max() > 1e-6
+
+
 @pytest.mark.parametrize("kind", ["model_free", "mixture"])
 def test_model_free_predict_builds_y_from_state_and_sensors(box_primitives, kind):
     from promp_gym.control.mixture import PrimitiveMixture

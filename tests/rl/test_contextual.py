@@ -121,6 +121,17 @@ def test_contextual_policy_rejects_bad_arguments(contextual):
         ProMPPolicy(p, "promp_gym/ViaPoint-v0", context_dims=(0,), context_features="quadratic")
 
 
+def test_the_context_is_read_from_the_goal_components_named(contextual):
+    """``context_dims`` picks the goal's components: (1,) reads the distance, not the angle (every other
+    test uses (0,), where reading the first components would agree)."""
+    policy, _ = contextual
+    by_distance = ProMPPolicy(policy.promp, ENV_ID, context_dims=(1,), context_features="quadratic",
+                              env_kwargs=FAST)
+    goal = {"desired_goal": np.array([[10.0, 1.5], [-5.0, 1.2]])}
+    np.testing.assert_array_equal(by_distance.context_from_observation(goal), [[1.5], [1.2]])
+    np.testing.assert_array_equal(policy.context_from_observation(goal), [[10.0], [-5.0]])
+
+
 def test_contextual_policy_takes_its_controller_settings_as_the_other_policies_do(contextual):
     """``horizon`` overrides the env's (it clashed with the env's at the first predict), and a
     misspelt setting fails at construction, not at the first predict of an episode."""
