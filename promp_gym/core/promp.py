@@ -732,11 +732,10 @@ class BlendedDistribution:
     At every phase the state distributions of the primitives are multiplied with
     exponents ``alpha_t^[i]``: ``Sigma* = (sum_i (Sigma_i / alpha_i)^-1)^-1`` and
     ``mu* = Sigma* sum_i (Sigma_i / alpha_i)^-1 mu_i``.  The controller also needs the
-    joint of consecutive states; it is blended the same way (the product of the
-    primitives' pair distributions with the activations of the first phase of the
-    pair), which reduces to Eq. 2.26 on each marginal.  Per-step covariances of a
-    primitive that starts from a fixed state are singular, so ``jitter * I`` is added
-    before inverting; primitives with activation 0 are skipped exactly.
+    joint of consecutive states, which Eq. 2.25-2.26 leave open (:meth:`joint_moments`: its
+    marginals are Eq. 2.26 at both phases).  Per-step covariances of a primitive that starts
+    from a fixed state are singular, so ``jitter * I`` is added before inverting; primitives
+    with activation 0 are skipped exactly.
     """
 
     def __init__(self, promps: Sequence[ProMP], activations: Callable, jitter: float = 1e-9):
@@ -799,9 +798,59 @@ class BlendedDistribution:
         return self._combine([p.state_distribution(z, speed, dt, velocity) for p in self.promps], self._acts(z))
 
     def joint_moments(self, z, z_next, speed=1.0, dt=None, velocity="analytic"):
-        z = np.atleast_1d(z)
-        return self._combine([p.joint_moments(z, z_next, speed, dt, velocity) for p in self.promps],
-                             self._acts(z))
+        """Joint Gaussian of ``(y(z_t), y(z_next_t))`` for the controller (Sec. 2.4.4), as
+        :meth:`ProMP.joint_moments`: mean ``(T, 4d)``, covariance ``(T, 4d, 4d)``.
+
+        Eq. 2.25-2.26 define the blend one time step at a time; the controller also needs the
+        cross-covariance of consecutive states.  Decision: the two marginals are Eq. 2.26 at
+        ``z`` and at ``z_next``, each with its own activations (so consecutive pairs agree on
+        the state they share and the controller aims at the blend this object reports; a per-step
+        blend is not kinematically consistent, so no controller reproduces it exactly), and the
+        cross-covariance carries the correlation of the product of the primitives' pair
+        distributions (Eq. 2.26 applied to the pairs, activations of ``z``): with that
+        product's blocks ``S11, S12, S22``, ``K = S11^-1/2 S12 S22^-1/2`` and
+        ``C* = Sigma*_t^1/2 K Sigma*_next^1/2`` (symmetric square roots; pseudo-inverse roots
+        on singular blocks).  ``||K|| <= 1``, so the joint is a covariance.  Why not the
+        product of the pairs itself (this method before): a product of joint Gaussians does
+        not have the product of their marginals as its marginals, so the controller tracked
+        another mean and spread than Eq. 2.26 (for activations ``(1 - z, z)`` the marginal means
+        missed Eq. 2.26 by up to 0.18 standard deviations at a step of 0.01 in phase and 0.24 at
+        0.05: ``tests/core/test_promp.py``'s primitives; 1000 rollouts of a via-point blend kept
+        79.7 % / 81.0 % of the steps within two standard deviations of Eq. 2.26, 82.7 % / 88.8 % now,
+        ``tests/control/test_model_based.py``).
+        Where one primitive is active alone, with one activation at both phases, this is its
+        own pair distribution with the covariance over the activation, exactly.
+        """
+        z = np.atleast_1d(np.asarray(z, dtype=float))
+        z_next = np.atleast_1d(np.asarray(z_next, dtype=float))
+        pairs = [p.joint_moments(z, z_next, speed, dt, velocity) for p in self.promps]
+        n = pairs[0][0].shape[-1] // 2
+        # the step after the last one sits a hair past z = 1 (ProMP.joint_moments): activations of z = 1
+        a_now = self._acts(z)
+        a_next = self._acts(z_next if self.basis.periodic else np.clip(z_next, 0.0, 1.0))
+        pair_mean, s = self._combine(pairs, a_now)
+        m1, c1 = self._combine([(m[:, :n], c[:, :n, :n]) for m, c in pairs], a_now)
+        m2, c2 = self._combine([(m[:, n:], c[:, n:, n:]) for m, c in pairs], a_next)
+        k = _psd_root(s[:, :n, :n], inverse=True) @ s[:, :n, n:] @ _psd_root(s[:, n:, n:], inverse=True)
+        cross = _psd_root(c1) @ k @ _psd_root(c2)
+        mean = np.concatenate([m1, m2], axis=1)
+        cov = symmetrize(np.block([[c1, cross], [np.swapaxes(cross, -1, -2), c2]]))
+        alone = ((a_now > 0).sum(axis=1) == 1) & np.all(a_now == a_next, axis=1)
+        mean[alone], cov[alone] = pair_mean[alone], s[alone]
+        return mean, cov
+
+
+def _psd_root(c, inverse: bool = False, rtol: float = 1e-12):
+    """Symmetric square root of PSD matrices ``(..., n, n)``; ``inverse``: the pseudo-inverse
+    root (eigenvalues below ``rtol`` times the largest count as 0)."""
+    vals, vecs = np.linalg.eigh(symmetrize(c))
+    vals = np.clip(vals, 0.0, None)
+    if inverse:
+        kept = vals > rtol * vals.max(axis=-1, keepdims=True)
+        root = np.where(kept, 1.0 / np.sqrt(np.where(kept, vals, 1.0)), 0.0)
+    else:
+        root = np.sqrt(vals)
+    return (vecs * root[..., None, :]) @ np.swapaxes(vecs, -1, -2)
 
 
 def blend(promps: Sequence[ProMP], activations: Callable, jitter: float = 1e-9) -> BlendedDistribution:

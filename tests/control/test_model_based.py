@@ -123,6 +123,27 @@ def test_blended_distribution_is_controllable(shipped_promp):
     np.testing.assert_allclose(b.gains["k"], a.gains["k"], rtol=1e-6, atol=1e-6 * np.abs(a.gains["k"]).max())
 
 
+def test_a_controlled_blend_stays_within_two_standard_deviations_of_eq_2_26():
+    """Blending the via-point primitive into one for the other via-points (Fig. 2.5(d)), activations
+    (1 - z, z): 1000 controlled rollouts (plant noise seed 2, controller seed 1) lie within two standard
+    deviations of the blend of Eq. 2.26 on at least 80 % of the steps after 0.05 s, positions and
+    velocities (thesis Sec. 2.5.4 measures 92.7 % and 93.4 % for its maracas blends).  Measured 82.7 % and
+    88.8 %; the product of the primitives' pair distributions gave 79.7 % and 81.0 %.  A per-step blend
+    is not kinematically consistent (the blended velocity is not the difference of blended positions),
+    so no controller reproduces it exactly: 3 of the 100 steps are unmatched."""
+    env = gym.make(ENV_ID).unwrapped
+    first = promp_gym.ProMP.fit(promp_gym.collect_demonstrations(ENV_ID, n=100, seed=0), n_basis=40,
+                                width_factor=1.5)
+    other = promp_gym.collect_demonstrations(ENV_ID, n=100, seed=5000,
+                                             env_kwargs={"via_points": ((0.2, 0.6), (0.9, -0.8))})
+    second = promp_gym.ProMP.fit(other, n_basis=40, width_factor=1.5)
+    mix = promp_gym.blend([first, second], activations=lambda z: np.stack([1 - np.asarray(z), np.asarray(z)], -1))
+    out, z, mean, std, _ = _rollout_stats(mix, env)
+    keep = z >= 0.05 - 1e-9
+    inside = (np.abs(out["states"] - mean) <= 2 * std)[:, keep].mean(axis=(0, 1))
+    assert inside.min() >= 0.8, inside
+
+
 def test_continuous_discretisation_is_the_thesis_formula_and_works(shipped_promp):
     """``discretization="continuous"`` (Eq. 2.38/2.40 literally) reproduces less exactly but still
     passes the via-points; the issue's note measured about 1.07-1.10 x optimal.  Why the default is

@@ -421,6 +421,30 @@ def test_blend_of_a_primitive_alone_at_half_activation_is_eq_2_26_without_a_jump
                                rtol=1e-8, atol=1e-12)
 
 
+@pytest.mark.parametrize("step", [0.01, 0.05])
+def test_blend_pair_moments_have_the_eq_2_26_marginals_at_both_phases(step):
+    """The controller's pair distribution of a blend (activations (1 - z, z)) has Eq. 2.26 at ``z`` and at
+    ``z + step`` as its marginals, so consecutive pairs agree on the state they share, and it is a
+    covariance.  The product of the primitives' pair distributions, used before, missed Eq. 2.26's means
+    here by up to 0.18 (step 0.01) and 0.24 (step 0.05) standard deviations."""
+    p1, p2 = make_promp(seed=48), make_promp(seed=49)
+    acts = lambda z: np.stack([1 - np.asarray(z), np.asarray(z)], axis=1)  # noqa: E731
+    b = blend([p1, p2], acts)
+    z = np.arange(0.0, 1.0 - step / 2, step)
+    z_next = z + step
+    n = 2 * p1.n_dof
+    jm, jc = b.joint_moments(z, z_next)
+    for sl, phases in ((slice(0, n), z), (slice(n, 2 * n), z_next)):
+        m, c = b.state_distribution(phases)
+        np.testing.assert_allclose(jm[:, sl], m, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(jc[:, sl, sl], c, rtol=0, atol=1e-10 * np.abs(c).max())
+    for t in range(len(z)):
+        vals = np.linalg.eigvalsh(jc[t])
+        assert vals.min() >= -1e-10 * vals.max()
+    # the cross-covariance keeps the primitives' coupling of consecutive states (not independent)
+    assert np.abs(jc[:, :n, n:]).max() > 0.1 * np.abs(jc[:, :n, :n]).max()
+
+
 def test_blend_time_varying_activations():
     p1, p2 = make_promp(seed=44), make_promp(seed=45)
     z = np.linspace(0, 1, 9)
