@@ -29,6 +29,7 @@ def test_model_has_seven_torque_driven_hinges(model):
     assert [model.joint(i).name for i in range(7)] == list(JOINT_NAMES)
     np.testing.assert_allclose(model.jnt_range, JOINT_LIMITS)
     np.testing.assert_allclose(model.actuator_ctrlrange, np.c_[-np.array(TORQUE_LIMITS), TORQUE_LIMITS])
+    assert tuple(TORQUE_LIMITS) == (87, 87, 87, 87, 12, 12, 12)     # the Panda's: N m, joints 1-4 and 5-7
     assert all(int(t) == int(mujoco.mjtTrn.mjTRN_JOINT) for t in model.actuator_trntype)
     np.testing.assert_allclose(model.actuator_gainprm[:, 0], 1.0)      # direct torque motors
     np.testing.assert_allclose(model.actuator_biasprm, 0.0)
@@ -86,6 +87,23 @@ def test_acceleration_interface_follows_its_integrated_reference(model):
         mujoco.mj_step(model, d)
         err.append(d.qpos - ctrl.q_ref)
     assert np.sqrt(np.mean(np.square(err))) < 2e-4
+
+
+@pytest.mark.parametrize("kp, kd, q_off, qd_off", [(0.0, 40.0, 0.0, 0.1), (400.0, 0.0, 0.01, 0.0),
+                                                    (400.0, 40.0, 0.01, 0.1)])
+def test_the_feedback_acceleration_is_kp_e_plus_kd_edot(model, kp, kd, q_off, qd_off):
+    """At rest at home with a reference ``q + q_off``, ``0 + qd_off`` and no commanded acceleration, the
+    torques make the arm accelerate by exactly ``kp q_off + kd qd_off`` (the computed-torque law; the
+    sine-tracking test stays under its bound even without the Kd term)."""
+    d = mujoco.MjData(model)
+    d.qpos[:] = HOME_POSTURE
+    mujoco.mj_forward(model, d)
+    ctrl = InverseDynamics(model, kp=kp, kd=kd)
+    ctrl.reset(d)
+    d.ctrl[:] = ctrl.torques(d, np.zeros(7), q_ref=d.qpos + q_off, qd_ref=np.full(7, qd_off))
+    assert not ctrl.last_clipped
+    mujoco.mj_forward(model, d)
+    np.testing.assert_allclose(d.qacc, kp * q_off + kd * qd_off, rtol=0, atol=1e-6)
 
 
 def test_clipping_and_constraint_flags(model):

@@ -114,6 +114,37 @@ def test_normal_box_is_pushed_to_the_target_heavy_box_does_not_move():
         assert not infos[-1]["is_success"]
 
 
+def test_a_box_short_of_its_target_fails_as_one_beyond_it(monkeypatch):
+    """The box test bounds ``|box - target|``: the demonstrator's push (box 3.0, seed 0) measured against
+    a target 0.1 m farther ends 0.1 m short and fails, though its path is followed."""
+    import promp_gym.tasks.box_pushing.env as box_env
+
+    monkeypatch.setattr(box_env, "BOX_TARGET", BOX_TARGET + 0.1)
+    env = BoxPushingEnv()
+    final = rollout(env, BoxPushingDemonstrator(env), seed=0, box=3.0)[2][-1]
+    assert final["box_error"] == pytest.approx(-0.1, abs=0.03)
+    assert final["max_path_error"] <= 0.05 and final["ee_end_error"] <= 0.05
+    assert not final["is_success"]
+
+
+def test_holding_the_start_pose_stays_on_the_path_and_fails_its_end():
+    """The path test also bounds the distance from the path's end: without a box, an arm held at its
+    start pose (gravity compensation and PD) stays within the path tolerance all episode but ends 1.9 m
+    from the end of the push, and fails."""
+    env = BoxPushingEnv(no_box=True)
+    env.reset(seed=0)
+    base = env.unwrapped
+    q0 = base.data.qpos[:4].copy()
+    done = False
+    while not done:
+        d = base.data
+        u = d.qfrc_bias[:4] + 400.0 * (q0 - d.qpos[:4]) - 40.0 * d.qvel[:4]
+        _, _, term, trunc, info = env.step(u)
+        done = term or trunc
+    assert info["max_path_error"] <= 0.05 and info["ee_end_error"] > 1.5
+    assert not info["is_success"]
+
+
 def test_force_sensor_reads_the_push_and_nothing_without_a_box():
     env = BoxPushingEnv()
     obs, _, infos = rollout(env, BoxPushingDemonstrator(env), seed=1, box=2.0)
@@ -228,6 +259,7 @@ def test_non_finite_action_ends_the_episode_without_raising():
     env.reset(seed=0)
     obs, reward, term, trunc, info = env.step(np.array([np.nan, 0.0, 0.0, 0.0]))
     assert term and info["sim_unstable"] and np.all(np.isfinite(obs)) and np.isfinite(reward)
+    assert reward == -1e6            # the documented reward of the step that blew up
     assert info["is_success"] is False
     with pytest.raises(RuntimeError, match="reset"):
         env.step(np.zeros(4))

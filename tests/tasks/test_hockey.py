@@ -116,6 +116,39 @@ def test_zero_action_holds_the_arm_and_misses_the_puck(env):
     assert final["n_torque_clipped"] == 0 and all(r == 0.0 for r in rewards[:-1])
 
 
+def test_a_puck_short_of_its_goal_distance_fails(env):
+    """The distance test bounds ``|rest - goal|``: an unhit puck (distance 0, angle 0) against the goal
+    (0 deg, 1 m) is 1 m short and fails, although its angle error is 0."""
+    _, _, infos = _run(env, lambda o, t: np.zeros(7), seed=0, options={"goal": (0.0, 1.0)})
+    final = infos[-1]
+    assert final["distance_error"] == pytest.approx(-1.0, abs=0.01) and abs(final["angle_error"]) < 3.0
+    assert not final["is_success"]
+
+
+def test_the_arm_holds_still_while_the_puck_settles(env):
+    """After the stroke the reference velocity is zeroed while the puck slides on: the arm ends at rest
+    (a reference still moving would keep pulling it along)."""
+    demo = HockeyDemonstrator(env, seed=0)
+    _run(env, demo.act, seed=2)
+    assert np.all(env.reference_state()[7:] == 0.0)
+    assert np.linalg.norm(env.data.qvel[:7]) < 1e-2
+
+
+def test_reset_noise_is_uniform_in_its_scale_and_seeded():
+    """Each reset puts the arm at the address posture plus noise in ``[-reset_noise_scale,
+    reset_noise_scale]`` per joint, drawn from the reset seed; scale 0 is the posture itself."""
+    env = HockeyEnv()
+    q = [env.reset(seed=s)[0]["observation"][:7] for s in (0, 1, 0)]
+    np.testing.assert_array_equal(q[0], q[2])
+    assert np.abs(q[0] - q[1]).max() > 1e-4
+    for qs in q:
+        assert 0 < np.abs(qs - start_posture()).max() <= 0.005 + 1e-12
+    still = HockeyEnv(reset_noise_scale=0.0)
+    np.testing.assert_allclose(still.reset(seed=3)[0]["observation"][:7], start_posture(), rtol=0, atol=1e-12)
+    env.close()
+    still.close()
+
+
 def test_non_finite_action_ends_the_episode_without_raising(env):
     env.reset(seed=0)
     obs, r, term, trunc, info = env.step(np.full(7, np.nan))

@@ -278,3 +278,19 @@ def test_bad_kwargs_give_clear_errors(kwargs, match):
 def test_unknown_kwarg_names_itself():
     with pytest.raises(TypeError, match="n_dofs"):
         gym.make(ENV_ID, n_dofs=2)
+
+
+@pytest.mark.parametrize("target, tolerance, success", [(0.09, 0.1, True), (0.11, 0.1, False), (-0.11, 0.1, False),
+                                                         (0.19, 0.2, True)])
+def test_success_is_every_via_point_within_the_tolerance(target, tolerance, success):
+    """Noise-free with zero actions the position stays at the start, 0, so a via-point at ``q*`` is
+    missed by ``|q*|``: success exactly when that is within ``tolerance`` (the random-action test
+    above could not tell a doubled tolerance)."""
+    env = gym.make(ENV_ID, noise_std=0.0, via_points=((0.5, target),), tolerance=tolerance)
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, term, trunc, info = env.step(np.zeros(1))
+        done = term or trunc
+    assert info["max_via_error"] == pytest.approx(abs(target), abs=1e-12)
+    assert info["is_success"] is success
