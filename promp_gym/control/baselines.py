@@ -4,7 +4,8 @@ Each controller has the interface of :class:`~promp_gym.control.model_based.Mode
 ``act(y, t, rng=None, deterministic=False)`` takes a state ``y = [q, qdot]`` of shape
 ``(2 d,)`` or a batch ``(B, 2 d)`` and the step index ``t`` (an int or ``(B,)``) and
 returns ``(d,)`` or ``(B, d)`` commanded accelerations.  Steps past the horizon reuse
-the last step.  All three are written for a plant integrated with explicit Euler steps,
+the last step; a negative step is refused with a ``ValueError`` (as by the model-free
+controller), not read as step 0.  All three are written for a plant integrated with explicit Euler steps,
 ``q' = q + dt qdot``, ``qdot' = qdot + dt u`` (the via-point task): where a controller
 needs the velocity or acceleration of a reference it takes forward differences, which
 is what that plant measures (see ``LinearDynamics`` ``velocity="forward"``).
@@ -63,7 +64,8 @@ def _finite_array(name, value, ndim):
 
 
 def _batch(y, t, n_state, horizon):
-    """``(B, n)`` states, ``(B,)`` clipped step indices and whether the input was a single state."""
+    """``(B, n)`` states, ``(B,)`` step indices clipped to the horizon and whether the input was a single state;
+    ``ValueError`` for a negative step."""
     y = np.asarray(y, dtype=float)
     if y.ndim not in (1, 2) or y.shape[-1] != n_state:
         raise ValueError(f"y must have shape ({n_state},) or (B, {n_state}), got {y.shape}")
@@ -74,8 +76,10 @@ def _batch(y, t, n_state, horizon):
         if not np.all(np.isfinite(ta)) or np.any(ta != np.round(ta)):
             raise ValueError(f"t must be an integer step index (or one per state), got {t!r}")
         ta = ta.astype(int)
+    if np.any(ta < 0):
+        raise ValueError(f"t must be >= 0, got {t!r}")
     try:
-        tb = np.broadcast_to(np.clip(ta, 0, horizon - 1), (yb.shape[0],))
+        tb = np.broadcast_to(np.minimum(ta, horizon - 1), (yb.shape[0],))
     except ValueError:
         raise ValueError(f"t must be an int or have one entry per state ({yb.shape[0]}), "
                          f"got shape {ta.shape}") from None
