@@ -29,14 +29,14 @@ def _lqr_demos(n, seed, noise=0.0):
     return env, gains, out
 
 
-def _euler(ctrl, y0, steps=T):
-    """Noise-free explicit Euler rollout of ``ctrl`` from ``y0`` (the via-point plant's equations)."""
+def _euler(ctrl, y0, steps=T, dt=DT):
+    """Noise-free explicit Euler rollout of ``ctrl`` from ``y0`` (the via-point plant's equations, step ``dt``)."""
     y = np.asarray(y0, dtype=float)[None]
     d = y.shape[1] // 2
     out = [y[0]]
     for t in range(steps):
         u = ctrl.act(y, t, deterministic=True)
-        y = np.concatenate([y[:, :d] + DT * y[:, d:], y[:, d:] + DT * u], axis=1)
+        y = np.concatenate([y[:, :d] + dt * y[:, d:], y[:, d:] + dt * u], axis=1)
         out.append(y[0])
     return np.array(out)
 
@@ -90,6 +90,19 @@ def test_dmp_reproduces_its_trajectory_without_noise(stiffness, damping_ratio):
     states = _euler(dmp, np.r_[q[0], vel[0]])
     assert np.abs(states[:, :2] - q).max() < 2e-3 * np.abs(q).max()
     assert np.abs(states[:-1, 2:] - vel).max() < 0.02 * np.abs(vel).max()
+
+
+def test_dmp_forcing_term_is_scaled_by_tau_squared_so_a_2_s_movement_is_retraced():
+    """The transformation system ``tau^2 qddot = alpha_z (beta_z (g - q) - tau qdot) + f(x)`` (module docstring):
+    the commanded acceleration carries ``f / tau^2``.  The tests above have tau = 1 s, where ``f / tau`` would
+    pass too; a 2 s movement (101 samples at dt = 0.02) is retraced to 0.2% of its range only with tau^2."""
+    dt = 0.02
+    t = np.arange(T + 1) * dt
+    q = (np.sin(np.pi * t) + 0.25 * t ** 2)[:, None]
+    dmp = DMPController(q, dt, stiffness=400.0, n_basis=40)
+    assert dmp.tau == pytest.approx(2.0)
+    states = _euler(dmp, np.r_[q[0], (q[1] - q[0]) / dt], dt=dt)
+    assert np.abs(states[:, 0] - q[:, 0]).max() < 2e-3 * np.abs(q).max()
 
 
 def test_dmp_from_the_via_point_demonstrations_mean_retraces_it():
@@ -176,6 +189,10 @@ def test_bad_input_names_the_argument(via_promp):
         DMPController(q, DT).act(np.zeros(3), 0)
     with pytest.raises(ValueError, match="t must be"):
         DMPController(q, DT).act(np.zeros((2, 2)), np.array([1, 2, 3]))
+    with pytest.raises(ValueError, match=r"t must be >= 0, got -1"):     # not silently step 0
+        DMPController(q, DT).act(np.zeros(2), -1)
+    with pytest.raises(ValueError, match=r"t must be >= 0"):
+        InverseCovarianceController(via_promp, DT).act(np.zeros((2, 2)), np.array([3, -2]))
     with pytest.raises(ValueError, match="scale"):
         InverseCovarianceController(via_promp, DT, scale=0.0)
     with pytest.raises(ValueError, match="distribution"):

@@ -1,6 +1,7 @@
 """Mixture of model-free primitives with time offsets (thesis Sec. 3.3.7, Eq. 3.26-3.29)."""
 import numpy as np
 import pytest
+from scipy.stats import multivariate_normal, norm
 
 from _double_integrator import DT, HORIZON, demonstrations, plant_noise, simulate
 from promp_gym.control.mixture import PrimitiveMixture, estimate_offsets, offset_samples
@@ -50,6 +51,41 @@ def test_estimate_offsets_finds_the_delay(primitives):
     observed = _shifted(-demonstrations(20, seed=12)[0], 10)
     b = estimate_offsets(primitives[1], observed, GRID)
     assert b.shape == (20,) and np.median(b) == pytest.approx(-0.1, abs=0.021)
+
+
+def test_estimate_offsets_reads_the_timing_from_the_sensor_channels():
+    """``estimate_offsets`` scores the whole observable state ``[q, qdot, s]`` of a primitive with sensors.  A
+    primitive whose sensor channel is a precise clock, s = sin(2 pi t) + 0.02 noise (seed 100), observed with
+    the states on time (seed 12) but the sensor readings (seed 112) 0.1 s late or early: the median estimate
+    is the sensors' offset, -0.1 or +0.1 s on the 0.02 s grid (measured exactly), and 0 without a shift."""
+    t = np.arange(HORIZON + 1) * DT
+
+    def clock(n, seed, delay_steps=0):
+        noise = 0.02 * np.random.default_rng(seed).standard_normal((n, HORIZON + 1))
+        return (np.sin(2 * np.pi * (t - delay_steps * DT)) + noise)[..., None]
+
+    states, actions = demonstrations(30, seed=0)
+    p = ModelFreeProMP.fit(states, actions, sensors=clock(30, 100), dt=DT, n_basis=20)
+    observed = demonstrations(20, seed=12)[0]
+    for delay_steps, offset in ((0, 0.0), (10, -0.1), (-10, 0.1)):
+        b = estimate_offsets(p, observed, GRID, sensors=clock(20, 112, delay_steps))
+        assert np.median(b) == pytest.approx(offset, abs=0.021), (delay_steps, b)
+
+
+def test_log_likelihoods_are_the_gaussian_log_densities_of_eq_3_28(primitives):
+    """Eq. 3.28: ``log p(y_t | b_i; theta_j)`` is the full Gaussian log-density (normaliser included, so that
+    primitives of different spread compare fairly) of ``[q, qdot]`` under primitive j's state distribution at
+    the phase of ``t dt + b_i``, with covariance Sigma + Lambda + Sigma_y; checked against scipy (rel 1e-9)."""
+    offsets = np.array([-0.1, 0.0, 0.1])
+    mix = PrimitiveMixture(primitives, offsets=[offsets, offsets])
+    y, t = np.array([[0.2, 1.0]]), 30
+    ll = mix.log_likelihoods(y, t)
+    for j, p in enumerate(primitives):
+        for i, b in enumerate(offsets):
+            ctl = ModelFreeController(p, time_offset=b)
+            mean, cov = p.state_distribution(ctl.phases())
+            c = cov[t, :2, :2] + ctl.regularization + np.diag(p.observation_noise[:2])
+            assert ll[0, j, i] == pytest.approx(multivariate_normal.logpdf(y[0], mean[t, :2], c), rel=1e-9)
 
 
 def test_closed_loop_commits_to_one_primitive_and_reproduces_it(primitives):
@@ -112,7 +148,10 @@ def test_t_zero_starts_a_new_history(primitives):
 
 
 def test_offset_samples_are_quantiles_of_the_prior():
+    """Eq. 3.27-3.28: the L offsets are the midpoint quantiles ``mu_b + sigma_b Phi^-1((i + 1/2) / L)`` of the
+    prior, so the sum of Eq. 3.28 weighs them equally (exact to 1e-12); a single offset when sigma_b = 0."""
     b = offset_samples(0.05, 0.1, 11)
+    np.testing.assert_allclose(b, 0.05 + 0.1 * norm.ppf((np.arange(11) + 0.5) / 11), atol=1e-12)
     assert b.shape == (11,) and b[5] == pytest.approx(0.05)
     np.testing.assert_allclose(b - 0.05, -(b[::-1] - 0.05), atol=1e-12)
     assert 0.08 < b.std() < 0.1

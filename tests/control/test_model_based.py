@@ -76,6 +76,57 @@ def test_precomputed_gains_shapes_and_single_equals_batched(shipped_promp):
     np.testing.assert_allclose(mixed[1], batched[1], rtol=1e-12)
 
 
+def test_feed_forward_compensates_the_plants_drift(shipped_promp):
+    """Eq. 2.40 (exact discretisation): ``k_t = B_d^+ (mu_{t+1} - F_t mu_t - c_d)``.  On the via-point plant with
+    a constant drift c = (0, -9.81) (gravity on the acceleration), the noise-free closed loop started at the
+    ProMP's start mean follows its mean at every step to 1e-8; without ``- c_d`` each step would add c_d once more."""
+    env = gym.make(ENV_ID).unwrapped
+    lti = env.dynamics_model()
+    dyn = LinearDynamics(lti.A, lti.B, np.array([0.0, -9.81]), lti.dt, lti.system_noise, lti.velocity)
+    ctl = ModelBasedController(shipped_promp, dyn, horizon=env.horizon)
+    mean, _ = shipped_promp.state_distribution(ctl.phases(), dt=env.dt, velocity=dyn.velocity)
+    ad, bd, cd = dyn.discrete()
+    y = ctl.start_distribution()[0]
+    for t in range(env.horizon):
+        y = ad @ y + bd @ ctl.act(y, t, deterministic=True) + cd
+        np.testing.assert_allclose(y, mean[t + 1], atol=1e-8)
+
+
+def test_single_state_and_batched_actions_draw_the_same_control_noise(shipped_promp):
+    """Eq. 2.28: ``eps_u ~ N(0, Sigma_u / dt)`` whether ``act`` gets one state (the fast per-step path) or a
+    batch.  On a plant quieter than the demonstrations' (noise_std 0.5) the controller injects noise at step
+    40; the same generator seed (3) must give the same noisy action on both paths (rtol 1e-12)."""
+    env = gym.make(ENV_ID, noise_std=0.5).unwrapped
+    ctl = ModelBasedController(shipped_promp, env.dynamics_model(), horizon=env.horizon)
+    assert np.abs(ctl.gains["noise"][40]).max() > 0
+    y = ctl.start_distribution()[0]
+    single = ctl.act(y, 40, rng=np.random.default_rng(3))
+    batched = ctl.act(y[None], np.array([40]), rng=np.random.default_rng(3))[0]
+    assert not np.allclose(single, ctl.act(y, 40, deterministic=True))
+    np.testing.assert_allclose(single, batched, rtol=1e-12)
+
+
+def test_speed_shortens_the_default_horizon_and_later_steps_reuse_the_last_gains(shipped_promp):
+    """Eq. 2.5 temporal modulation: at ``speed=2`` the phase runs twice as fast, so the default horizon is
+    ``round(duration / (2 dt))`` steps, and steps past it reuse the last step's gains (the ``act`` docstring)."""
+    env = gym.make(ENV_ID).unwrapped
+    ctl = ModelBasedController(shipped_promp, env.dynamics_model(), speed=2.0)
+    assert ctl.horizon == round(shipped_promp.duration / (2 * env.dt)) == env.horizon // 2
+    y = ctl.start_distribution()[0]
+    np.testing.assert_allclose(ctl.act(y, ctl.horizon + 5, deterministic=True),
+                               ctl.act(y, ctl.horizon - 1, deterministic=True), rtol=1e-12)
+
+
+def test_unmatched_flags_the_steps_where_the_plant_is_noisier_than_the_distribution(shipped_promp):
+    """``gains["unmatched"]`` (``compute_gains``): where the plant's own noise exceeds what Eq. 2.32 leaves for it,
+    no gain reproduces ``Sigma_{t+1}``.  With plant noise std 50 (the demonstrations had 4) most steps are
+    flagged; on a plant quieter than the demonstrations' (0.5) none is."""
+    noisy = ModelBasedController(shipped_promp, gym.make(ENV_ID, noise_std=50.0).unwrapped.dynamics_model(), horizon=100)
+    assert noisy.gains["unmatched"].mean() > 0.5
+    quiet = ModelBasedController(shipped_promp, gym.make(ENV_ID, noise_std=0.5).unwrapped.dynamics_model(), horizon=100)
+    assert not quiet.gains["unmatched"].any()
+
+
 def test_injected_noise_recreates_variance_the_plant_lacks(shipped_promp):
     """On a plant quieter than the demonstrations' (sigma 0.5 instead of 4), the noise required
     by Eq. 2.43-2.44 exceeds the plant's, so Eq. 2.45 injects the difference: with it the
@@ -214,6 +265,9 @@ def test_bad_arguments_are_clear_errors(shipped_promp):
         ModelBasedController(shipped_promp, env.dynamics_model(), discretization="euler")
     with pytest.raises(ValueError, match="horizon"):
         ModelBasedController(shipped_promp, env.dynamics_model(), horizon=0)
+    # a negative variance would shrink Sigma_t before the gains invert it
+    with pytest.raises(ValueError, match="regularization must be finite and positive semi-definite"):
+        ModelBasedController(shipped_promp, env.dynamics_model(), regularization=(-1e-3, 1e-3))
     with pytest.raises(TypeError, match="distribution"):
         ModelBasedController(np.zeros(3), env.dynamics_model())
     with pytest.raises(ValueError, match="covariance_target"):

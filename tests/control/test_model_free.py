@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from scipy.special import expit
 
 from _double_integrator import DT, HORIZON, KD, KP, NOISE_STD, demonstrations, min_jerk_references, plant_noise, simulate
 from promp_gym.control.model_free import ModelFreeController, ModelFreeProMP
@@ -203,6 +204,61 @@ def test_correction_weight_switches_at_mahalanobis_distance_4(promp):
     assert ctl.last_correction_weight[0] == pytest.approx(1.0)
 
 
+def _state_at_distance(p, ctl, t, dist, observation_noise=True):
+    """``[q, qdot]`` at Mahalanobis distance ``dist`` (whitened direction (0.6, 0.8)) from ``p``'s state mean at
+    step ``t``, under the covariance the correction's likelihood should use: Sigma_qq + Lambda (+ Sigma_y)."""
+    mean, cov = p.state_distribution(ctl.phases())
+    s = cov[t, :2, :2] + ctl.regularization[:2, :2] + (np.diag(p.observation_noise[:2]) if observation_noise else 0.0)
+    return mean[t, :2] + np.linalg.cholesky(s) @ (dist * np.array([0.6, 0.8]))
+
+
+def test_correction_likelihood_adds_the_residual_noise_sigma_y(promp):
+    """Eq. 3.7 / 3.25: the likelihood of ``[q, qdot]`` is taken under ``N(mu, Sigma + Lambda + Sigma_y)`` with
+    ``Sigma_y`` the ProMP's residual estimate (``observation_noise=True``, default), without it for ``False``.
+    At Mahalanobis distance 4 under the respective covariance 1 - sigma is 0.5 (alpha 8, beta 1) to rel 1e-9."""
+    t = 50
+    assert np.all(promp.observation_noise[:2] > 0)
+    with_noise = ModelFreeController(promp)
+    assert with_noise.correction_weight(_state_at_distance(promp, with_noise, t, 4.0), t) == pytest.approx(0.5, rel=1e-9)
+    without = ModelFreeController(promp, observation_noise=False)
+    y = _state_at_distance(promp, without, t, 4.0, observation_noise=False)
+    assert without.correction_weight(y, t) == pytest.approx(0.5, rel=1e-9)
+
+
+def test_beta_divides_the_log_likelihood_in_the_correction_sigmoid(promp):
+    """Eq. 3.25: ``sigma = 1 / (1 + exp(-log p / beta - alpha))``.  With alpha 8 and beta 2 the relative
+    log-likelihood -d^2/2 reaches -alpha beta at d^2 = 32: 1 - sigma = 0.5 there, and 1 - expit(4) = 0.018 at
+    d = 4 (where beta = 1 switches); rel 1e-9."""
+    ctl = ModelFreeController(promp, alpha=8.0, beta=2.0)
+    t = 50
+    assert ctl.correction_weight(_state_at_distance(promp, ctl, t, np.sqrt(32.0)), t) == pytest.approx(0.5, rel=1e-9)
+    assert ctl.correction_weight(_state_at_distance(promp, ctl, t, 4.0), t) == pytest.approx(1 - expit(4.0), rel=1e-9)
+
+
+def test_correction_reference_is_the_demonstrated_distribution_unless_current_is_asked(promp):
+    """Sec. 3.3.4 and the ``reference`` parameter: after conditioning (q = 0.8 at z = 0.5) the correction still
+    measures the state against the demonstrated distribution by default, so the demonstrated mean is where
+    it is weakest, 1 - sigma = 1 - expit(alpha) (relative likelihood 0); with ``reference="current"`` that
+    holds at the conditioned mean instead, and the demonstrated mean lies outside the conditioned
+    distribution (weight > 0.5)."""
+    cond = promp.condition(0.5, q=[0.8])
+    t, floor = 50, 1 - expit(8.0)
+    demonstrated, current = ModelFreeController(cond), ModelFreeController(cond, reference="current")
+    m_demo = promp.state_distribution(demonstrated.phases())[0][t, :2]
+    m_cond = cond.state_distribution(current.phases())[0][t, :2]
+    assert demonstrated.correction_weight(m_demo, t) == pytest.approx(floor, rel=1e-9)
+    assert current.correction_weight(m_cond, t) == pytest.approx(floor, rel=1e-9)
+    assert current.correction_weight(m_demo, t) > 0.5
+
+
+def test_speed_shortens_the_default_horizon(promp):
+    """Eq. 2.5 temporal modulation of the model-free controller: at ``speed=2`` the 1 s primitive takes
+    ``round(duration / (2 dt)) = 50`` steps, whose phases advance by 2 dt / duration per step."""
+    ctl = ModelFreeController(promp, speed=2.0)
+    assert ctl.horizon == 50
+    np.testing.assert_allclose(ctl.phases(), 2 * DT * np.arange(50) / promp.duration, atol=1e-12)
+
+
 # ------------------------------------------------------------ controller algebra
 def test_gains_are_the_gaussian_conditional_of_eq_3_18_to_3_22(promp):
     reg = np.diag([1e-6, 1e-4])
@@ -233,6 +289,45 @@ def test_velocity_rows_are_forward_differences_of_the_position_rows(promp):
     np.testing.assert_allclose(rows[:, 1], (nxt[:, 0] - rows[:, 0]) / DT, atol=1e-9)
     analytic = ModelFreeProMP.fit(*demonstrations(5, seed=0), dt=DT, n_basis=20, velocity="analytic")
     assert not np.allclose(analytic.basis_matrix(Z)[:, 1], rows[:1, 1])
+
+
+def test_velocity_rows_are_in_seconds_for_a_primitive_longer_than_one_second():
+    """Eq. 2.5 in the forward-difference rows: ``(phi(z + zdot dt) - phi(z)) / dt`` with ``zdot = 1 / T``.
+    The 100-step demonstrations read at dt = 0.02 s make a 2 s primitive; one step moves the phase by 0.01,
+    so the velocity rows are the position rows' differences between neighbouring steps over 0.02 s (1e-9)."""
+    p = ModelFreeProMP.fit(*demonstrations(10, seed=0), dt=2 * DT, n_basis=20)
+    assert p.duration == pytest.approx(2.0)
+    rows, nxt = p.basis_matrix(Z[:-1]), p.basis_matrix(Z[1:])
+    np.testing.assert_allclose(rows[:, 1], (nxt[:, 0] - rows[:, 0]) / (2 * DT), atol=1e-9)
+
+
+def test_action_samples_sit_at_phase_j_over_t_like_the_states():
+    """``ModelFreeProMP.fit`` (Eq. 3.10-3.14): action j, commanded in state j, sits at phase j / T, also when a
+    demonstration has T actions for T + 1 states.  Actions generated exactly from control weights v at those
+    phases (12 basis functions, 10 demonstrations, seed 1) are fitted back to v (atol 1e-5; placing them at
+    j / (T - 1) instead stretches them and misses v by up to 0.37)."""
+    rng = np.random.default_rng(1)
+    basis, n = GaussianBasis(12), 10
+    w, v = rng.standard_normal((n, 12)), rng.standard_normal((n, 12))
+    q = w @ basis(Z).T
+    states = np.stack([q, np.gradient(q, axis=1) / DT], -1)
+    actions = (v @ basis(Z[:-1]).T)[..., None]
+    p = ModelFreeProMP.fit(states, actions, dt=DT, n_basis=12)
+    np.testing.assert_allclose(p.demo_weights[:, p.weight_slices["u"]], v, atol=1e-5)
+
+
+def test_observation_noise_is_the_residual_variance():
+    """Sigma_y of Eq. 3.7 is a variance per channel: positions generated from 10 basis functions plus white
+    noise of std 0.01 (40 demonstrations of 101 samples, seed 0) give about 1e-4 x (101 - 10) / 101 (the
+    regression absorbs 10 of each demonstration's 101 degrees of freedom) = 0.90e-4, within 10% (SE 2.3%;
+    measured 0.905e-4; a standard deviation would be 0.0095)."""
+    rng = np.random.default_rng(0)
+    basis, n = GaussianBasis(10), 40
+    w = rng.standard_normal((n, 10))
+    q = w @ basis(Z).T + 0.01 * rng.standard_normal((n, HORIZON + 1))
+    states = np.stack([q, np.gradient(q, axis=1) / DT], -1)
+    p = ModelFreeProMP.fit(states, (w @ basis(Z[:-1]).T)[..., None], dt=DT, n_basis=10)
+    assert abs(p.observation_noise[0] / (1e-4 * 91 / 101) - 1) < 0.1, p.observation_noise[0]
 
 
 # ----------------------------------------------------------- sensors, conditioning
@@ -399,6 +494,8 @@ def test_bad_input_raises_value_errors_that_name_the_argument(promp):
         ctl.act(np.zeros((2, 2)), np.array([0, 1, 2]))
     with pytest.raises(ValueError, match="t must"):
         ctl.act(np.zeros(2), 1.5)
+    with pytest.raises(ValueError, match=r"t must be >= 0, got -1"):    # not silently step 0
+        ctl.act(np.zeros(2), -1)
     with pytest.raises(ValueError, match="y contains"):
         ctl.act(np.array([np.nan, 0.0]), 0)
     with pytest.raises(ValueError, match="format"):

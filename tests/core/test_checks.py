@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from promp_gym.core.checks import count, is_number, positive
+from promp_gym.core.checks import count, is_number, positive, seed
 
 
 @pytest.mark.parametrize("x", [1, 0.5, -2.0, np.float32(0.25), np.int64(3), np.array(1.5), np.array(2)])
@@ -33,3 +33,15 @@ def test_count():
                                (True, 1, "a positive integer")):
         with pytest.raises(ValueError, match=f"n must be {what}"):
             count("n", bad, minimum)
+
+
+def test_seed_refuses_negative_and_non_integer_seeds_naming_the_argument():
+    """Every entry point takes a seed (DESIGN.md, Randomness).  A negative one would otherwise fail deep in
+    ``np.random.default_rng`` with a message that names no argument, and 1.5 or True would run as 1."""
+    assert seed(np.int64(7)) == 7 and type(seed(np.int64(7))) is int and seed(0) == 0
+    assert seed(None, allow_none=True) is None
+    for bad in (-1, np.int32(-3), 1.5, True, "3", None):
+        with pytest.raises(ValueError, match=r"^episode_seed must be a non-negative integer, got "):
+            seed(bad, name="episode_seed")
+    with pytest.raises(ValueError, match=r"^seed must be a non-negative integer or None, got -2"):
+        seed(-2, allow_none=True)

@@ -165,6 +165,21 @@ def test_jerk_regularisation_lowers_mean_squared_jerk_on_noisy_demos():
     assert np.all(jj < 0.5 * jr)
 
 
+def test_jerk_penalty_is_invariant_to_the_time_scale():
+    """Eq. 2.12 with Gamma the jerk in seconds, d^3 phi / dz^3 / T^3: the same samples read at twice the step
+    (T = 2 s instead of 1 s) have 2^-6 times the squared jerk, so ``jerk_weight`` x 2^6 must give the same
+    weights.  Five noisy sines (seed 0), K = 20, jerk_weight 1e-7; the penalty moves the weights by > 1e-2
+    from the ridge fit, and the two jerk fits agree to round-off (rtol 1e-7)."""
+    rng = np.random.default_rng(0)
+    t = np.linspace(0, 1, 101)
+    demos = [np.sin(3 * t)[:, None] + 0.05 * rng.standard_normal((101, 1)) for _ in range(5)]
+    one = ProMP.fit(demos, n_basis=20, regularization="jerk", jerk_weight=1e-7, dt=0.01)
+    two = ProMP.fit(demos, n_basis=20, regularization="jerk", jerk_weight=1e-7 * 2 ** 6, dt=0.02)
+    ridge = ProMP.fit(demos, n_basis=20, dt=0.01)
+    assert np.abs(one.weight_mean - ridge.weight_mean).max() > 1e-2          # the penalty bites
+    np.testing.assert_allclose(two.weight_mean, one.weight_mean, rtol=1e-7, atol=1e-9)
+
+
 # ------------------------------------------------------------------- Eq. 2.13-2.14
 def test_weight_distribution_is_inverse_wishart_map():
     rng = np.random.default_rng(6)

@@ -243,6 +243,7 @@ def test_condition_with_plant_consistent_velocity_rows():
 @pytest.mark.parametrize("kwargs, match", [
     ({"q": [1.0, 0.0], "cov": np.array([[1.0, 2.0], [2.0, 1.0]])}, r"cov must be symmetric positive definite"),
     ({"q": [1.0, 0.0], "cov": -1e-6}, r"cov must be .*(positive definite|SPD)"),
+    ({"q": [1.0, 0.0], "cov": 0.0}, r"cov must be a positive variance \(SPD\), got 0.0"),
     ({"q": [1.0, 0.0], "cov": [1e-6, 0.0]}, r"cov must be .*(positive definite|SPD)"),
     ({"q": [1.0, 0.0], "cov": np.nan}, r"cov must be"),
     ({"q": [1.0, 0.0], "cov": np.array([[1.0, 0.5], [0.0, 1.0]])}, r"cov must be symmetric"),
@@ -256,6 +257,8 @@ def test_condition_with_plant_consistent_velocity_rows():
     ({}, r"q and/or qd"),
 ])
 def test_condition_rejects_bad_input(kwargs, match):
+    """Eq. 2.21-2.22 need Sigma_y* SPD: a zero variance, scalar or per entry, is refused as a negative one is
+    (with cov = 0 the posterior covariance would be singular, which the controllers cannot invert)."""
     p = make_promp(seed=8)
     with pytest.raises(ValueError, match=match):
         p.condition(0.5, **kwargs)
@@ -579,6 +582,35 @@ def test_contextual_promp_residual_covariance_is_unbiased_with_few_demonstration
     assert 0.93 < np.mean(ratios) < 1.07, np.mean(ratios)
 
 
+def test_contextual_promp_leaves_the_offset_unpenalised_so_the_mean_context_gets_the_mean_weights():
+    """Eq. 2.23: ``context_ridge`` shrinks the gain O, never the offset o.  With o unpenalised its normal
+    equation makes the residuals sum to zero, so at the demonstrations' mean context the ProMP's mean is
+    their mean weight vector (Eq. 2.13) exactly, however large the ridge (here 10 on 20 demonstrations,
+    seed 2, contexts in [2, 3] so that a penalised o would be pulled far from it).  Round-off: rtol 1e-8."""
+    rng = np.random.default_rng(2)
+    basis, n = GaussianBasis(6), 20
+    s = rng.uniform(2, 3, (n, 1))
+    w = s @ rng.standard_normal((1, 6)) + rng.standard_normal(6) + 0.01 * rng.standard_normal((n, 6))
+    demos = np.einsum("tk,nk->nt", basis(np.linspace(0, 1, 60)), w)[..., None]
+    cp = ContextualProMP.fit(demos, s, context_ridge=10.0, n_basis=6)
+    base = ProMP.fit(demos, n_basis=6)
+    np.testing.assert_allclose(cp.promp(s.mean(0)).weight_mean, base.demo_weights.mean(0), rtol=1e-8, atol=1e-10)
+
+
+def test_contextual_promp_residual_covariance_uses_the_given_prior_scale():
+    """Eq. 2.14 on the residuals of Eq. 2.23: ``Sigma_w = (N Sigma_hat + lambda_w I) / (N + lambda)``, so with
+    ``prior_dof = 0`` changing ``prior_scale`` from 1e-6 to 1 adds exactly ``(1 - 1e-6) / N`` times the
+    identity (N = 5 demonstrations, seed 3); rtol 1e-6 of that shift, atol 1e-12 off the diagonal."""
+    rng = np.random.default_rng(3)
+    basis, n = GaussianBasis(6), 5
+    s = rng.uniform(-1, 1, (n, 1))
+    w = s @ rng.standard_normal((1, 6)) + 0.01 * rng.standard_normal((n, 6))
+    demos = np.einsum("tk,nk->nt", basis(np.linspace(0, 1, 60)), w)[..., None]
+    wide = ContextualProMP.fit(demos, s, n_basis=6, prior_scale=1.0)
+    tight = ContextualProMP.fit(demos, s, n_basis=6, prior_scale=1e-6)
+    np.testing.assert_allclose(wide.weight_cov - tight.weight_cov, (1.0 - 1e-6) / n * np.eye(6), rtol=1e-6, atol=1e-12)
+
+
 def test_contextual_promp_rejects_bad_contexts():
     rng = np.random.default_rng(62)
     demos, s, *_ = _contextual_data(rng, 10, 0.0)
@@ -755,6 +787,20 @@ def test_fit_periodic_noisy_estimates_the_observation_noise():
     assert np.max(np.abs(m[:, 0] - np.sin(2 * np.pi * z))) > 1.0
     with pytest.raises(ValueError, match="obs_noise must be a positive variance or None"):
         ProMP.fit_periodic(y, 0.01, n_basis=10, period=1.3, obs_noise=-1.0)
+
+
+@pytest.mark.filterwarnings("ignore:EM stopped at max_iter")   # (only the noise estimate before EM matters)
+def test_fit_periodic_noise_estimate_divides_by_the_residual_degrees_of_freedom():
+    """Alg. 2's observation noise (``fit_info["obs_noise"]``) is the pooled residual variance of per-period
+    fits over their residual degrees of freedom, samples minus basis functions per period (130 - 10 here).
+    A sine of period 1.3 s over 120 s with white noise of std 0.05 (seed 0): the estimate is within 5% of
+    0.05^2 (92 periods x 120 dof: standard error 1.35%, so a 3.7-SE band; measured 0.9997 for seed 0,
+    1.000-1.014 for seeds 0-3).  Dividing by the sample count instead would give 120/130 = 0.923."""
+    rng = np.random.default_rng(0)
+    t = np.arange(0, 120, 0.01)
+    y = np.sin(2 * np.pi * t / 1.3) + 0.05 * rng.standard_normal(t.size)
+    p = ProMP.fit_periodic(y, 0.01, n_basis=10, seed=0, period=1.3, max_iter=1)
+    assert abs(p.fit_info["obs_noise"] / 0.05 ** 2 - 1) < 0.05, p.fit_info["obs_noise"]
 
 
 @pytest.mark.parametrize("kwargs, match", [
