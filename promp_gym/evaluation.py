@@ -197,12 +197,14 @@ def evaluate_shipped(policies_dir: str | None = None, tasks=None, n_episodes: in
     for path in sorted(glob.glob(os.path.join(policies_dir, "*.npz"))):
         try:
             if tasks and ProMPPolicy.read_metadata(path).get("task") not in tasks:
-                continue   # another task's file, readable or not, is not this evaluation's business
+                continue   # another task's file (one whose metadata cannot be read is reported below)
             policy = ProMPPolicy.load(path, seed=seed)
         except (ValueError, TypeError) as exc:
             # TypeError: a file whose arrays do not fit its task's env (e.g. a model-based file of a task
             # without a plant model); named here, so that one such file neither stops nor hides the rest
             if errors is None:
+                if isinstance(exc, ValueError):
+                    raise      # load's errors name the file
                 raise ValueError(f"{path}: {exc}") from exc
             errors.append((path, str(exc)))
             continue

@@ -65,7 +65,7 @@ import numpy as np
 
 from ..core.checks import count, is_number, positive
 from ..core.promp import ProMP
-from ..files import atomic_write, atomic_write_json
+from ..files import atomic_savefig, atomic_write_json
 from .checkpoint import load_state, save_state, split_state
 from .wrapper import (DEFAULT_UNSTABLE_RETURN, EpisodicWeightSpace, principal_factor, require_weight_vector,
                       weight_distribution)
@@ -361,7 +361,7 @@ def _write_curve(out_dir, curve, title):
     a2.legend(loc="lower right")
     fig.tight_layout()
     try:
-        atomic_write(os.path.join(out_dir, "curve.png"), lambda fh: fig.savefig(fh, format="png", dpi=90))
+        atomic_savefig(fig, os.path.join(out_dir, "curve.png"), dpi=90)
     finally:
         plt.close(fig)
 
