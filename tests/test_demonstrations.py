@@ -22,10 +22,10 @@ def test_an_int_gives_the_episode_and_iteration_walks_them(demos):
     assert [ep["observations"].shape for ep in demos] == [ep["observations"].shape for ep in demos.episodes]
 
 
-@pytest.mark.parametrize("index", [slice(2, 9, 2), [7, 0, 3], np.arange(12) % 3 == 0])
+@pytest.mark.parametrize("index", [slice(2, 9, 2), [7, 0, 3], [-1, 4, -12], np.arange(12) % 3 == 0])
 def test_a_subset_is_a_set_of_those_episodes_and_fits_like_them(demos, index, tmp_path):
     picked = list(range(12))[index] if isinstance(index, slice) else (
-        np.flatnonzero(index).tolist() if np.asarray(index).dtype == bool else list(index))
+        np.flatnonzero(index).tolist() if np.asarray(index).dtype == bool else [i % 12 for i in index])
     sub = demos[index]
     assert isinstance(sub, DemonstrationSet) and len(sub) == len(picked)
     assert (sub.env_id, sub.dt, sub.n_dof) == (demos.env_id, demos.dt, demos.n_dof)
@@ -121,6 +121,10 @@ def test_a_corrupted_demonstration_file_is_named(demos, tmp_path):
     np.savez(tmp_path / "col.npz", **{**arrays, "ep00001_observations": arrays["ep00001_observations"][:, :-1]})
     with pytest.raises(ValueError, match="col.npz: its episodes have different observation/action widths"):
         DemonstrationSet.load(str(tmp_path / "col.npz"))
+    other = np.array(json.dumps({**meta, "format": "promp-gym-policy"}))
+    np.savez(tmp_path / "other.npz", **{**arrays, "metadata": other})
+    with pytest.raises(ValueError, match=r"other.npz is not a promp-gym demonstration file \(format 'promp-gym-poli"):
+        DemonstrationSet.load(str(tmp_path / "other.npz"))
 
 
 @pytest.mark.parametrize("seed", ["a", 1.5, -1, None, True])
@@ -135,3 +139,78 @@ def test_a_seed_that_is_not_a_non_negative_integer_is_refused_not_truncated(seed
     policy = ProMPPolicy(promp, "promp_gym/ViaPoint-v0", seed=None)
     with pytest.raises(ValueError, match="seed must be a non-negative integer"):
         evaluate(policy, n_episodes=1, seed=seed)
+
+
+def test_a_saved_set_loads_back_as_it_was_recorded(tmp_path):
+    """Save then load: every episode's observations, actions, rewards and final infos, the task, dt,
+    n_dof and the provenance (seed, env and demonstrator arguments, demonstrator) come back unchanged,
+    and the provenance is what the recording was asked for."""
+    rec = promp_gym.collect_demonstrations("promp_gym/ViaPoint-v0", n=3, seed=5, env_kwargs={"noise_std": 2.0},
+                                           demonstrator_kwargs={"bias": 0.05})
+    assert rec.metadata == {"seed": 5, "env_kwargs": {"noise_std": 2.0}, "demonstrator_kwargs": {"bias": 0.05},
+                            "demonstrator": "LQRDemonstrator"}
+    rec.save(str(tmp_path / "d.npz"))
+    back = DemonstrationSet.load(str(tmp_path / "d.npz"))
+    assert (back.env_id, back.dt, back.n_dof, back.metadata) == (rec.env_id, rec.dt, rec.n_dof, rec.metadata)
+    assert len(back) == 3
+    for got, want in zip(back, rec):
+        for key in ("observations", "actions", "rewards"):
+            np.testing.assert_array_equal(got[key], want[key])
+        assert got["infos"] == want["infos"] and "is_success" in got["infos"]
+
+
+def test_success_rate_counts_the_episodes_flagged_successful(demos):
+    """The fraction of episodes whose final info says ``is_success``; one without the flag is not a success."""
+    flags = [True, False, None, True]
+    episodes = [{**demos[i], "infos": {} if f is None else {"is_success": f}} for i, f in enumerate(flags)]
+    assert DemonstrationSet(episodes, demos.env_id, demos.dt, demos.n_dof).success_rate() == 0.5
+
+
+def test_episode_i_is_the_demonstrators_episode_from_reset_seed_plus_i(demos):
+    """Episodes 0 and 5 of the set recorded with seed 3 are, step for step, the LQR demonstrator run by hand
+    on the env reset with seeds 3 and 8."""
+    import gymnasium as gym
+
+    from promp_gym.tasks.via_point.demonstrator import LQRDemonstrator
+
+    env = gym.make("promp_gym/ViaPoint-v0")
+    lqr = LQRDemonstrator(env)
+    for i in (0, 5):
+        obs, _ = env.reset(seed=3 + i)
+        observations, done, t = [obs], False, 0
+        while not done:
+            obs, _, done, _, _ = env.step(lqr.act(obs, t))
+            observations.append(obs)
+            t += 1
+        np.testing.assert_array_equal(demos[i]["observations"], np.array(observations))
+
+
+@pytest.mark.parametrize("env_id", ["promp_gym/QuadLinkViaPoint-v1", "promp_gym/BoxPushing-v1"])
+def test_an_episode_depends_only_on_its_reset_seed_not_on_the_episodes_before_it(env_id):
+    """One demonstrator records all episodes of a set; its noise restarts with each episode, so episode 1 of
+    a set with seed 5 is episode 0 of a set with seed 6, action for action."""
+    two = promp_gym.collect_demonstrations(env_id, n=2, seed=5)
+    one = promp_gym.collect_demonstrations(env_id, n=1, seed=6)
+    np.testing.assert_array_equal(two[1]["actions"], one[0]["actions"])
+    np.testing.assert_array_equal(two[1]["observations"], one[0]["observations"])
+
+
+def test_named_sets_get_their_seeds_by_their_place_in_the_task_whichever_are_asked_for(monkeypatch):
+    """BoxPushing-v1's sets are box_2m, box_3m, no_box, heavy_box: asking for no_box and box_2m with base
+    seed 100 records them with seeds 100 + 2000 and 100 (``seed + 1000 k``), each with its own episode
+    count, env and demonstrator arguments, and names each set in its metadata."""
+    import promp_gym.demonstrations as demonstrations
+    from promp_gym.tasks import TASKS
+
+    calls = []
+
+    def record(env_id, n, seed, env_kwargs=None, demonstrator_kwargs=None):
+        calls.append((n, seed, env_kwargs, demonstrator_kwargs))
+        return DemonstrationSet([], env_id, 0.01, 4, {"seed": seed})
+
+    monkeypatch.setattr(demonstrations, "collect_demonstrations", record)
+    out = collect_demonstration_sets("promp_gym/BoxPushing-v1", names=["no_box", "box_2m"], seed=100)
+    sets = TASKS["promp_gym/BoxPushing-v1"]["demonstration_sets"]
+    assert calls == [(20, 2100, sets["no_box"]["env_kwargs"], None), (20, 100, sets["box_2m"]["env_kwargs"], None)]
+    assert list(out) == ["no_box", "box_2m"]
+    assert [d.metadata["set_name"] for d in out.values()] == ["no_box", "box_2m"]

@@ -337,3 +337,81 @@ def test_bad_demonstrator_arguments_name_the_argument(kwargs, name):
     env = BoxPushingEnv()
     with pytest.raises(ValueError, match=name):
         BoxPushingDemonstrator(env, **kwargs)
+
+
+# ------------------------------------------------------------------ reference push and path
+def test_ee_reference_velocity_and_acceleration_are_the_derivatives_of_its_path():
+    """``ee_reference``'s second and third outputs are the time derivatives of its first: central
+    differences (h = 1e-5 s) inside the movement agree to 1e-5 relative; outside it the path rests."""
+    from promp_gym.tasks.box_pushing.env import EE_FINAL_X, EE_START, MOVE_TIME, PUSH_HEIGHT, ee_reference
+
+    t, h = np.linspace(0.05, MOVE_TIME - 0.05, 31), 1e-5
+    p, v, a = ee_reference(t)
+    np.testing.assert_allclose(v, (ee_reference(t + h)[0] - ee_reference(t - h)[0]) / (2 * h), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(a, (ee_reference(t + h)[1] - ee_reference(t - h)[1]) / (2 * h), rtol=1e-5, atol=1e-5)
+    p, v, a = ee_reference(np.array([-0.1, 0.0, MOVE_TIME, MOVE_TIME + 0.3]))
+    np.testing.assert_allclose(p[:, :2], [EE_START, EE_START, (EE_FINAL_X, PUSH_HEIGHT), (EE_FINAL_X, PUSH_HEIGHT)])
+    np.testing.assert_array_equal(np.r_[v.ravel(), a.ravel()], 0.0)
+
+
+def test_distance_to_path_is_the_distance_to_the_push_segment():
+    """The path test's distance: to the segment from (1.4, -1.35) to (3.3, -1.35), so points before its
+    start or beyond its end are measured to that end."""
+    z = -1.35
+    points = np.array([[2.0, z + 0.03], [1.0, z], [3.5, z + 0.1], [1.4, z - 0.02], [3.3, z]])
+    np.testing.assert_allclose(BoxPushingEnv.distance_to_path(points), [0.03, 0.4, np.hypot(0.2, 0.1), 0.02, 0.0],
+                               atol=1e-12)
+
+
+def test_tracking_error_is_the_distance_to_the_reference_point_of_the_same_time():
+    """After step t, ``info["tracking_error"]`` is |p_ee - p_ref(t dt)| for that step's end-effector and the
+    reference at the same time (demonstrator episode without a box, seed 0, all 200 steps, 1e-12), and the
+    final info's ``max_tracking_error`` is the largest of them."""
+    from promp_gym.tasks.box_pushing.env import ee_reference
+
+    env = BoxPushingEnv(no_box=True)
+    infos = rollout(env, BoxPushingDemonstrator(env), seed=0)[2][1:]
+    ref = ee_reference(np.arange(1, env.horizon + 1) * env.dt)[0][:, :2]
+    got = np.array([info["tracking_error"] for info in infos])
+    np.testing.assert_allclose(got, np.linalg.norm([i["ee_position"] for i in infos] - ref, axis=1), atol=1e-12)
+    assert infos[-1]["max_tracking_error"] == got.max() > 0.0
+
+
+# ------------------------------------------------------------------ demonstrator's reference noise
+def test_timing_noise_scales_the_reference_velocity_consistently():
+    """With timing noise only (std 0.05, demonstrator seed 1: a movement 4 % slower) the joint reference's
+    velocity and acceleration are the derivatives of its positions: central differences (h = 20 ms) agree
+    within 0.005 rad/s and 0.05 rad/s^2 from 0.1 to 1.4 s (measured 0.001 and 0.008; the 5-ms grid's
+    interpolation), against peaks of 1.8 rad/s and 4.6 rad/s^2."""
+    env = BoxPushingEnv(no_box=True)
+    obs, _ = env.reset(seed=0)
+    demo = BoxPushingDemonstrator(env, timing_noise_std=0.05, length_noise_std=0.0, height_noise_std=0.0, seed=1)
+    demo.act(obs, 0)
+    h = 0.02
+    for t in np.arange(0.1, 1.45, 0.05):
+        (q_p, qd_p, _), (q_m, qd_m, _) = demo.reference(t + h), demo.reference(t - h)
+        _, qd, qdd = demo.reference(t)
+        np.testing.assert_allclose(qd, (q_p - q_m) / (2 * h), atol=0.005)
+        np.testing.assert_allclose(qdd, (qd_p - qd_m) / (2 * h), atol=0.05)
+
+
+def test_reference_noise_moves_the_push_height_and_the_push_end():
+    """Height and length noise per demonstration: at 1.8 s (the reference at rest at the push's end),
+    400 episodes' reference end-effectors (demonstrator seed 3, height std 0.01 m, length std 0.02 m, no
+    timing noise) have z - PUSH_HEIGHT ~ N(0, 0.01^2) and x - EE_FINAL_X ~ N(0, 0.02^2): means 0 within
+    4 standard errors, stds within 15 % (about 4 standard errors); the last link stays horizontal (1e-9)."""
+    from promp_gym.robots import forward_kinematics
+    from promp_gym.tasks.box_pushing.env import EE_FINAL_X, PUSH_HEIGHT
+
+    env = BoxPushingEnv(no_box=True)
+    obs, _ = env.reset(seed=0)
+    demo = BoxPushingDemonstrator(env, timing_noise_std=0.0, height_noise_std=0.01, length_noise_std=0.02, seed=3)
+    ends = []
+    for _ in range(400):
+        demo.act(obs, 0)                     # step 0 starts a new episode
+        ends.append(forward_kinematics(demo.reference(1.8)[0]))
+    offsets = np.array(ends) - (EE_FINAL_X, PUSH_HEIGHT, 0.0)
+    std = np.array([0.02, 0.01])
+    assert np.all(np.abs(offsets[:, :2].mean(axis=0)) < 4 * std / np.sqrt(len(ends)))
+    np.testing.assert_allclose(offsets[:, :2].std(axis=0, ddof=1), std, rtol=0.15)
+    np.testing.assert_allclose(offsets[:, 2], 0.0, atol=1e-9)

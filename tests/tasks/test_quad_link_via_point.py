@@ -16,8 +16,8 @@ from _env_checks import assert_passes_env_checker  # noqa: E402
 import promp_gym  # noqa: E402,F401
 from promp_gym.robots import forward_kinematics  # noqa: E402
 from promp_gym.tasks import TASKS  # noqa: E402
-from promp_gym.tasks.box_pushing import (QUAD_LINK_VIA_POINTS, QuadLinkViaPointDemonstrator,  # noqa: E402
-                                         QuadLinkViaPointEnv, minimum_jerk_through)
+from promp_gym.tasks.box_pushing import (QUAD_LINK_VIA_POINTS, BoxPushingDemonstrator, BoxPushingEnv,  # noqa: E402
+                                         QuadLinkViaPointDemonstrator, QuadLinkViaPointEnv, minimum_jerk_through)
 
 ENV_ID = "promp_gym/QuadLinkViaPoint-v1"
 
@@ -106,6 +106,7 @@ def test_registered():
     ({"via_points": "abc"}, "via_points"), ({"tolerance": 0.0}, "tolerance"),
     ({"reset_noise_scale": -1.0}, "reset_noise_scale"), ({"render_mode": "human"}, "render_mode"),
     ({"via_weight": -1.0}, "via_weight"), ({"via_weight": "1e5"}, "via_weight"),
+    ({"via_points": ((0.3, (2.0, -2.2)), (0.3, (2.6, -0.8)))}, "same time"),
 ])
 def test_bad_env_arguments_name_the_argument(kwargs, name):
     with pytest.raises(ValueError, match=name):
@@ -191,3 +192,120 @@ def test_info_end_effector_is_where_the_observed_joint_angles_put_it(env_id):
         np.testing.assert_allclose(info["ee_position"], base.ee_positions(obs)[:2], atol=1e-9)
         stale.append(np.linalg.norm(base.data.site_xpos[base.model.site("ee").id][[0, 2]] - info["ee_position"]))
     assert max(stale) > 1e-3        # the check above would catch the v0 reading
+
+
+def _demonstrated_actions(seed):
+    """Actions of one default demonstrator episode on the default env (reset seed ``seed``)."""
+    env = QuadLinkViaPointEnv()
+    demo = QuadLinkViaPointDemonstrator(env)
+    obs, _ = env.reset(seed=seed)
+    actions, done, t = [], False, 0
+    while not done:
+        actions.append(demo.act(obs, t))
+        obs, _, done, _, info = env.step(actions[-1])
+        t += 1
+    return actions, info
+
+
+def test_success_needs_every_via_point():
+    """The demonstrator's episode (seed 0, distances 3 mm and 1 mm) replayed action for action on envs whose
+    first or second via-point is moved 0.1 m up: the moved one is missed by 0.1 m and the episode fails,
+    whichever of the two it is."""
+    actions, info = _demonstrated_actions(0)
+    assert info["is_success"] and info["max_via_error"] < 0.01
+    (t1, p1), (t2, p2) = QUAD_LINK_VIA_POINTS
+    for moved in (((t1, (p1[0], p1[1] + 0.1)), (t2, p2)), ((t1, p1), (t2, (p2[0], p2[1] + 0.1)))):
+        env = QuadLinkViaPointEnv(via_points=moved)
+        env.reset(seed=0)
+        for a in actions:
+            *_, info = env.step(a)
+        assert info["max_via_error"] == pytest.approx(0.1, abs=0.01)
+        assert not info["is_success"]
+
+
+def test_via_points_in_any_order_are_met_in_time_order():
+    """Via-points given latest first are sorted by time: the env is the default one (steps 30 and 80, the
+    same targets) and the demonstrator meets both (seed 0)."""
+    env = QuadLinkViaPointEnv(via_points=QUAD_LINK_VIA_POINTS[::-1])
+    np.testing.assert_array_equal(env.via_steps, [30, 80])
+    np.testing.assert_array_equal(env.via_targets, [p for _, p in QUAD_LINK_VIA_POINTS])
+    demo = QuadLinkViaPointDemonstrator(env)
+    obs, _ = env.reset(seed=0)
+    for t in range(env.horizon):
+        obs, _, _, _, info = env.step(demo.act(obs, t))
+    assert info["is_success"]
+
+
+def test_reset_noise_is_uniform_within_the_scale():
+    """1000 resets (seeds 0-999) with ``reset_noise_scale`` 0.05: the joint offsets from ``QUAD_LINK_START``
+    lie in [-0.05, 0.05], have mean 0 within 4 standard errors (0.0037 rad) and the uniform's std
+    0.05 / sqrt(3) within 6 % (about 4 standard errors); velocities are zero.  Scale 0 starts exactly there."""
+    from promp_gym.tasks.box_pushing.via_point_env import QUAD_LINK_START
+
+    c, n = 0.05, 1000
+    env = QuadLinkViaPointEnv(reset_noise_scale=c)
+    obs = np.array([env.reset(seed=s)[0] for s in range(n)])
+    offsets = obs[:, :4] - QUAD_LINK_START
+    assert np.all(np.abs(offsets) <= c) and np.all(obs[:, 4:8] == 0.0)
+    sd = c / np.sqrt(3.0)
+    assert np.all(np.abs(offsets.mean(axis=0)) < 4 * sd / np.sqrt(n))
+    np.testing.assert_allclose(offsets.std(axis=0), sd, rtol=0.06)
+    quiet = QuadLinkViaPointEnv(reset_noise_scale=0.0)
+    np.testing.assert_array_equal(quiet.reset(seed=3)[0][:4], QUAD_LINK_START)
+
+
+def test_effort_cost_counts_the_clipped_torque():
+    """A command ten times the torque limits is clipped before it is applied and before it is charged:
+    the first step's reward (no via-point) is -1e-4 ||limits||^2, the applied joint torques are the limits."""
+    env = QuadLinkViaPointEnv()
+    env.reset(seed=0)
+    limits = env.action_space.high
+    _, reward, *_ = env.step(-10.0 * limits)
+    assert reward == pytest.approx(-1e-4 * float(limits @ limits), rel=1e-12)
+    np.testing.assert_allclose(env.data.qfrc_actuator, -limits)
+
+
+@pytest.mark.parametrize("make_env, demo_cls", [(QuadLinkViaPointEnv, QuadLinkViaPointDemonstrator),
+                                                (lambda: BoxPushingEnv(no_box=True), BoxPushingDemonstrator)])
+def test_demonstrator_torque_noise_has_the_given_std_per_joint(make_env, demo_cls):
+    """Both quad-link demonstrators command the computed-torque law plus N(0, torque_noise_std^2) per joint:
+    1000 commands for one observation at step 1 (reset seed 0, demonstrator seed 7) minus the noise-free
+    command of the same episode (same seed, ``torque_noise_std=0``) have mean 0 within 4 standard errors
+    and the stds (1, 2, 3, 4) N m within 10 % (about 4.5 standard errors)."""
+    env, std, n = make_env(), np.array([1.0, 2.0, 3.0, 4.0]), 1000
+    obs, _ = env.reset(seed=0)
+    quiet, noisy = demo_cls(env, torque_noise_std=0.0, seed=7), demo_cls(env, torque_noise_std=std, seed=7)
+    quiet.act(obs, 0)
+    noisy.act(obs, 0)
+    eps = np.array([noisy.act(obs, 1) for _ in range(n)]) - quiet.act(obs, 1)
+    assert np.all(np.abs(eps.mean(axis=0)) < 4 * std / np.sqrt(n))
+    np.testing.assert_allclose(eps.std(axis=0, ddof=1), std, rtol=0.10)
+
+
+def test_without_posture_noise_every_demonstration_has_the_same_joint_path():
+    """``posture_noise_std=0`` on an env without reset noise: two episodes (reset seeds 0 and 1,
+    demonstrator seeds 0 and 1) have the same joint reference at 0.3, 0.55, 0.8 and 1.0 s (1e-12)."""
+    env = QuadLinkViaPointEnv(reset_noise_scale=0.0)
+    paths = []
+    for seed in (0, 1):
+        demo = QuadLinkViaPointDemonstrator(env, posture_noise_std=0.0, seed=seed)
+        obs, _ = env.reset(seed=seed)
+        demo.act(obs, 0)
+        paths.append([demo.reference(t)[0] for t in (0.3, 0.55, 0.8, 1.0)])
+    np.testing.assert_allclose(paths[0], paths[1], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("end", [None, (2.0, -1.0)])
+def test_demonstration_comes_to_rest_at_its_end_position(end):
+    """After the last via-point the reference moves on to ``end_position`` (default ``QUAD_LINK_END``) and
+    rests there at the end of the episode: at 1.0 s the end-effector of the joint reference is there (1e-9)
+    with zero joint velocity and acceleration (1e-9)."""
+    from promp_gym.tasks.box_pushing.via_point_env import QUAD_LINK_END
+
+    env = QuadLinkViaPointEnv()
+    demo = QuadLinkViaPointDemonstrator(env, end_position=end)
+    obs, _ = env.reset(seed=1)
+    demo.act(obs, 0)
+    q, qd, qdd = demo.reference(env.duration)
+    np.testing.assert_allclose(forward_kinematics(q)[:2], QUAD_LINK_END if end is None else end, atol=1e-9)
+    np.testing.assert_allclose(np.r_[qd, qdd], 0.0, atol=1e-9)

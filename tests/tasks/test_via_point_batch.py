@@ -102,3 +102,29 @@ def test_bad_input_names_the_argument():
         rollout_batch(zero, 2, env=env, dt=0.02)
     with pytest.raises(TypeError, match="policy_fn"):
         rollout_batch(None, 2, env=env)
+
+
+def test_sampled_plant_noise_has_the_env_variance_and_follows_the_seed():
+    """Zero actions: the final velocity is dt * sum_t eps_t, whose variance is T dt noise_std^2 (eps ~
+    N(0, noise_std^2 / dt)).  4000 episodes (seed 0) match it within 10 % (about 4.5 standard errors,
+    sqrt(2 / 4000) relative); seeds 0 and 1 give other noise."""
+    env = ViaPointEnv()
+    zero = lambda y, t: np.zeros((len(y), 1))  # noqa: E731
+    a = rollout_batch(zero, 4000, seed=0, env=env)
+    final_velocity = a["states"][:, -1, 1]
+    assert final_velocity.var(ddof=1) == pytest.approx(env.horizon * env.dt * env.noise_std ** 2, rel=0.10)
+    b = rollout_batch(zero, 4000, seed=1, env=env)
+    assert not np.allclose(a["states"][:, -1], b["states"][:, -1])
+
+
+def test_a_state_that_blows_up_after_the_last_via_point_is_flagged_unstable():
+    """Infinite plant noise on the last step of episode 1 (after both via-points, so its cost stays
+    finite): that episode is unstable and fails, its non-finite velocity is zeroed, the others are untouched."""
+    env = ViaPointEnv()
+    noise = np.zeros((3, env.horizon, 1))
+    noise[1, -1, 0] = np.inf
+    out = rollout_batch(_lqr_policy(LQRDemonstrator(env)), 3, env=env, noise=noise)
+    assert env.via_steps.max() < env.horizon and np.all(np.isfinite(out["costs"]))
+    assert out["unstable"].tolist() == [False, True, False]
+    assert out["success"].tolist() == [True, False, True]
+    assert np.all(np.isfinite(out["states"])) and out["states"][1, -1, 1] == 0.0
