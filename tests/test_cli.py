@@ -647,3 +647,127 @@ def test_evaluate_names_a_file_that_does_not_fit_its_task_and_goes_on(tmp_path, 
         evaluate_shipped(str(folder), n_episodes=3)
     assert main(["evaluate", "--policies", str(folder), "--episodes", "-2"]) == 2
     assert "--episodes must be a positive integer, got -2" in capsys.readouterr().err
+
+
+def test_the_default_policies_folder_is_the_one_holding_the_file_asked_for(tmp_path, monkeypatch):
+    """Found by mutation testing: ``default_policies_dir(file)`` must look for that file, not for any
+    policy file (a ``policies/`` here holding only other tasks' files hid the checkout's file from
+    ``plot``/``render``), and a ``policies/`` beside the package counts as the source checkout's only
+    with its ``pyproject.toml`` (an editable install; a wheel carries no policies)."""
+    from promp_gym import evaluation
+    from promp_gym.evaluation import default_policies_dir
+
+    checkout = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(evaluation.__file__))), "policies")
+    here = tmp_path / "here"
+    (here / "policies").mkdir(parents=True)
+    (here / "policies" / "Other-v0.npz").write_bytes(b"")
+    monkeypatch.chdir(here)
+    assert default_policies_dir() == "policies"                                   # it holds policy files
+    assert default_policies_dir("ViaPoint-v0.npz") == checkout                    # but not this one
+    (here / "policies" / "ViaPoint-v0.npz").write_bytes(b"")
+    assert default_policies_dir("ViaPoint-v0.npz") == "policies"
+    # an installed package beside a policies/ folder: the checkout only with its pyproject.toml
+    site = tmp_path / "site"
+    (site / "policies").mkdir(parents=True)
+    (site / "policies" / "Hockey-v0.npz").write_bytes(b"")
+    monkeypatch.setattr(evaluation, "__file__", str(site / "promp_gym" / "evaluation.py"))
+    assert default_policies_dir("Hockey-v0.npz") == "policies"
+    (site / "pyproject.toml").write_text("")
+    assert default_policies_dir("Hockey-v0.npz") == str(site / "policies")
+
+
+def test_a_recorded_command_is_one_shell_line_that_parses_back():
+    """``recorded_command``: a list gives its flag once per element (``--demos`` is repeated, one file
+    per primitive), None values are left out, and a path with a space is quoted, so that
+    ``shlex.split`` gives back the arguments."""
+    from promp_gym.cli import recorded_command
+
+    line = recorded_command("fit", "promp_gym/BoxPushing-v1", [
+        ("--demos", ["my demos/a.npz", "b.npz", "c.npz"]), ("--seed", None), ("--n-basis", 12)])
+    assert shlex.split(line) == ["promp-gym", "fit", "promp_gym/BoxPushing-v1", "--demos", "my demos/a.npz",
+                                 "--demos", "b.npz", "--demos", "c.npz", "--n-basis", "12"]
+
+
+def test_the_default_train_run_records_the_shipped_refined_files_command():
+    """The command a default ``promp-gym train ViaPoint-v0`` records (its algorithm and budget resolved,
+    the default ``--eval-episodes`` left out) is the one the shipped refined file holds, options in the
+    same order: so that run may replace that file at the default ``--out``, and any other may not."""
+    from promp_gym.cli import _train_budget, _train_command
+    from promp_gym.tasks import TASKS
+
+    shipped = ProMPPolicy.read_metadata(os.path.join(os.path.dirname(SHIPPED), "ViaPoint-v0.refined.npz"))
+    algo, episodes = _train_budget(TASKS["promp_gym/ViaPoint-v0"]["train"], None, None)
+    assert _train_command("promp_gym/ViaPoint-v0", algo, episodes, 0, 100) == shipped["training"]["command"]
+    assert _train_command("promp_gym/ViaPoint-v0", algo, episodes, 0, 20).endswith(" --eval-episodes 20")
+
+
+def test_every_fit_option_is_recorded_so_that_the_command_reruns(tmp_path):
+    """Each ``fit`` setting with a command-line option is recorded under that option's name and the
+    recorded command runs (``--width-factor``, ``--regularization``); a setting without an option (a
+    Python call's ``jerk_weight``) leaves the policy without a command rather than with a wrong one."""
+    first = tmp_path / "a.npz"
+    assert main(["fit", "ViaPoint-v0", "--n-demos", "8", "--width-factor", "1.5", "--regularization", "jerk",
+                 "--eval-episodes", "2", "--out", str(first)]) == 0
+    command = ProMPPolicy.read_metadata(str(first))["training"]["command"]
+    assert command == ("promp-gym fit promp_gym/ViaPoint-v0 --n-demos 8 --width-factor 1.5 --regularization jerk "
+                       "--eval-episodes 2")
+    assert main(shlex.split(command)[1:] + ["--out", str(tmp_path / "b.npz")]) == 0
+    policy, _ = fit_task("promp_gym/ViaPoint-v0", eval_episodes=2, n_demos=8, jerk_weight=1e-10)
+    assert policy.metadata["training"]["command"] is None
+    assert policy.metadata["training"]["fit"]["jerk_weight"] == 1e-10
+
+
+def test_merged_demonstrations_keep_their_order_and_one_task():
+    """``merge_demonstrations``: the episodes of the sets in the order given, each set's recording
+    arguments under ``merged``; sets of two tasks are refused."""
+    from promp_gym.cli import merge_demonstrations
+
+    a = collect_demonstrations("promp_gym/ViaPoint-v0", n=2, seed=0)
+    b = collect_demonstrations("promp_gym/ViaPoint-v0", n=3, seed=1)
+    merged = merge_demonstrations([a, b])
+    assert merged.env_id == "promp_gym/ViaPoint-v0" and len(merged) == 5
+    assert all(x is y for x, y in zip(merged.episodes, a.episodes + b.episodes))
+    assert [m["seed"] for m in merged.metadata["merged"]] == [0, 1]
+    other = DemonstrationSet(b.episodes, "promp_gym/QuadLinkViaPoint-v1", b.dt, b.n_dof, {})
+    with pytest.raises(ValueError, match="one task"):
+        merge_demonstrations([a, other])
+    with pytest.raises(ValueError, match="non-empty"):
+        merge_demonstrations([])
+
+
+def test_a_demonstration_file_of_another_box_position_is_not_taken_for_the_set(tmp_path):
+    """``fit BoxPushing-v1 --demos``: the sets differ by their env arguments (box at 2 m, at 3 m, no box),
+    not by the demonstrator's, so a file recorded with the box at 3 m is refused as the 2-m set, and taken
+    as the 3-m set, the second (one demonstration each)."""
+    from promp_gym.cli import check_demonstration_files
+
+    paths = {}
+    for position in (2.0, 3.0):
+        paths[position] = str(tmp_path / f"box_{position}.npz")
+        collect_demonstrations("promp_gym/BoxPushing-v1", n=1, seed=0,
+                               env_kwargs={"box_position": position}).save(paths[position])
+    assert len(check_demonstration_files("promp_gym/BoxPushing-v1", [paths[2.0], paths[3.0]])) == 2   # box_2m, box_3m
+    with pytest.raises(ValueError, match=r"box_3.0.npz: recorded with \{'env_kwargs': \{'box_position': 3.0\}"):
+        check_demonstration_files("promp_gym/BoxPushing-v1", [paths[3.0]])
+
+
+def test_an_explicit_out_replaces_a_policy_and_no_out_overwrites_demonstrations(tmp_path, capsys, monkeypatch):
+    """``--out`` naming the shipped file replaces it on purpose, whatever command wrote it (only the
+    default ``--out`` is guarded); a policy is never written over a demonstrations file, given as
+    ``--demos`` or not."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "policies").mkdir()
+    target = tmp_path / "policies" / "ViaPoint-v0.npz"
+    target.write_bytes(open(SHIPPED, "rb").read())
+    assert main(["fit", "ViaPoint-v0", "--n-demos", "8", "--eval-episodes", "2", "--out", str(target)]) == 0
+    assert ProMPPolicy.read_metadata(str(target))["training"]["command"] == (
+        "promp-gym fit promp_gym/ViaPoint-v0 --n-demos 8 --eval-episodes 2")
+    demos = tmp_path / "d.npz"
+    assert main(["demos", "ViaPoint-v0", "--n", "2", "--out", str(demos)]) == 0
+    raw = demos.read_bytes()
+    capsys.readouterr()
+    for cmd in (["fit", "ViaPoint-v0", "--n-demos", "8", "--eval-episodes", "2"],
+                ["train", "ViaPoint-v0", "--episodes", "4", "--no-progress", "--out-dir", str(tmp_path / "run")]):
+        assert main(cmd + ["--out", str(demos)]) == 2
+        assert "is a demonstrations file; writing policy over it would destroy it" in capsys.readouterr().err
+    assert demos.read_bytes() == raw and not (tmp_path / "run").exists()

@@ -608,3 +608,44 @@ def test_a_policy_of_a_task_version_no_longer_registered_says_so(tmp_path):
     with pytest.raises(ValueError, match=r"is for task 'promp_gym/BoxPushing-v0', which this promp-gym does not "
                                          r"register .*promp_gym/BoxPushing-v1.*refit"):
         ProMPPolicy.load(str(old))
+
+
+def _episodes_by_hand(policy, n, seed, deterministic):
+    """What ``evaluate`` documents, written out: the policy reseeded with ``seed`` once, episode ``i``
+    reset with ``seed + i``; the returns and the final-step infos."""
+    env = gym.make(ENV_ID)
+    policy.seed(seed)
+    returns, finals = [], []
+    for i in range(n):
+        obs, _ = env.reset(seed=seed + i)
+        state, ret, done = None, 0.0, False
+        while not done:
+            act, state = policy.predict(obs, state=state, deterministic=deterministic)
+            obs, rew, term, trunc, info = env.step(act)
+            ret, done = ret + float(rew), term or trunc
+        returns.append(ret)
+        finals.append(info)
+    return np.array(returns), finals
+
+
+def test_an_evaluation_row_summarises_its_own_seeded_episodes(policy):
+    """Found by mutation testing: a row's numbers were checked only for being plausible, so resetting
+    every episode with the same seed, not reseeding the policy's noise, reporting the variance as
+    ``std_return`` or ignoring ``deterministic`` went unnoticed.  Seed 7, 4 via-point episodes: the row
+    is the mean, standard deviation and final-info means of the episodes run by hand (rtol 1e-12), with
+    the controller noise on and off; the episodes differ from each other."""
+    from promp_gym.evaluation import evaluate
+
+    for deterministic in (False, True):
+        returns, finals = _episodes_by_hand(policy, 4, 7, deterministic)
+        policy.seed(123)     # evaluate reseeds the noise itself: the rng state before it does not matter
+        row = evaluate(policy, n_episodes=4, seed=7, deterministic=deterministic)
+        assert len(set(returns.tolist())) == 4        # reset seeds 7..10: four different episodes
+        assert row["mean_return"] == pytest.approx(returns.mean(), rel=1e-12)
+        assert row["std_return"] == pytest.approx(returns.std(), rel=1e-12)
+        assert row["info_means"]["max_via_error"] == pytest.approx(
+            np.mean([f["max_via_error"] for f in finals]), rel=1e-12)
+        assert row["success_rate"] == np.mean([f["is_success"] for f in finals])
+        if not deterministic:
+            stochastic = returns
+    assert not np.allclose(stochastic, returns)     # the noise was on, then off

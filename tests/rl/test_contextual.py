@@ -225,3 +225,138 @@ def test_wilson_interval_matches_known_values():
     np.testing.assert_allclose(wilson_interval(95, 100), (0.8883, 0.9785), atol=5e-4)
     with pytest.raises(ValueError, match="successes"):
         wilson_interval(11, 10)
+
+
+def test_each_episode_runs_the_primitive_conditioned_on_its_own_goal(contextual):
+    """Found by mutation testing: nothing checked the actions of a contextual policy after the first
+    step, so a controller kept from the previous episode or a time index stuck at 0 went unnoticed.
+    Deterministic actions of 3 steps of an episode (goal of reset seed 1), then 2 steps of a new
+    episode (seed 2, another goal) started with ``episode_start`` from the carried state: each is the
+    model-based controller of ``promp_for_context(that goal)`` at that step (atol 1e-12)."""
+    from promp_gym.control.model_based import ModelBasedController
+
+    policy, _ = contextual
+    env = gym.make(ENV_ID, **policy.env_kwargs)
+    base = env.unwrapped
+    state = None
+    for seed, steps in ((1, 3), (2, 2)):
+        obs, _ = env.reset(seed=seed)
+        goal = obs["desired_goal"][list(policy.context_dims)]
+        expected = ModelBasedController(policy.promp_for_context(goal), base.dynamics_model(),
+                                        **{"horizon": base.horizon, **policy.controller_kwargs})
+        for t in range(steps):
+            act, state = policy.predict(obs, state, episode_start=np.array([t == 0]), deterministic=True)
+            y = policy.observable_state({k: np.asarray(v, dtype=float)[None] for k, v in obs.items()})[0]
+            np.testing.assert_allclose(act, expected.act(y, t, deterministic=True), rtol=0, atol=1e-12)
+            assert state[0].tolist() == [t + 1]
+            obs, *_ = env.step(act)
+
+
+def test_a_context_of_several_goal_components(contextual):
+    """``context_dims`` left out: the context is every component of the desired goal (angle and
+    distance), and the weight-space env observes that 2-D context (the other tests use 1-D contexts,
+    where reading the first component or a (1,)-shaped observation would pass)."""
+    policy, _ = contextual
+    both = ProMPPolicy(policy.promp, ENV_ID, context_features="linear", env_kwargs=policy.env_kwargs)
+    assert both.context_dims == (0, 1)     # the quadratic fit's 2 gain columns serve as [angle, distance]
+    goal = {"desired_goal": np.array([[10.0, 1.5], [-5.0, 1.2]])}
+    np.testing.assert_array_equal(both.context_from_observation(goal), goal["desired_goal"])
+    env = EpisodicWeightSpace(gym.make(ENV_ID, **policy.env_kwargs), both, n_components=8)
+    assert env.observation_space.shape == (2,)
+    obs, _ = env.reset(seed=4)
+    np.testing.assert_allclose(obs, env._task_obs["desired_goal"], rtol=1e-6)
+    assert obs in env.observation_space
+
+
+def test_refinement_env_arguments_and_their_range():
+    """``rl_env_kwargs``: target angles uniform over the range, the distance fixed at the one given;
+    a range outside [-90, 90] degrees or empty is refused by name."""
+    from promp_gym.experiments.hockey_rl import rl_env_kwargs
+
+    assert rl_env_kwargs((-10, 25), distance=1.2, timestep=0.002) == {
+        "goal_angle_range": (-10.0, 25.0), "goal_distance_range": (1.2, 1.2), "timestep": 0.002}
+    for bad in ((10, 10), (20, -20), (-100, 0), (0, 95), (0, float("nan"))):
+        with pytest.raises(ValueError, match="angle_range"):
+            rl_env_kwargs(bad)
+
+
+def test_the_conditioned_policy_takes_its_range_width_and_first_demonstrations(monkeypatch):
+    """``conditioned_policy(angle_range, rbf_width, n_demos)``: the rbf centres span the range given
+    (not the table's), with the width given; the fit is that of the first ``n_demos`` demonstrations
+    of the seed's angle set, contexts and trajectories alike (the map checked at atol 1e-9 against a
+    fit of those demonstrations; the set is recorded once and handed to the function)."""
+    from promp_gym.core.promp import ContextualProMP
+    from promp_gym.demonstrations import collect_demonstration_sets
+    from promp_gym.experiments import hockey_rl
+
+    ds = collect_demonstration_sets(ENV_ID, names=["angle"], seed=0)["angle"]
+    asked = []
+
+    def recorded(env_id, names, seed):
+        asked.append((env_id, names, seed))
+        return {"angle": ds}
+
+    monkeypatch.setattr(hockey_rl, "collect_demonstration_sets", recorded)
+    policy, info = conditioned_policy(seed=0, context_features="rbf", angle_range=(-20, 20), rbf_width=0.5,
+                                      n_demos=6, env_kwargs=FAST)
+    assert asked == [(ENV_ID, ["angle"], 0)] and len(ds) == 10
+    assert policy.context_feature_params == {"low": [-20.0], "high": [20.0], "n_centres": 7, "width": 0.5}
+    assert policy.env_kwargs["goal_angle_range"] == (-20.0, 20.0)
+    assert policy.metadata["demonstrations"] == {"set": "angle", "seed": 0, "n": 6}
+    angles = [ep["infos"]["rest_angle"] for ep in ds.episodes[:6]]
+    assert info["demo_angles"] == angles
+    fit = ContextualProMP.fit(ds.positions()[:6], np.array(angles)[:, None], n_basis=policy.promp.basis.n_basis,
+                              dt=ds.dt)
+    np.testing.assert_allclose(policy.promp.gain[:, :1], fit.gain, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(policy.promp.offset, fit.offset, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(policy.promp.gain[:, 1:], 0.0)
+
+
+def test_contextual_rollouts_and_evaluations_use_their_own_contexts(contextual, monkeypatch):
+    """Found by mutation testing: the optimiser must be told each rollout's own context features (a
+    shuffle credited returns to other targets), the evaluation rows must run the upper-level mean at
+    the evaluation contexts, and the provenance's ``eval_contexts`` are contexts, not features.
+    Seed 5, 2 updates of 2 episodes, 2 evaluation targets: ``tell`` gets phi(s) of the targets its
+    rollouts reset to; the last row's evaluation returns are the refined policy's (its file's) returns
+    at zero action on the evaluation seeds (rtol 1e-6; measured 2e-13: the weights agree to round-off,
+    while the refinement moved these returns from -9.9/-7.7 to -6.9/-5.5)."""
+    import importlib
+
+    refine_module = importlib.import_module("promp_gym.rl.refine")   # (promp_gym.rl.refine is also the function)
+    policy, _ = contextual
+    told, ran = [], []
+    tell, run = ContextualREPS.tell, refine_module._Runner.run
+
+    def recording_tell(self, samples, returns, contexts=None):
+        told.append(np.array(contexts))
+        return tell(self, samples, returns, contexts=contexts)
+
+    def recording_run(self, actions, seeds):
+        ran.append(list(seeds))
+        return run(self, actions, seeds)
+
+    monkeypatch.setattr(ContextualREPS, "tell", recording_tell)
+    monkeypatch.setattr(refine_module._Runner, "run", recording_run)
+    res = refine(policy, algorithm="contextual_reps", episodes=4, batch_size=2, eval_every=2, eval_episodes=2,
+                 seed=5, n_components=8, progress=False)
+    probe = EpisodicWeightSpace(gym.make(ENV_ID, **policy.env_kwargs), policy, n_components=8)
+
+    def contexts(seeds):
+        rows = []
+        for sd in seeds:
+            probe.reset(seed=int(sd))
+            rows.append(probe.context)
+        return np.array(rows)
+
+    eval_seeds = res.provenance["eval_seeds"]
+    rollouts = [seeds for seeds in ran if seeds != eval_seeds]
+    assert len(told) == len(rollouts) == 2
+    for phi, seeds in zip(told, rollouts):
+        np.testing.assert_array_equal(phi, context_feature_vector(contexts(seeds), "quadratic"))
+    np.testing.assert_array_equal(res.provenance["eval_contexts"], contexts(eval_seeds))
+    refined = EpisodicWeightSpace(gym.make(ENV_ID, **res.policy.env_kwargs), res.policy, n_components=8)
+    returns = []
+    for sd in eval_seeds:
+        refined.reset(seed=int(sd))
+        returns.append(refined.step(np.zeros(8))[1])
+    np.testing.assert_allclose(res.curve[-1]["eval_returns"], returns, rtol=1e-6)

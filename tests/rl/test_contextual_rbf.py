@@ -55,7 +55,7 @@ def test_rbf_feature_vector_and_count():
 @pytest.mark.parametrize("params, word", [
     (None, "context_feature_params"), ({"low": -30}, "context_feature_params"),
     ({"low": -30, "high": 30, "centres": 5}, "context_feature_params"),
-    ({"low": 30, "high": -30}, "low < high"), ({"low": -30, "high": float("nan")}, "low < high"),
+    ({"low": 30, "high": -30}, "low < high"), ({"low": 5, "high": 5}, "low < high"), ({"low": -30, "high": float("nan")}, "low < high"),
     ({"low": [-30, 0], "high": 30}, "'low' and 'high'"),
     ({"low": -30, "high": 30, "n_centres": 1}, "n_centres"), ({"low": -30, "high": 30, "n_centres": 2.5}, "n_centres"),
     ({"low": -30, "high": 30, "width": 0}, "width"), ({"low": -30, "high": 30, "width": "wide"}, "width"),
