@@ -258,7 +258,8 @@ def impact_speed_diagnosis(model, promp, fits, samples, t_impact: float = IMPACT
 
     The resting distance follows the puck's launch speed, which follows the blade's speed at
     contact (``distances``, the played-back resting distances of ``"demo_fits"`` and
-    ``"promp_samples"``, give the correlation of ``s`` with them).  That speed is a nonlinear
+    ``"promp_samples"``, give the correlation of ``s`` with them; nan marks an unscored shot,
+    left out).  That speed is a nonlinear
     function of the weights, ``s(w) = |J(q) q_dot|`` (:func:`impact_speeds`); split it into its
     first-order part at the ProMP mean, ``l(w) = s(mu) + g^T (w - mu)`` (``g`` by central
     differences of step ``eps``), and the remainder ``r = s - l``.  A Gaussian with the
@@ -285,8 +286,11 @@ def impact_speed_diagnosis(model, promp, fits, samples, t_impact: float = IMPACT
         out[name] = {part: {"mean": float(np.mean(x)), "std": float(np.std(x, ddof=ddof))}
                      for part, x in (("speed", s), ("linear", lin), ("remainder", s - lin))}
         out[name]["corr_linear_remainder"] = float(np.corrcoef(lin, s - lin)[0, 1]) if len(w) > 2 else float("nan")
-        if distances is not None and name in distances and len(w) > 2:
-            out[name]["corr_speed_distance"] = float(np.corrcoef(s, np.asarray(distances[name], dtype=float))[0, 1])
+        if distances is not None and name in distances:
+            d = np.asarray(distances[name], dtype=float)
+            keep = np.isfinite(d)          # nan: an unscored shot (stats), whose distance says nothing
+            out[name]["corr_speed_distance"] = (float(np.corrcoef(s[keep], d[keep])[0, 1]) if keep.sum() > 2
+                                                else float("nan"))
         out[name]["n"] = int(len(w))
     return out
 
@@ -303,7 +307,7 @@ def fits_and_samples(env, promp, fits, samples) -> dict:
     :func:`impact_speed_diagnosis` of both, correlated with their resting distances
     (``"impact_speed"``)."""
     rows = {"demo_fits": stats(playback(env, promp, fits)), "promp_samples": stats(playback(env, promp, samples))}
-    dist = {key: [d for _, d in r["rest_positions"]] for key, r in rows.items()}
+    dist = {key: np.where(scored_mask(r), [d for _, d in r["rest_positions"]], np.nan) for key, r in rows.items()}
     return {**rows, "impact_speed": impact_speed_diagnosis(env.model, promp, fits, samples, distances=dist)}
 
 

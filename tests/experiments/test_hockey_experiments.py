@@ -330,6 +330,27 @@ def test_impact_speed_diagnosis_separates_the_curved_part():
     assert ang["demo_fits"]["corr_linear_remainder"] < -0.2 < ang["promp_samples"]["corr_linear_remainder"]
 
 
+def test_the_speed_distance_correlation_leaves_unscored_shots_out():
+    """An unscored shot (nan distance: blown up or missed, resting at 0 m) is left out of the correlation of
+    the impact speed with the resting distance instead of pulling it (or making it nan)."""
+    from promp_gym.core.promp import ProMP
+    from promp_gym.demonstrations import collect_demonstration_sets
+    from promp_gym.tasks.hockey.env import HockeyEnv
+
+    ds = collect_demonstration_sets(hx.ENV_ID, ["distance"], seed=0)["distance"]
+    promp = ProMP.fit(ds.positions(), n_basis=hx.N_BASIS, dt=ds.dt)
+    fits = hx.own_fits(ds.positions(), n_basis=hx.N_BASIS, dt=ds.dt)
+    model = HockeyEnv().model
+    speeds = hx.impact_speeds(model, promp, fits)
+    dist = 1.0 + 2.0 * speeds + np.linspace(0.0, 0.05, len(fits))
+    with_gap = dist.copy()
+    with_gap[3] = np.nan
+    d = hx.impact_speed_diagnosis(model, promp, fits, fits[:3], distances={"demo_fits": with_gap})
+    keep = np.arange(len(fits)) != 3
+    expected = np.corrcoef(speeds[keep], dist[keep])[0, 1]
+    assert d["demo_fits"]["corr_speed_distance"] == pytest.approx(expected, rel=1e-12)
+
+
 def test_diagnosis_rows_carry_the_impact_speed(result):
     for name in ("distance", "angle"):
         d = result["diagnosis"][name]["impact_speed"]
