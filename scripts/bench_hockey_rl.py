@@ -110,7 +110,8 @@ Wilson intervals of before and after still overlap (43-62 % and 55-74 %); on the
 the change is 17 shots gained and 5 lost, an exact two-sided McNemar p = 0.017 (:func:`paired_change`
 of the first and last evaluation's ``eval_successes``, ``paired_change`` in the JSON of later runs;
 ``tests/scripts/test_bench_hockey_rl.py`` recomputes it from the shipped JSON's curve).  By angle (before
--> after, of n): [-30, -20) 1 -> 6 of 11, [-20, -10) 21 -> 24 of 24, [-10, 0) 12 -> 10 of 12,
+-> after, of n; :func:`successes_by_angle`, ``by_angle`` in the JSON of later runs, recomputed by the same
+test): [-30, -20) 1 -> 6 of 11, [-20, -10) 21 -> 24 of 24, [-10, 0) 12 -> 10 of 12,
 [0, 10) 17 -> 14 of 17, [10, 20) 2 -> 10 of 20, [20, 30] 0 -> 1 of 16.
 
 Diagnosis.  (1) The needed correction is far: the demonstrator's noise-free strike at +30 degrees
@@ -181,6 +182,24 @@ def paired_change(before, after) -> dict:
     tail = sum(math.comb(n, k) for k in range(min(gained, lost) + 1)) / 2 ** n
     return {"gained": gained, "lost": lost, "both": int(np.sum(b & a)), "neither": int(np.sum(~b & ~a)),
             "mcnemar_p": float(min(1.0, 2 * tail))}
+
+
+#: edges (degrees) of the angle bins of the docstring's before/after split
+ANGLE_BINS = (-30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0)
+
+
+def successes_by_angle(before, after, contexts, edges=ANGLE_BINS) -> list:
+    """Per angle bin ``[edges[i], edges[i+1])`` (the last one closed): the targets in it (``n``) and
+    how many succeeded ``before`` and ``after`` (per-target flags in the order of ``contexts``,
+    ``contexts[:, 0]`` the angles)."""
+    s = np.asarray(contexts, dtype=float)[:, 0]
+    b, a = np.asarray(before, dtype=bool), np.asarray(after, dtype=bool)
+    rows = []
+    for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+        inside = (s >= lo) & ((s <= hi) if i == len(edges) - 2 else (s < hi))
+        rows.append({"low": float(lo), "high": float(hi), "n": int(inside.sum()),
+                     "before": int(b[inside].sum()), "after": int(a[inside].sum())})
+    return rows
 
 
 def _summary(row, contexts, demo_range):
@@ -318,6 +337,7 @@ def main(argv=None) -> dict:
     contexts = res.provenance["eval_contexts"]
     before, after = _summary(evals[0], contexts, demonstrated), _summary(evals[-1], contexts, demonstrated)
     change = paired_change(evals[0]["eval_successes"], evals[-1]["eval_successes"])
+    by_angle = successes_by_angle(evals[0]["eval_successes"], evals[-1]["eval_successes"], contexts)
     settings = {"demo_seed": args.demo_seed, "seed": args.seed, "episodes": args.episodes,
                 "batch_size": args.batch_size, "eval_episodes": args.eval_episodes, "eval_every": args.eval_every,
                 "epsilon": args.epsilon, "n_reuse": args.n_reuse, "initial_std": args.initial_std, "n_components": args.n_components,
@@ -329,6 +349,7 @@ def main(argv=None) -> dict:
                 "env_kwargs": {k: list(v) if isinstance(v, tuple) else v for k, v in policy.env_kwargs.items()}}
     result = {"env_id": "promp_gym/Hockey-v0", "settings": settings, "before": before, "after": after,
               "improvement": after["success_rate"] - before["success_rate"], "paired_change": change,
+              "by_angle": by_angle,
               "learning_curve": [{"episodes": c["episodes"], "success_rate": c["eval_success"],
                                   "mean_return": c["eval_return"]} for c in evals],
               "curve": res.curve, "eval_contexts": contexts, "eval_seeds": res.provenance["eval_seeds"],

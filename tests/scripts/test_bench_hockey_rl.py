@@ -115,3 +115,7 @@ def test_shipped_json_before_after_and_paired_change_recompute():
     assert b._summary(evals[-1], data["eval_contexts"], demo_range) == data["after"]
     change = b.paired_change(evals[0]["eval_successes"], evals[-1]["eval_successes"])
     assert (change["gained"], change["lost"]) == (17, 5) and round(change["mcnemar_p"], 3) == 0.017
+    # the docstring's split by angle: [-30, -20) 1 -> 6 of 11, ..., [20, 30] 0 -> 1 of 16
+    bins = b.successes_by_angle(evals[0]["eval_successes"], evals[-1]["eval_successes"], data["eval_contexts"])
+    assert [(r["before"], r["after"], r["n"]) for r in bins] == [(1, 6, 11), (21, 24, 24), (12, 10, 12),
+                                                                 (17, 14, 17), (2, 10, 20), (0, 1, 16)]
