@@ -134,13 +134,13 @@ def _replacing_another_policy(path: str, given: bool, command: str) -> None:
     command wrote: ``promp-gym fit TASK`` / ``train TASK`` regenerate the shipped files, but a
     run with other settings would silently put its policy where ``evaluate`` reads the shipped
     one.  An explicit ``--out`` (also the same path) is the user's choice."""
-    if given or not os.path.isfile(path) or _file_format(path) != "promp-gym-policy":
+    if given or not os.path.isfile(path):
         return
     from .policy import ProMPPolicy
 
     try:
         recorded = (ProMPPolicy.read_metadata(path).get("training") or {}).get("command")
-    except (ValueError, OSError):
+    except (ValueError, OSError):   # not a readable policy file: nothing of the user's is replaced
         return
     if recorded != command:
         raise ValueError(f"{path} holds the policy written by {recorded!r}; this run ({command}) would replace it "
