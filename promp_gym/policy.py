@@ -321,7 +321,7 @@ class ProMPPolicy:
         if self.contextual:
             pass  # per-episode controllers, built in predict from the episode's context
         elif primitives is None:
-            self.controller = _make_controller("model_based", promp, controller_kwargs, horizon=base.horizon,
+            self.controller = make_controller("model_based", promp, controller_kwargs, horizon=base.horizon,
                                                dynamics=base.dynamics_model())
         else:
             n_sensor = primitives[0].n_sensor
@@ -337,7 +337,7 @@ class ProMPPolicy:
             if primitives[0].n_control != base.action_space.shape[0]:
                 raise ValueError(f"the ProMP has {primitives[0].n_control} controls but the environment's action "
                                  f"space has {base.action_space.shape[0]}")
-            self.controller = _make_controller(controller, promp, controller_kwargs, horizon=base.horizon, dt=base.dt)
+            self.controller = make_controller(controller, promp, controller_kwargs, horizon=base.horizon, dt=base.dt)
         self.metadata = dict(metadata or {})
         self.rng = np.random.default_rng(check_seed(seed, allow_none=True))
 
@@ -497,7 +497,7 @@ class ProMPPolicy:
         out = []
         for i in range(n):
             if t[i] == 0 or self._controllers[i] is None:
-                self._controllers[i] = _make_controller("model_based", self.promp_for_context(ctx[i]),
+                self._controllers[i] = make_controller("model_based", self.promp_for_context(ctx[i]),
                                                         self.controller_kwargs, horizon=self._horizon,
                                                         dynamics=self._dynamics)
             out.append(np.asarray(self._controllers[i].act(y[i], int(t[i]), self.rng, deterministic=deterministic)))
@@ -635,7 +635,7 @@ class ProMPPolicy:
                    env_kwargs=None if given_object else env_kwargs, **context, **ctrl)
 
 
-def _make_controller(kind: str, promp, controller_kwargs: dict, *, horizon: int, dt: float | None = None,
+def make_controller(kind: str, promp, controller_kwargs: dict, *, horizon: int, dt: float | None = None,
                      dynamics=None):
     """The controller a :class:`ProMPPolicy` of ``kind`` runs: its ``controller_kwargs`` over the env's
     ``horizon`` (a setting may override it) and, for the model-free kinds, the env's ``dt``;

@@ -73,12 +73,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..control.model_based import ModelBasedController
-from ..control.mixture import PrimitiveMixture
-from ..control.model_free import ModelFreeController, ModelFreeProMP
+from ..control.model_free import ModelFreeProMP
 from ..core.checks import positive
 from ..core.learning import nearest_spd
 from ..core.promp import ContextualProMP, ProMP
+from ..policy import ProMPPolicy, make_controller
 
 __all__ = ["EpisodicWeightSpace", "whitening_factor", "principal_factor", "require_weight_vector",
            "with_mean", "weight_distribution", "DEFAULT_UNSTABLE_RETURN"]
@@ -255,8 +254,6 @@ class EpisodicWeightSpace(gym.Env):
 
     def __init__(self, env, policy, action_scale: float = 1.0, unstable_return: float = DEFAULT_UNSTABLE_RETURN,
                  deterministic: bool = False, n_components: int | None = None):
-        from ..policy import ProMPPolicy
-
         if not isinstance(policy, ProMPPolicy):
             raise TypeError(f"policy must be a ProMPPolicy, got {type(policy).__name__}")
         require_weight_vector(policy)
@@ -352,12 +349,9 @@ class EpisodicWeightSpace(gym.Env):
 
     def controller_for(self, action, context=None):
         """The controller that runs the task episode of ``action`` (the policy's kind and settings)."""
-        if self.model_free:
-            kind = PrimitiveMixture if self.mixture else ModelFreeController
-            return kind(self.promp_for(action, context), **{"dt": float(self.base.dt), "horizon": int(self.base.horizon),
-                                                            **self.policy.controller_kwargs})
-        return ModelBasedController(self.promp_for(action, context), self._dynamics,
-                                    **{"horizon": self.base.horizon, **self.policy.controller_kwargs})
+        return make_controller(self.policy.controller_name, self.promp_for(action, context),
+                               self.policy.controller_kwargs, horizon=self.base.horizon, dt=self.base.dt,
+                               dynamics=self._dynamics)
 
     def _context_obs(self):
         if self.contextual:

@@ -12,6 +12,7 @@ import pytest
 import promp_gym
 from promp_gym.policy import ProMPPolicy
 from promp_gym.rl import refine
+from promp_gym import policy as policy_module
 from promp_gym.rl import wrapper as wrapper_module
 from promp_gym.rl.checkpoint import load_state
 
@@ -218,7 +219,7 @@ def test_two_workers_give_the_same_numbers_as_one(imitation):
 
 
 def test_blown_up_rollouts_are_penalised_recorded_and_training_goes_on(imitation, monkeypatch):
-    real = wrapper_module.ModelBasedController
+    real = policy_module.ModelBasedController
     chol, _ = wrapper_module.whitening_factor(imitation.promp.weight_cov)
     dim = imitation.promp.dim
 
@@ -230,7 +231,7 @@ def test_blown_up_rollouts_are_penalised_recorded_and_training_goes_on(imitation
             raise np.linalg.LinAlgError("simulated blow-up")
         return real(distribution, *args, **kwargs)
 
-    monkeypatch.setattr(wrapper_module, "ModelBasedController", fragile)
+    monkeypatch.setattr(policy_module, "ModelBasedController", fragile)
     result = refine(imitation, algorithm="power", episodes=50, seed=4, eval_every=5, eval_episodes=3,
                     progress=False, unstable_return=-1e7)
     assert result.provenance["unstable_rollouts"] > 0
@@ -243,7 +244,7 @@ def test_ppo_on_weights_records_blown_up_rollouts_and_the_unnormalised_returns(i
     ``unstable: 0`` whatever happened, and ``promp-gym train --algo ppo`` failed on the missing
     ``unstable_rollouts``), and its ``batch_return`` is the episodic env's reward, not the
     VecNormalize-scaled one: with about half the rollouts at -1e7 the batch mean is far below -1e6."""
-    real = wrapper_module.ModelBasedController
+    real = policy_module.ModelBasedController
     chol, _ = wrapper_module.whitening_factor(imitation.promp.weight_cov)
 
     def fragile(distribution, *args, **kwargs):
@@ -252,7 +253,7 @@ def test_ppo_on_weights_records_blown_up_rollouts_and_the_unnormalised_returns(i
             raise np.linalg.LinAlgError("simulated blow-up")
         return real(distribution, *args, **kwargs)
 
-    monkeypatch.setattr(wrapper_module, "ModelBasedController", fragile)
+    monkeypatch.setattr(policy_module, "ModelBasedController", fragile)
     result = refine(imitation, algorithm="ppo", episodes=64, batch_size=32, seed=5, eval_every=1, eval_episodes=3,
                     progress=False, unstable_return=-1e7)
     rows = [c for c in result.curve if c["batch_return"] is not None]

@@ -9,7 +9,7 @@ import promp_gym
 from _episodes import own_episode
 from promp_gym.policy import ProMPPolicy
 from promp_gym.rl import EpisodicWeightSpace
-from promp_gym.rl import wrapper as wrapper_module
+from promp_gym import policy as policy_module
 
 ENV_ID = "promp_gym/ViaPoint-v0"
 
@@ -86,7 +86,7 @@ def test_blow_ups_get_the_stated_penalty_and_never_raise(policy, monkeypatch):
         def __init__(self, *args, **kwargs):
             raise np.linalg.LinAlgError("singular")
 
-    monkeypatch.setattr(wrapper_module, "ModelBasedController", Exploding)
+    monkeypatch.setattr(policy_module, "ModelBasedController", Exploding)
     env.reset(seed=1)
     _, reward, _, _, info = env.step(np.zeros(env.promp.dim))
     assert reward == -123.0 and info["unstable"] and "singular" in info["error"]
