@@ -135,7 +135,7 @@ import numpy as np  # noqa: E402
 
 from promp_gym.files import atomic_write_json  # noqa: E402
 import promp_gym  # noqa: E402
-from promp_gym.cli import build_model_free_policy, fit_primitive, merge_demonstrations  # noqa: E402
+from promp_gym.pipelines import build_model_free_policy, fit_primitive, merge_demonstrations  # noqa: E402
 from promp_gym.demonstrations import collect_demonstration_sets, collect_demonstrations  # noqa: E402
 from promp_gym.evaluation import wilson_interval  # noqa: E402
 from promp_gym.policy import ProMPPolicy  # noqa: E402

@@ -104,7 +104,7 @@ def final_eval_seed(seed: int) -> int:
 def imitation_policy(seed: int, n_demos: int):
     """The imitation policy of one seed: ``n_demos`` biased demonstrations, the task's fit."""
     import promp_gym
-    from promp_gym.cli import fit_task
+    from promp_gym.pipelines import fit_task
     from promp_gym.tasks import TASKS
 
     train = TASKS[ENV_ID]["train"]

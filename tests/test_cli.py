@@ -6,7 +6,8 @@ import shlex
 import numpy as np
 import pytest
 
-from promp_gym.cli import fit_task, main, train_task
+from promp_gym.cli import main
+from promp_gym.pipelines import fit_task, train_task
 from promp_gym.demonstrations import DemonstrationSet, collect_demonstrations
 from promp_gym.policy import ProMPPolicy
 
@@ -36,7 +37,7 @@ def assert_regenerates(new_path, shipped_path):
     ``REGEN_RTOL`` of each array's largest entry) and the same metadata (floats to ``REGEN_RTOL``).
 
     On this machine ``fit`` and ``train`` rewrite the shipped files byte for byte on any number of
-    cores (``promp_gym.cli._one_blas_thread``), but OpenBLAS chooses its kernels by CPU, so on another
+    cores (``promp_gym.pipelines._one_blas_thread``), but OpenBLAS chooses its kernels by CPU, so on another
     CPU the last bits can differ (the thread count alone moved BoxPushing's covariances by 6.5e-11 and
     its mean return by 2.3e-9); the tolerance is far below anything that changes a policy.
     """
@@ -179,7 +180,7 @@ def test_plot_compares_with_the_demonstrator_the_policy_learned_from():
     """``plot`` records fresh demonstrations with the demonstrator arguments of the policy's provenance
     (the quad-link policy was fitted to a 0.15-rad posture spread, the refined via-point policy to a
     demonstrator aiming 0.1 high), not the demonstrator's defaults."""
-    from promp_gym.cli import demonstrator_kwargs_of
+    from promp_gym.pipelines import demonstrator_kwargs_of
 
     shipped = os.path.dirname(SHIPPED)
     meta = lambda name: ProMPPolicy.read_metadata(os.path.join(shipped, name))  # noqa: E731
@@ -434,7 +435,7 @@ def test_fit_and_train_run_blas_on_one_thread():
     ``train_task`` every BLAS library (numpy's and scipy's OpenBLAS) runs on one thread."""
     from threadpoolctl import threadpool_info
 
-    from promp_gym.cli import _one_blas_thread
+    from promp_gym.pipelines import _one_blas_thread
 
     seen = _one_blas_thread(lambda: [(i["prefix"], i["num_threads"]) for i in threadpool_info()
                                      if i["user_api"] == "blas"])()
@@ -473,7 +474,7 @@ def test_train_refines_a_model_free_primitive_for_its_moved_via_point(tmp_path, 
     meta = policy.metadata["training"]
     assert meta["task_env_kwargs"]["via_weight"] == 1e5 and meta["demonstration_sets"][0]["name"] == "default"
     # the demonstrator the primitive learned from is the set's (what `promp-gym plot` records afresh)
-    from promp_gym.cli import demonstrator_kwargs_of
+    from promp_gym.pipelines import demonstrator_kwargs_of
     assert demonstrator_kwargs_of(policy.metadata) == {"posture_noise_std": 0.15, "torque_noise_std": 5.0}
     assert meta["demonstrations"] == 30 and meta["refinement"]["n_components"] == 29
     assert meta["refinement"]["algorithm"] == "cmaes" and meta["refinement"]["episodes_used"] == 28
@@ -680,7 +681,7 @@ def test_a_recorded_command_is_one_shell_line_that_parses_back():
     """``recorded_command``: a list gives its flag once per element (``--demos`` is repeated, one file
     per primitive), None values are left out, and a path with a space is quoted, so that
     ``shlex.split`` gives back the arguments."""
-    from promp_gym.cli import recorded_command
+    from promp_gym.pipelines import recorded_command
 
     line = recorded_command("fit", "promp_gym/BoxPushing-v1", [
         ("--demos", ["my demos/a.npz", "b.npz", "c.npz"]), ("--seed", None), ("--n-basis", 12)])
@@ -692,7 +693,7 @@ def test_the_default_train_run_records_the_shipped_refined_files_command():
     """The command a default ``promp-gym train ViaPoint-v0`` records (its algorithm and budget resolved,
     the default ``--eval-episodes`` left out) is the one the shipped refined file holds, options in the
     same order: so that run may replace that file at the default ``--out``, and any other may not."""
-    from promp_gym.cli import _train_budget, _train_command
+    from promp_gym.pipelines import _train_budget, _train_command
     from promp_gym.tasks import TASKS
 
     shipped = ProMPPolicy.read_metadata(os.path.join(os.path.dirname(SHIPPED), "ViaPoint-v0.refined.npz"))
@@ -720,7 +721,7 @@ def test_every_fit_option_is_recorded_so_that_the_command_reruns(tmp_path):
 def test_merged_demonstrations_keep_their_order_and_one_task():
     """``merge_demonstrations``: the episodes of the sets in the order given, each set's recording
     arguments under ``merged``; sets of two tasks are refused."""
-    from promp_gym.cli import merge_demonstrations
+    from promp_gym.pipelines import merge_demonstrations
 
     a = collect_demonstrations("promp_gym/ViaPoint-v0", n=2, seed=0)
     b = collect_demonstrations("promp_gym/ViaPoint-v0", n=3, seed=1)
@@ -739,7 +740,7 @@ def test_a_demonstration_file_of_another_box_position_is_not_taken_for_the_set(t
     """``fit BoxPushing-v1 --demos``: the sets differ by their env arguments (box at 2 m, at 3 m, no box),
     not by the demonstrator's, so a file recorded with the box at 3 m is refused as the 2-m set, and taken
     as the 3-m set, the second (one demonstration each)."""
-    from promp_gym.cli import check_demonstration_files
+    from promp_gym.pipelines import check_demonstration_files
 
     paths = {}
     for position in (2.0, 3.0):

@@ -6,7 +6,7 @@ import pytest
 
 import promp_gym
 from promp_gym import ProMP
-from promp_gym.cli import fit_task
+from promp_gym.pipelines import fit_task
 from promp_gym.demonstrations import DemonstrationSet, collect_demonstration_sets
 from promp_gym.evaluation import evaluate
 from promp_gym.policy import ProMPPolicy

@@ -305,7 +305,7 @@ BOX_ID = "promp_gym/BoxPushing-v1"
 @pytest.fixture(scope="module")
 def box_primitives():
     """Two small model-free primitives of the box-pushing task (6 demonstrations each, 10 functions)."""
-    from promp_gym.cli import fit_primitive
+    from promp_gym.pipelines import fit_primitive
 
     prims = []
     for k, kwargs in enumerate(({"no_box": True}, {"box_position": 2.0})):

@@ -38,7 +38,7 @@ factor), with the conditioned covariance.
 Outputs in ``out_dir``: ``checkpoint.npz`` every ``checkpoint_every`` iterations
 (atomic), ``curve.json`` and ``curve.png`` (episodes vs. success rate and return of the
 current mean, evaluated every ``eval_every`` iterations), and the refined policy is
-returned (the caller saves it; :func:`promp_gym.cli` writes it under ``policies/``) with
+returned (the caller saves it; :func:`promp_gym.pipelines.train_task` writes it under ``policies/``) with
 its provenance: ``metadata["training"]`` is the input policy's record with this run under
 ``"refinement"`` (:func:`refined_metadata`).
 
