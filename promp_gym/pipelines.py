@@ -70,6 +70,31 @@ def _check_fittable(env_id: str, spec: dict) -> None:
                          "promp-gym plot promp_gym/Hockey-v0, its refinement promp-gym train promp_gym/Hockey-v0)")
 
 
+#: evaluation episodes of fit and train are seeded apart from the demonstrations' seeds (``seed + i``)
+EVAL_SEED_OFFSET = 10_000_000
+
+
+def _evaluate_and_record(policy, training: dict, eval_episodes: int, seed: int, extra: dict | None = None,
+                         row_keys=()) -> dict:
+    """Measure ``policy`` on ``eval_episodes`` episodes seeded ``EVAL_SEED_OFFSET + seed`` and make its
+    metadata the provenance ``training`` followed by that measurement (the keys every policy file
+    of fit and train has, then the row's ``row_keys`` and ``extra``, in that order, so that the same
+    command writes the same file).  The evaluation runs with ``training`` already in place: the
+    row reads how the policy came about.  :return: the evaluation row."""
+    from .evaluation import evaluate
+
+    policy.metadata = {"training": training}
+    row = evaluate(policy, n_episodes=eval_episodes, seed=EVAL_SEED_OFFSET + seed)
+    policy.metadata = {
+        "training": training,
+        "success_rate": row["success_rate"], "success_ci95": row["ci95"], "eval_episodes": row["episodes"],
+        "eval_seed": EVAL_SEED_OFFSET + seed, "mean_return": row["mean_return"],
+        **{k: row.get(k) for k in row_keys}, **(extra or {}),
+        "promp_gym_version": promp_gym.__version__,
+    }
+    return row
+
+
 #: ``promp-gym fit`` options of ``fit_task``'s fit-setting overrides
 _FIT_FLAGS = {"n_basis": "--n-basis", "width_factor": "--width-factor", "regularization": "--regularization",
               "alpha": "--alpha"}
@@ -147,7 +172,6 @@ def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int
     if kind != "model_based":
         raise ValueError(f"TASKS[{env_id!r}]['fit']['kind'] must be model_based, model_free or mixture, got {kind!r}")
     from .demonstrations import DemonstrationSet, collect_demonstrations
-    from .evaluation import evaluate
     from .policy import ProMPPolicy
 
     fit_cfg = dict(spec.get("fit", {}))
@@ -181,15 +205,7 @@ def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int
         training["demonstrator_kwargs"] = demos.metadata["demonstrator_kwargs"]
     if "selected" in demos.metadata:   # a subset of a recorded set (DemonstrationSet indexing)
         training["demo_selected"] = demos.metadata["selected"]
-    policy.metadata = {"training": training}   # the evaluation row reads how the policy came about
-    # evaluation episodes are seeded apart from the demonstrations' seeds
-    row = evaluate(policy, n_episodes=eval_episodes, seed=10_000_000 + seed)
-    policy.metadata = {
-        "training": training,
-        "success_rate": row["success_rate"], "success_ci95": row["ci95"], "eval_episodes": row["episodes"],
-        "eval_seed": 10_000_000 + seed, "mean_return": row["mean_return"],
-        "demo_success_rate": demos.success_rate(), "promp_gym_version": promp_gym.__version__,
-    }
+    row = _evaluate_and_record(policy, training, eval_episodes, seed, extra={"demo_success_rate": demos.success_rate()})
     if out:
         policy.save(out)
     return policy, row
@@ -311,20 +327,13 @@ def check_demonstration_files(env_id: str, paths) -> list:
 
 
 def _fit_model_free(env_id, kind, demos, out, eval_episodes, seed, n_demos, command, **overrides):
-    from .evaluation import evaluate
-
     if n_demos is not None:
         raise ValueError(f"n_demos: {env_id} uses its named demonstration sets ({', '.join(TASKS[env_id]['fit']['primitives'])}); "
                          "change TASKS or pass demos")
     policy, _, _, seed = build_model_free_policy(env_id, demos, seed, **overrides)
     policy.metadata["training"]["command"] = command
-    row = evaluate(policy, n_episodes=eval_episodes, seed=10_000_000 + seed)
-    policy.metadata.update({
-        "success_rate": row["success_rate"], "success_ci95": row["ci95"], "eval_episodes": row["episodes"],
-        "eval_seed": 10_000_000 + seed, "mean_return": row["mean_return"],
-        "correction_fraction": row.get("correction_fraction"),
-        "promp_gym_version": promp_gym.__version__,
-    })
+    row = _evaluate_and_record(policy, policy.metadata["training"], eval_episodes, seed,
+                               row_keys=("correction_fraction",))
     if out:
         policy.save(out)
     return policy, row
@@ -384,7 +393,7 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
         imitation = ProMPPolicy(imitation.promp, env_id, controller=imitation.controller_name,
                                 env_kwargs={**imitation.env_kwargs, **task_kwargs}, seed=seed,
                                 metadata=imitation.metadata, **imitation.controller_kwargs)
-        before = evaluate(imitation, n_episodes=eval_episodes, seed=10_000_000 + seed)
+        before = evaluate(imitation, n_episodes=eval_episodes, seed=EVAL_SEED_OFFSET + seed)
     opt_kwargs = dict(cfg.get("optimizer_kwargs", {}).get(algorithm, {}))
     batch = cfg.get("batch_size", {}).get(algorithm)
     result = refine(imitation, env_id, algorithm=algorithm, episodes=episodes, n_envs=n_envs, seed=seed,
@@ -446,7 +455,7 @@ def _train_contextual(env_id, cfg, algorithm, episodes, seed, n_envs, out, out_d
     algorithm, episodes = _train_budget(cfg, algorithm, episodes)
     module, func = cfg["policy"].split(":")
     imitation, _ = getattr(importlib.import_module(module), func)(seed=seed, context_features=cfg["context_features"])
-    before = evaluate(imitation, n_episodes=eval_episodes, seed=10_000_000 + seed)
+    before = evaluate(imitation, n_episodes=eval_episodes, seed=EVAL_SEED_OFFSET + seed)
     kwargs = {"batch_size": cfg.get("batch_size", {}).get(algorithm), "eval_every": cfg.get("eval_every", 5),
               "n_components": cfg.get("n_components"), "initial_std": cfg.get("initial_std"),
               "optimizer_kwargs": dict(cfg.get("optimizer_kwargs", {}).get(algorithm, {})), **(refine_kwargs or {})}
@@ -463,22 +472,13 @@ def _finish_training(env_id, algorithm, episodes, seed, training, before, result
     the imitation policy came about, and the ``promp-gym train`` command that makes the same file,
     None when ``has_command`` is false: a Python call with ``refine_kwargs`` or another demonstrator),
     save it.  :return: ``(policy, before, after, result)``."""
-    from .evaluation import evaluate
-
     policy = result.policy
     command = _train_command(env_id, algorithm, episodes, seed, eval_episodes) if has_command else None
     record = {"method": "imitation+rl", **training,
               # wall time stays out of the file so that the same command rewrites it byte for byte
               "refinement": {k: v for k, v in result.provenance.items() if k != "wall_time_s"},
               "imitation_success_rate": before["success_rate"], "command": command}
-    policy.metadata = {"training": record}   # the evaluation row reads how the policy came about
-    after = evaluate(policy, n_episodes=eval_episodes, seed=10_000_000 + seed)
-    policy.metadata = {
-        "training": record,
-        "success_rate": after["success_rate"], "success_ci95": after["ci95"], "eval_episodes": after["episodes"],
-        "eval_seed": 10_000_000 + seed, "mean_return": after["mean_return"],
-        "promp_gym_version": promp_gym.__version__,
-    }
+    after = _evaluate_and_record(policy, record, eval_episodes, seed)
     if out:
         policy.save(out)
     return policy, before, after, result

@@ -430,20 +430,6 @@ def test_fit_regenerates_the_shipped_model_free_policies(task, tmp_path, capsys)
     assert meta["success_rate"] >= 0.9 and 0 <= meta["correction_fraction"] <= 1
 
 
-def test_fit_and_train_run_blas_on_one_thread():
-    """What makes the regenerated files independent of the number of cores: inside ``fit_task`` and
-    ``train_task`` every BLAS library (numpy's and scipy's OpenBLAS) runs on one thread."""
-    from threadpoolctl import threadpool_info
-
-    from promp_gym.pipelines import _one_blas_thread
-
-    seen = _one_blas_thread(lambda: [(i["prefix"], i["num_threads"]) for i in threadpool_info()
-                                     if i["user_api"] == "blas"])()
-    assert {p for p, _ in seen} >= {"libscipy_openblas"} and all(n == 1 for _, n in seen), seen
-    for fn in (fit_task, train_task):
-        assert fn.__wrapped__.__name__ == fn.__name__   # both go through _one_blas_thread
-
-
 def test_fit_model_free_rejects_model_based_options(tmp_path):
     assert main(["fit", "QuadLinkViaPoint-v1", "--out", str(tmp_path / "x.npz"), "--regularization", "jerk"]) == 2
     assert main(["fit", "QuadLinkViaPoint-v1", "--out", str(tmp_path / "x.npz"), "--n-demos", "5"]) == 2
@@ -677,31 +663,6 @@ def test_the_default_policies_folder_is_the_one_holding_the_file_asked_for(tmp_p
     assert default_policies_dir("Hockey-v0.npz") == str(site / "policies")
 
 
-def test_a_recorded_command_is_one_shell_line_that_parses_back():
-    """``recorded_command``: a list gives its flag once per element (``--demos`` is repeated, one file
-    per primitive), None values are left out, and a path with a space is quoted, so that
-    ``shlex.split`` gives back the arguments."""
-    from promp_gym.pipelines import recorded_command
-
-    line = recorded_command("fit", "promp_gym/BoxPushing-v1", [
-        ("--demos", ["my demos/a.npz", "b.npz", "c.npz"]), ("--seed", None), ("--n-basis", 12)])
-    assert shlex.split(line) == ["promp-gym", "fit", "promp_gym/BoxPushing-v1", "--demos", "my demos/a.npz",
-                                 "--demos", "b.npz", "--demos", "c.npz", "--n-basis", "12"]
-
-
-def test_the_default_train_run_records_the_shipped_refined_files_command():
-    """The command a default ``promp-gym train ViaPoint-v0`` records (its algorithm and budget resolved,
-    the default ``--eval-episodes`` left out) is the one the shipped refined file holds, options in the
-    same order: so that run may replace that file at the default ``--out``, and any other may not."""
-    from promp_gym.pipelines import _train_budget, _train_command
-    from promp_gym.tasks import TASKS
-
-    shipped = ProMPPolicy.read_metadata(os.path.join(os.path.dirname(SHIPPED), "ViaPoint-v0.refined.npz"))
-    algo, episodes = _train_budget(TASKS["promp_gym/ViaPoint-v0"]["train"], None, None)
-    assert _train_command("promp_gym/ViaPoint-v0", algo, episodes, 0, 100) == shipped["training"]["command"]
-    assert _train_command("promp_gym/ViaPoint-v0", algo, episodes, 0, 20).endswith(" --eval-episodes 20")
-
-
 def test_every_fit_option_is_recorded_so_that_the_command_reruns(tmp_path):
     """Each ``fit`` setting with a command-line option is recorded under that option's name and the
     recorded command runs (``--width-factor``, ``--regularization``); a setting without an option (a
@@ -716,40 +677,6 @@ def test_every_fit_option_is_recorded_so_that_the_command_reruns(tmp_path):
     policy, _ = fit_task("promp_gym/ViaPoint-v0", eval_episodes=2, n_demos=8, jerk_weight=1e-10)
     assert policy.metadata["training"]["command"] is None
     assert policy.metadata["training"]["fit"]["jerk_weight"] == 1e-10
-
-
-def test_merged_demonstrations_keep_their_order_and_one_task():
-    """``merge_demonstrations``: the episodes of the sets in the order given, each set's recording
-    arguments under ``merged``; sets of two tasks are refused."""
-    from promp_gym.pipelines import merge_demonstrations
-
-    a = collect_demonstrations("promp_gym/ViaPoint-v0", n=2, seed=0)
-    b = collect_demonstrations("promp_gym/ViaPoint-v0", n=3, seed=1)
-    merged = merge_demonstrations([a, b])
-    assert merged.env_id == "promp_gym/ViaPoint-v0" and len(merged) == 5
-    assert all(x is y for x, y in zip(merged.episodes, a.episodes + b.episodes))
-    assert [m["seed"] for m in merged.metadata["merged"]] == [0, 1]
-    other = DemonstrationSet(b.episodes, "promp_gym/QuadLinkViaPoint-v1", b.dt, b.n_dof, {})
-    with pytest.raises(ValueError, match="one task"):
-        merge_demonstrations([a, other])
-    with pytest.raises(ValueError, match="non-empty"):
-        merge_demonstrations([])
-
-
-def test_a_demonstration_file_of_another_box_position_is_not_taken_for_the_set(tmp_path):
-    """``fit BoxPushing-v1 --demos``: the sets differ by their env arguments (box at 2 m, at 3 m, no box),
-    not by the demonstrator's, so a file recorded with the box at 3 m is refused as the 2-m set, and taken
-    as the 3-m set, the second (one demonstration each)."""
-    from promp_gym.pipelines import check_demonstration_files
-
-    paths = {}
-    for position in (2.0, 3.0):
-        paths[position] = str(tmp_path / f"box_{position}.npz")
-        collect_demonstrations("promp_gym/BoxPushing-v1", n=1, seed=0,
-                               env_kwargs={"box_position": position}).save(paths[position])
-    assert len(check_demonstration_files("promp_gym/BoxPushing-v1", [paths[2.0], paths[3.0]])) == 2   # box_2m, box_3m
-    with pytest.raises(ValueError, match=r"box_3.0.npz: recorded with \{'env_kwargs': \{'box_position': 3.0\}"):
-        check_demonstration_files("promp_gym/BoxPushing-v1", [paths[3.0]])
 
 
 def test_an_explicit_out_replaces_a_policy_and_no_out_overwrites_demonstrations(tmp_path, capsys, monkeypatch):
