@@ -14,6 +14,21 @@ time index is the recurrent ``state`` (a 1-tuple holding an ``(n_envs,)`` int ar
 it is reset to 0 where ``episode_start`` is true.  ``deterministic=True`` switches the
 controller's injected noise off (the plant's own noise is, of course, still there).
 
+Episode boundaries.  ``episode_start`` marks the *first observation of an episode*, as SB3's
+``VecEnv`` hands it over (a done step returns the reset observation) and as gymnasium's vector
+envs do with ``vector_kwargs={"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP}``:
+there ``episode_start = terminated | truncated`` of the last step.  Gymnasium's default,
+``NEXT_STEP``, returns the terminal observation with the done flag and the reset observation one
+step later (that step's action is ignored): pass the done flags one step late
+(``episode_start, last_done = last_done, terminated | truncated``).  Passed at once they restart
+the clock on the terminal observation, and every later episode runs one step ahead of its
+primitive; nothing in the observation shows it, so the policy cannot tell.  Measured on the
+shipped policies (``python scripts/diagnose_vector_autoreset.py --json
+scripts/results/diag_vector_autoreset.json``, 100 episodes, 2 envs): ViaPoint-v0 succeeds in 81 %
+that way against 100 % in either right pattern, QuadLinkViaPoint-v1 in 34 % against 99 %.  A time index
+past the episode's ``horizon`` steps (a new episode without ``episode_start``) raises
+``ValueError``: the controller would run it on its last step's gains.
+
 Contextual primitives (Eq. 2.23).  A :class:`~promp_gym.core.promp.ContextualProMP` with the
 model-based controller makes a *contextual* policy for goal-conditioned tasks (gymnasium-robotics
 ``GoalEnv`` dict observations): at the first step of every episode the context ``s`` is read
@@ -300,6 +315,8 @@ class ProMPPolicy:
         self._sensor_of = None
         self.controller_name = controller
         self.controller_kwargs = dict(controller_kwargs)
+        #: steps of an episode of the env (every task's episode has ``horizon`` steps, fewer if it blows up)
+        self.episode_steps = int(base.horizon)
         self.context_dims = None
         self.context_features = None
         self.context_feature_params = None
@@ -453,6 +470,15 @@ class ProMPPolicy:
             if start.shape != (n,):
                 raise ValueError(f"episode_start must have shape ({n},), got {start.shape}")
             t = np.where(start, 0, t)
+        late = t > self.episode_steps
+        if np.any(late):
+            # t == episode_steps is the terminal observation (gymnasium's next-step autoreset hands it over
+            # before the reset); past it a new episode ran on the last episode's clock
+            raise ValueError(f"time index {int(t[late][0])} in state (environment(s) {np.flatnonzero(late).tolist()}) "
+                             f"is past the end of an episode ({self.episode_steps} steps): a new episode began "
+                             "without episode_start; pass the done flags as episode_start (with gymnasium's "
+                             "default next-step autoreset, one step late: see ProMPPolicy's docstring) or "
+                             "state=None after a reset")
         y = self.observable_state(obs)
         bad = ~np.all(np.isfinite(y), axis=1)
         if np.any(bad):

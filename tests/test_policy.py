@@ -275,6 +275,72 @@ def test_predict_state_must_be_what_predict_returned(policy):
     policy.predict(obs, state=state)
 
 
+def test_a_new_episode_without_episode_start_is_an_error_not_a_run_on_the_last_gains(policy):
+    """The step after the last one of an episode (t = horizon, the terminal observation that
+    gymnasium's next-step autoreset hands over) is still accepted; one more, a new episode on the old
+    clock, raises instead of running the whole episode on the controller's last gains."""
+    env = gym.make(ENV_ID)
+    obs, _ = env.reset(seed=0)
+    state = (np.array([env.unwrapped.horizon]),)
+    _, state = policy.predict(obs, state=state)
+    with pytest.raises(ValueError, match=r"time index 101 .* past the end of an episode \(100 steps\).*episode_start"):
+        policy.predict(obs, state=state)
+    policy.predict(obs, state=state, episode_start=[True])
+    with pytest.raises(ValueError, match=r"environment\(s\) \[1\]"):
+        policy.predict(np.stack([obs, obs]), state=(np.array([3, 101]),))
+
+
+def _vector_episodes(policy, mode, late: bool, n_envs=2, episodes=2, seed=7):
+    """Actions of the first ``episodes`` episodes of each env of a gymnasium SyncVectorEnv in autoreset
+    ``mode``, with the done flags passed as ``episode_start`` one step late (``late``) or at once."""
+    envs = gym.make_vec(ENV_ID, num_envs=n_envs, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode})
+    obs, _ = envs.reset(seed=seed)
+    runs = [[[]] for _ in range(n_envs)]
+    state, start, last_done, acting = None, np.ones(n_envs, bool), np.zeros(n_envs, bool), np.ones(n_envs, bool)
+    while min(len(r) for r in runs) <= episodes:
+        actions, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+        for i in np.flatnonzero(acting):
+            runs[i][-1].append(actions[i].copy())
+        obs, _, term, trunc, _ = envs.step(actions)
+        done = term | trunc
+        for i in np.flatnonzero(done):
+            runs[i].append([])
+        # next-step autoreset ignores the action of the step after a done one
+        acting = ~done if mode == gym.vector.AutoresetMode.NEXT_STEP else np.ones(n_envs, bool)
+        start, last_done = (last_done, done) if late else (done, done)
+    envs.close()
+    return [[np.array(ep) for ep in r[:episodes]] for r in runs]
+
+
+def test_gymnasium_vector_envs_in_the_documented_patterns_act_as_single_envs(policy):
+    """Run in a gymnasium vector env as ProMPPolicy's docstring says (same-step autoreset with the done
+    flags at once, next-step autoreset with them one step late), each env's episodes get the actions a
+    single env gets with the same seeds (its first reset seeded, the later ones not, as autoreset does).
+    Next-step autoreset with the flags at once runs the second episode one step ahead: other actions."""
+    single = []
+    for i in range(2):
+        env = gym.make(ENV_ID)
+        eps = []
+        for k in range(2):
+            obs, _ = env.reset(seed=7 + i) if k == 0 else env.reset()
+            state, done, acts = None, False, []
+            while not done:
+                a, state = policy.predict(obs, state=state, deterministic=True)
+                acts.append(a)
+                obs, _, term, trunc, _ = env.step(a)
+                done = term or trunc
+            eps.append(np.array(acts))
+        single.append(eps)
+    for mode, late in ((gym.vector.AutoresetMode.SAME_STEP, False), (gym.vector.AutoresetMode.NEXT_STEP, True)):
+        vec = _vector_episodes(policy, mode, late)
+        for i in range(2):
+            for k in range(2):
+                np.testing.assert_allclose(vec[i][k], single[i][k], rtol=0, atol=1e-9, err_msg=f"{mode} env {i} ep {k}")
+    wrong = _vector_episodes(policy, gym.vector.AutoresetMode.NEXT_STEP, late=False)
+    np.testing.assert_allclose(wrong[0][0], single[0][0], rtol=0, atol=1e-9)
+    assert wrong[0][1].shape == single[0][1].shape and np.abs(wrong[0][1] - single[0][1]).max() > 1e-3
+
+
 def test_controller_settings_may_override_the_env_horizon(promp):
     """horizon=... for the model-based controller overrides the env's (it was a TypeError: "got
     multiple values for keyword argument 'horizon'")."""
