@@ -28,8 +28,8 @@ import numpy as np
 
 import promp_gym  # noqa: F401  (registers the environments)
 from .files import atomic_imsave, atomic_write_json
-from .pipelines import (_fit_command, _train_budget, _train_command, check_demonstration_files,
-                        check_trainable, demonstrator_kwargs_of, fit_task, train_task)
+from .pipelines import (check_demonstration_files, check_trainable, demonstrator_kwargs_of, fit_command, fit_task,
+                        train_budget, train_command, train_task)
 from .tasks import TASKS
 
 __all__ = ["main"]
@@ -269,7 +269,7 @@ def _run(args) -> int:
         _not_another_kind(out, "promp-gym-policy")
         overrides = {"n_basis": args.n_basis, "width_factor": args.width_factor,
                      "regularization": args.regularization, "alpha": args.alpha}
-        command = _fit_command(env_id, args.demos, args.seed, args.n_demos, args.eval_episodes, overrides)
+        command = fit_command(env_id, args.demos, args.seed, args.n_demos, args.eval_episodes, overrides)
         _replacing_another_policy(out, args.out is not None, command)
         demos = args.demos
         if demos and TASKS[env_id].get("fit", {}).get("kind") in ("model_free", "mixture"):
@@ -300,8 +300,8 @@ def _run(args) -> int:
             taken[os.path.abspath(path)] = "the policy file (--out)"
         _writable(out)
         _not_another_kind(out, "promp-gym-policy")
-        _replacing_another_policy(out, args.out is not None, _train_command(
-            env_id, *_train_budget(TASKS[env_id].get("train", {}), algo, args.episodes), args.seed,
+        _replacing_another_policy(out, args.out is not None, train_command(
+            env_id, *train_budget(TASKS[env_id].get("train", {}), algo, args.episodes), args.seed,
             args.eval_episodes))
         _writable(os.path.join(out_dir, "curve.json"), "--out-dir")
         if args.json:

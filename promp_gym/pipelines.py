@@ -22,7 +22,8 @@ import promp_gym  # noqa: F401  (registers the environments)
 from .tasks import TASKS
 
 __all__ = ["fit_task", "train_task", "check_trainable", "check_demonstration_files", "fit_primitive",
-           "merge_demonstrations", "build_model_free_policy", "recorded_command", "demonstrator_kwargs_of"]
+           "merge_demonstrations", "build_model_free_policy", "recorded_command", "fit_command", "train_command",
+           "train_budget", "demonstrator_kwargs_of"]
 
 
 def _one_blas_thread(fn):
@@ -118,14 +119,14 @@ def recorded_command(verb: str, env_id: str, options) -> str:
     return shlex.join(parts)
 
 
-def _train_command(env_id, algorithm, episodes, seed, eval_episodes) -> str:
+def train_command(env_id, algorithm, episodes, seed, eval_episodes) -> str:
     """The ``promp-gym train`` command of a run (algorithm and budget resolved to the task's defaults)."""
     return recorded_command("train", env_id, [
         ("--algo", algorithm), ("--episodes", episodes), ("--seed", seed),
         ("--eval-episodes", None if eval_episodes == _EVAL_EPISODES else eval_episodes)])
 
 
-def _fit_command(env_id, demos, seed, n_demos, eval_episodes, overrides):
+def fit_command(env_id, demos, seed, n_demos, eval_episodes, overrides):
     """``fit_task``'s call as the ``promp-gym fit`` command that makes the same file, or None when
     it has none: demonstrations passed in memory, or a fit setting the command line cannot set."""
     if demos is not None and not (isinstance(demos, str) or
@@ -165,7 +166,7 @@ def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int
         raise ValueError(f"n_demos (--n-demos {n_demos}): the demonstrations are the ones given (--demos); "
                          "record a set of that size with promp-gym demos --n, or leave n_demos out")
     if command is None:
-        command = _fit_command(env_id, demos, seed, n_demos, eval_episodes, overrides)
+        command = fit_command(env_id, demos, seed, n_demos, eval_episodes, overrides)
     kind = spec.get("fit", {}).get("kind", "model_based")
     if kind in ("model_free", "mixture"):
         return _fit_model_free(env_id, kind, demos, out, eval_episodes, seed, n_demos, command, **overrides)
@@ -375,7 +376,7 @@ def train_task(env_id: str, algorithm: str | None = None, episodes: int | None =
         return _train_contextual(env_id, cfg, algorithm, episodes, seed, n_envs, out, out_dir, resume, eval_episodes,
                                  progress, demonstrator_kwargs, refine_kwargs)
     kind = spec.get("fit", {}).get("kind", "model_based")
-    algorithm, episodes = _train_budget(cfg, algorithm, episodes)
+    algorithm, episodes = train_budget(cfg, algorithm, episodes)
     demo_kwargs = dict(cfg.get("demonstrator_kwargs", {}) if demonstrator_kwargs is None else demonstrator_kwargs)
     if kind == "model_based":
         n_demos = int(spec.get("fit", {}).get("n_demos", 50))
@@ -431,7 +432,7 @@ def check_trainable(env_id: str, algorithm: str | None = None) -> None:
                          f"promp_gym/Hockey-v0); {env_id} has none: use power, reps, cmaes or ppo")
 
 
-def _train_budget(cfg: dict, algorithm, episodes):
+def train_budget(cfg: dict, algorithm, episodes):
     """The algorithm and the budget of a ``train`` run (the task's defaults when None), checked."""
     algorithm = algorithm or cfg.get("algorithm", "power")
     if episodes is None:
@@ -452,7 +453,7 @@ def _train_contextual(env_id, cfg, algorithm, episodes, seed, n_envs, out, out_d
     if demonstrator_kwargs:
         raise ValueError(f"demonstrator_kwargs: {env_id}'s policy builder records its demonstration set with the "
                          f"arguments in TASKS (got {demonstrator_kwargs!r})")
-    algorithm, episodes = _train_budget(cfg, algorithm, episodes)
+    algorithm, episodes = train_budget(cfg, algorithm, episodes)
     module, func = cfg["policy"].split(":")
     imitation, _ = getattr(importlib.import_module(module), func)(seed=seed, context_features=cfg["context_features"])
     before = evaluate(imitation, n_episodes=eval_episodes, seed=EVAL_SEED_OFFSET + seed)
@@ -473,7 +474,7 @@ def _finish_training(env_id, algorithm, episodes, seed, training, before, result
     None when ``has_command`` is false: a Python call with ``refine_kwargs`` or another demonstrator),
     save it.  :return: ``(policy, before, after, result)``."""
     policy = result.policy
-    command = _train_command(env_id, algorithm, episodes, seed, eval_episodes) if has_command else None
+    command = train_command(env_id, algorithm, episodes, seed, eval_episodes) if has_command else None
     record = {"method": "imitation+rl", **training,
               # wall time stays out of the file so that the same command rewrites it byte for byte
               "refinement": {k: v for k, v in result.provenance.items() if k != "wall_time_s"},

@@ -339,7 +339,7 @@ class ProMPPolicy:
             pass  # per-episode controllers, built in predict from the episode's context
         elif primitives is None:
             self.controller = make_controller("model_based", promp, controller_kwargs, horizon=base.horizon,
-                                               dynamics=base.dynamics_model())
+                                              dynamics=base.dynamics_model())
         else:
             n_sensor = primitives[0].n_sensor
             if n_sensor:
@@ -524,8 +524,8 @@ class ProMPPolicy:
         for i in range(n):
             if t[i] == 0 or self._controllers[i] is None:
                 self._controllers[i] = make_controller("model_based", self.promp_for_context(ctx[i]),
-                                                        self.controller_kwargs, horizon=self._horizon,
-                                                        dynamics=self._dynamics)
+                                                       self.controller_kwargs, horizon=self._horizon,
+                                                       dynamics=self._dynamics)
             out.append(np.asarray(self._controllers[i].act(y[i], int(t[i]), self.rng, deterministic=deterministic)))
         return np.stack(out)
 
@@ -662,7 +662,7 @@ class ProMPPolicy:
 
 
 def make_controller(kind: str, promp, controller_kwargs: dict, *, horizon: int, dt: float | None = None,
-                     dynamics=None):
+                    dynamics=None):
     """The controller a :class:`ProMPPolicy` of ``kind`` runs: its ``controller_kwargs`` over the env's
     ``horizon`` (a setting may override it) and, for the model-free kinds, the env's ``dt``;
     ``dynamics`` is the model-based controller's plant."""

@@ -43,13 +43,13 @@ def test_the_default_train_run_records_the_shipped_refined_files_command():
     """The command a default ``promp-gym train ViaPoint-v0`` records (its algorithm and budget resolved,
     the default ``--eval-episodes`` left out) is the one the shipped refined file holds, options in the
     same order: so that run may replace that file at the default ``--out``, and any other may not."""
-    from promp_gym.pipelines import _train_budget, _train_command
+    from promp_gym.pipelines import train_budget, train_command
     from promp_gym.tasks import TASKS
 
     shipped = ProMPPolicy.read_metadata(os.path.join(os.path.dirname(SHIPPED), "ViaPoint-v0.refined.npz"))
-    algo, episodes = _train_budget(TASKS["promp_gym/ViaPoint-v0"]["train"], None, None)
-    assert _train_command("promp_gym/ViaPoint-v0", algo, episodes, 0, 100) == shipped["training"]["command"]
-    assert _train_command("promp_gym/ViaPoint-v0", algo, episodes, 0, 20).endswith(" --eval-episodes 20")
+    algo, episodes = train_budget(TASKS["promp_gym/ViaPoint-v0"]["train"], None, None)
+    assert train_command("promp_gym/ViaPoint-v0", algo, episodes, 0, 100) == shipped["training"]["command"]
+    assert train_command("promp_gym/ViaPoint-v0", algo, episodes, 0, 20).endswith(" --eval-episodes 20")
 
 
 def test_merged_demonstrations_keep_their_order_and_one_task():
