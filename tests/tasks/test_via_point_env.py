@@ -72,6 +72,9 @@ def test_render_rgb_array_draws_the_trajectory():
     env.close()
     fresh = gym.make(ENV_ID, render_mode="rgb_array").unwrapped         # before reset: the empty axes
     assert fresh.render().shape == first.shape
+    # one frame per step, so that RecordVideo plays an episode in real time, whatever dt
+    assert fresh.metadata["render_fps"] == 100 and gym.make(ENV_ID, dt=0.02).unwrapped.metadata["render_fps"] == 50
+    assert fresh.metadata["render_fps"] == 100                          # the class's metadata is not shared
 
 
 # ------------------------------------------------------------------ episode structure

@@ -100,14 +100,15 @@ class ViaPointEnv(gym.Env):
     ``via_points`` is a sequence of ``(time, position)`` pairs; a position may be a scalar
     (all DoFs) or a sequence of ``n_dof`` values.  Times must be multiples of ``dt``.
     ``render_mode="rgb_array"``: :meth:`render` returns a 240 x 320 (height x width) RGB plot of
-    the positions so far and the via-points (matplotlib, no display needed).
+    the positions so far and the via-points (matplotlib, no display needed);
+    ``metadata["render_fps"]`` is ``1 / dt`` rounded, one frame per step (it was 30 whatever ``dt``).
 
     ## Version History
 
     * v0: initial version.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100}   # 1 / dt of the default dt; per env: 1 / dt
     #: units of the state's positions and velocities (figures; the arm tasks' joints are in rad)
     state_units = ("m", "m/s")
 
@@ -130,6 +131,8 @@ class ViaPointEnv(gym.Env):
         self.noise_std, self.via_weight, self.action_cost = float(noise_std), float(via_weight), float(action_cost)
         self.tolerance, self.max_action = float(tolerance), float(max_action)
         self.render_mode = render_mode
+        # one frame per step: a video of an episode plays in real time (RecordVideo reads render_fps)
+        self.metadata = dict(self.metadata, render_fps=int(round(1.0 / self.dt)))
         try:
             self.start_position = np.broadcast_to(np.asarray(start_position, dtype=float), (self.n_dof,)).copy()
         except (TypeError, ValueError):
