@@ -235,6 +235,13 @@ class ProMPPolicy:
         ``discretization``, ``speed``; model-free: ``kp``, ``kd``, ``alpha``, ``beta``, ...;
         mixture: also ``offset_mean``, ``offset_std``, ``n_offsets``, ``memory``).  The
         model-free controllers run with the environment's ``dt`` and ``horizon`` unless given.
+        The movement must last the whole episode: ``speed`` (Eq. 2.5) above ``duration / (horizon
+        dt)``, which ends the phase before the episode does, and a ``horizon`` shorter than the
+        env's are errors.  Past its end a stroke ProMP defines no movement: the controllers hold
+        the phase at 1 and chase the end state's velocity with a fixed position, and the actions
+        grow by orders of magnitude (the shipped ViaPoint-v0 policy at ``speed=2``; a controller
+        built directly still does that).  For a faster movement make the episode shorter (ViaPoint-v0's ``duration``,
+        with via-points inside it).
     :param metadata: extra provenance stored by :meth:`save` (not the file's own fields:
         ``task``, ``env_kwargs``, ``basis``, ``controller``, ...).
     :param env_kwargs: the arguments of ``gym.make`` when ``env`` is an ID.  For an env object
@@ -317,6 +324,7 @@ class ProMPPolicy:
         self.controller_kwargs = dict(controller_kwargs)
         #: steps of an episode of the env (every task's episode has ``horizon`` steps, fewer if it blows up)
         self.episode_steps = int(base.horizon)
+        _check_movement_spans_episode([promp] if primitives is None else primitives, self.controller_kwargs, base)
         self.context_dims = None
         self.context_features = None
         self.context_feature_params = None
@@ -510,7 +518,9 @@ class ProMPPolicy:
             want = space[k].shape
             v = v[None] if single else v
             if v.shape != (first.shape[0] if not single else 1, *want):
-                raise ValueError(f"observation[{k!r}] must have shape {want} per environment, got {obs[k].shape}")
+                raise ValueError(f"observation[{k!r}] must have shape {want} per environment, so "
+                                 f"{(first.shape[0], *want) if not single else want} like observation['observation'] "
+                                 f"({first.shape}), got {obs[k].shape}")
             out[k] = v
         return out, single
 
@@ -553,7 +563,8 @@ class ProMPPolicy:
             raise ValueError(f"metadata must not set the policy file's own fields {clash}: they are written from the "
                              f"policy itself (task {self.env_id!r}, its env_kwargs, basis and controller)")
         # named here: json.dumps of the whole file says neither the entry nor the fix
-        for what, entries in (("metadata", meta), ("the controller setting", _jsonable(self.controller_kwargs))):
+        for what, entries in (("metadata", meta), ("the controller setting", _jsonable(self.controller_kwargs)),
+                              ("the env argument", _jsonable(self.env_kwargs))):
             for key, value in entries.items():
                 try:
                     json.dumps(value)
@@ -572,7 +583,7 @@ class ProMPPolicy:
             return
         head = {"format": _FORMAT, "format_version": 1 if self.primitives is None else 2,
                 "task": self.env_id, "env_version": (self.env_id or "-v?").rsplit("-", 1)[-1],
-                "env_kwargs": self.env_kwargs}
+                "env_kwargs": _jsonable(self.env_kwargs)}
         ctrl = {"controller": {"name": self.controller_name, **_jsonable(self.controller_kwargs)}}
         if self.primitives is None:
             body = {**head, "n_dof": self.promp.n_dof, "duration": self.promp.duration,
@@ -659,6 +670,32 @@ class ProMPPolicy:
                              f"controller {name!r}: {unknown}")
         return cls(promp, env, controller=name, seed=seed, metadata=keep,
                    env_kwargs=None if given_object else env_kwargs, **context, **ctrl)
+
+
+def _check_movement_spans_episode(distributions, controller_kwargs: dict, base) -> None:
+    """``ValueError`` when the controller's movement would end before the env's episode does (see
+    :class:`ProMPPolicy`'s ``controller_kwargs``): a ``horizon`` setting shorter than the episode, or a
+    ``speed`` whose phase reaches 1 before the last step (periodic primitives have no end)."""
+    horizon = controller_kwargs.get("horizon")
+    if horizon is not None and isinstance(horizon, (int, np.integer)) and int(horizon) < base.horizon:
+        raise ValueError(f"horizon={int(horizon)}: the controller would plan {int(horizon)} steps of the env's "
+                         f"{base.horizon}-step episode and run the rest on its last step's gains; leave horizon out")
+    speed, dt = controller_kwargs.get("speed", 1.0), getattr(base, "dt", None)
+    if dt is None or not isinstance(speed, (int, float, np.integer, np.floating)) or not speed > 0:
+        return   # the controller checks its own settings
+    for dist in distributions:
+        # a ProMP's basis, a ModelFreeProMP's position basis (model-free primitives are strokes)
+        basis = getattr(dist, "basis", getattr(dist, "position_basis", None))
+        duration = getattr(dist, "duration", None)
+        if basis is None or duration is None or getattr(basis, "periodic", False):
+            continue
+        end = float(speed) * base.horizon * float(dt)
+        if end > float(duration) * (1 + 1e-9):
+            raise ValueError(f"speed={speed}: the {duration:g}-s movement would end at step "
+                             f"{int(np.floor(duration / (float(speed) * float(dt)) + 1e-9))} of the env's "
+                             f"{base.horizon}-step episode ({base.horizon * float(dt):g} s), and a stroke primitive "
+                             f"defines no movement after its end; use speed <= {duration / (base.horizon * float(dt)):g}"
+                             f" or an episode of {duration / float(speed):g} s")
 
 
 def make_controller(kind: str, promp, controller_kwargs: dict, *, horizon: int, dt: float | None = None,

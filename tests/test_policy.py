@@ -266,6 +266,16 @@ def test_a_policy_keeps_the_arguments_of_the_env_it_was_built_with(promp, tmp_pa
         box.close()
 
 
+def test_numpy_env_arguments_save_as_plain_json(promp, tmp_path):
+    """env_kwargs holding numpy values (a researcher's ``np.int64`` or 0-d array) are written as plain
+    numbers, and the policy loads back on the same env; they were a bare ``TypeError`` from json."""
+    policy = ProMPPolicy(promp, ENV_ID, env_kwargs={"n_dof": np.int64(1), "noise_std": np.array(4.0)}, seed=0)
+    policy.save(str(tmp_path / "p.npz"))
+    back = ProMPPolicy.load(str(tmp_path / "p.npz"))
+    assert back.env_kwargs == {"n_dof": 1, "noise_std": 4.0}
+    assert ProMPPolicy.read_metadata(str(tmp_path / "p.npz"))["env_kwargs"] == {"n_dof": 1, "noise_std": 4.0}
+
+
 def test_predict_state_must_be_what_predict_returned(policy):
     obs, _ = gym.make(ENV_ID).reset(seed=0)
     for bad in ((np.array([-1]),), (np.array([np.nan]),), (np.array([0.5]),)):
@@ -343,9 +353,31 @@ def test_gymnasium_vector_envs_in_the_documented_patterns_act_as_single_envs(pol
 
 def test_controller_settings_may_override_the_env_horizon(promp):
     """horizon=... for the model-based controller overrides the env's (it was a TypeError: "got
-    multiple values for keyword argument 'horizon'")."""
-    pol = ProMPPolicy(promp, ENV_ID, horizon=50)
-    assert pol.controller.horizon == 50
+    multiple values for keyword argument 'horizon'"); shorter than the episode it is refused (the
+    controller would run the rest of the episode on its last step's gains)."""
+    pol = ProMPPolicy(promp, ENV_ID, horizon=150)
+    assert pol.controller.horizon == 150
+    with pytest.raises(ValueError, match=r"horizon=50: .* 100-step episode"):
+        ProMPPolicy(promp, ENV_ID, horizon=50)
+
+
+def test_a_faster_movement_must_last_the_episode(promp, box_primitives):
+    """Eq. 2.5 temporal modulation through the policy: a speed that ends the stroke before the episode
+    (its phase would sit at 1, the controllers chasing the end state's velocity with a fixed position)
+    is refused, naming the step where it ends, for the model-based and the model-free controllers; a
+    slower one, or a faster one in an episode as short as the movement, runs, its phase reaching 1 at
+    the last step exactly."""
+    with pytest.raises(ValueError, match=r"speed=2.0: the 1-s movement would end at step 50 of the env's 100-step"):
+        ProMPPolicy(promp, ENV_ID, speed=2.0)
+    with pytest.raises(ValueError, match=r"end at step 83 .* speed <= 1 or an episode of 0.833333 s"):
+        ProMPPolicy(promp, ENV_ID, speed=1.2)
+    with pytest.raises(ValueError, match=r"speed=1.5: the 2-s movement would end at step 133 of the env's 200-step"):
+        ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", speed=1.5)
+    assert ProMPPolicy(promp, ENV_ID, speed=0.5).controller.phases()[-1] == pytest.approx(0.5)
+    fast = ProMPPolicy(promp, ENV_ID, env_kwargs={"duration": 0.5, "via_points": [(0.15, -0.2), (0.35, 0.3)]},
+                       speed=2.0)
+    z = fast.controller.phases()
+    assert fast.episode_steps == 50 and len(z) == 51 and z[-1] == pytest.approx(1.0) and z[-2] < 1.0
 
 
 def test_save_is_atomic_and_keeps_the_old_file_on_failure(policy, tmp_path, monkeypatch):
@@ -487,11 +519,11 @@ def test_controller_settings_save_in_their_documented_numpy_forms(box_primitives
     """A mixture's ``offsets`` are "a sequence of 1-D arrays" and a horizon may be a numpy integer: both
     save and load back as the same settings; a setting JSON cannot hold is named, and nothing is written."""
     offsets = [np.array([0.0, 0.05]), np.array([-0.05, 0.0, 0.05])]   # one array per primitive (two here)
-    policy = ProMPPolicy(box_primitives, BOX_ID, controller="mixture", offsets=offsets, horizon=np.int64(150), seed=0)
+    policy = ProMPPolicy(box_primitives, BOX_ID, controller="mixture", offsets=offsets, horizon=np.int64(250), seed=0)
     path = tmp_path / "p.npz"
     policy.save(str(path))
     back = ProMPPolicy.load(str(path))
-    assert back.controller_kwargs == {"offsets": [o.tolist() for o in offsets], "horizon": 150}
+    assert back.controller_kwargs == {"offsets": [o.tolist() for o in offsets], "horizon": 250}
     _assert_same_deterministic_actions(policy, back, steps=3)
     odd = ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", kp=np.array([1.0, 1, 1, 1]), seed=0)
     odd.controller_kwargs["kp"] = {1, 2}   # (a set: no JSON form)

@@ -565,8 +565,14 @@ def _refine_ppo(policy, spec, fingerprint, settings, n_envs, out_dir, progress, 
                 stop_iteration):
     """PPO on weights (Otto et al. 2022) with stable-baselines3 on the episodic env.
 
-    One PPO rollout (``n_steps * n_envs`` episodes) is one iteration of the curve.  The budget is
-    run in whole rollouts (``episodes_used`` records the number).  ``out_dir/checkpoint.npz``
+    One PPO rollout (``n_steps * n_envs`` episodes) is one iteration of the curve.  SB3 calls the
+    rollout-end callback before its gradient steps on that rollout, so row ``r`` (``episodes`` =
+    the episodes collected so far) evaluates the policy after ``r - 1`` updates: read off this
+    curve, episodes-to-target count one rollout more than the policy has learned from.  A last
+    row, at the episode count of the last rollout, evaluates the policy after all updates (the one
+    returned), so the curve has ``iterations + 1`` rows, as the ask/tell optimisers' curve has with
+    its row for iteration 0.  The budget is run in whole rollouts (``episodes_used`` records the
+    number).  ``out_dir/checkpoint.npz``
     holds, in one atomically written file, the SB3 model (its own zip format, as bytes), the
     running reward statistics of ``VecNormalize``, the curve and the settings.  It is written
     every ``checkpoint_every`` rollouts and at the end, and ``resume=True`` continues the budget

@@ -106,6 +106,10 @@ def test_policy_predicts_from_dict_observations_single_and_batched(contextual):
         policy.predict(np.zeros(19))
     with pytest.raises(ValueError, match="lacks the keys"):
         policy.predict({"observation": obs[0]["observation"]})
+    # a batch whose goal lacks the batch axis: the message gives the shape wanted, not only the per-env one
+    with pytest.raises(ValueError, match=r"observation\['desired_goal'\] must have shape \(2,\) per environment, so "
+                                         r"\(2, 2\) like observation\['observation'\] \(\(2, \d+\)\), got \(2,\)"):
+        policy.predict({**batch, "desired_goal": obs[0]["desired_goal"]})
 
 
 def test_contextual_policy_rejects_bad_arguments(contextual):
@@ -137,11 +141,12 @@ def test_contextual_policy_takes_its_controller_settings_as_the_other_policies_d
     misspelt setting fails at construction, not at the first predict of an episode."""
     policy, _ = contextual
     kw = dict(env_kwargs=FAST, context_dims=policy.context_dims, context_features=policy.context_features)
-    short = ProMPPolicy(policy.promp, ENV_ID, horizon=50, seed=0, **kw)
     env = gym.make(ENV_ID, **FAST)
+    longer = env.unwrapped.horizon + 10     # (a horizon shorter than the episode is refused, tests/test_policy.py)
+    stated = ProMPPolicy(policy.promp, ENV_ID, horizon=longer, seed=0, **kw)
     obs, _ = env.reset(seed=3)
-    short.predict(obs, episode_start=np.array([True]), deterministic=True)
-    assert short._controllers[0].horizon == 50
+    stated.predict(obs, episode_start=np.array([True]), deterministic=True)
+    assert stated._controllers[0].horizon == longer
     with pytest.raises(TypeError, match=r"controller settings \['regularisation'\] are not arguments"):
         ProMPPolicy(policy.promp, ENV_ID, regularisation=(1e-5, 1e-3), **kw)
 

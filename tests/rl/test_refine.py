@@ -258,6 +258,9 @@ def test_ppo_on_weights_records_blown_up_rollouts_and_the_unnormalised_returns(i
                     progress=False, unstable_return=-1e7)
     rows = [c for c in result.curve if c["batch_return"] is not None]
     assert len(rows) == 2
+    # one row per rollout, then the returned policy's evaluation at the last rollout's episode count
+    assert len(result.curve) == result.provenance["iterations"] + 1 == 3
+    assert result.curve[-1]["episodes"] == rows[-1]["episodes"] and result.curve[-1]["eval_success"] is not None
     assert result.provenance["unstable_rollouts"] == sum(c["unstable"] for c in rows) > 5
     assert all(c["batch_return"] < -1e6 and 0 <= c["batch_success"] <= 1 for c in rows)
 
