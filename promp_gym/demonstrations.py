@@ -215,7 +215,7 @@ def collect_demonstrations(env_id: str, n: int = 50, seed: int = 0, env_kwargs: 
     (seeds 0 and 1 share ``n - 1`` of them): for independent sets, e.g. a pilot and a
     measurement, use seeds at least ``n`` apart.
 
-    :param env_id: a registered ``promp_gym/<Task>-v0``.
+    :param env_id: a registered ``promp_gym/<Task>-vN``.
     :param n: number of episodes (>= 1).
     :param env_kwargs: arguments of ``gym.make``.
     :param demonstrator_kwargs: arguments of the task's demonstrator (e.g. ``bias``).

@@ -27,11 +27,13 @@ Changes to the shipped model (each a decision; the parameters are arguments of :
   3-vector ``[d, 0, 0]``.
 * **Timestep.** ``TIMESTEP`` = 1 ms (the thesis' control step), ``implicitfast`` integrator.
 
-Joint limits (rad, from the shipped model = Franka's datasheet)
-----------------------------------------------------------------
+Joint limits (rad, from the shipped model)
+------------------------------------------
 ``JOINT_LIMITS`` = joint 1 +-2.8973, joint 2 +-1.7628, joint 3 +-2.8973, joint 4 [-3.0718, -0.4],
-joint 5 +-2.8973, joint 6 [-1.6573, 2.1127], joint 7 +-2.8973.  They are MuJoCo joint limits (soft
-constraints).  Franka's velocity limits (2.175 rad/s joints 1-4, 2.61 rad/s joints 5-7) are
+joint 5 +-2.8973, joint 6 [-1.6573, 2.1127], joint 7 +-2.8973: those of gymnasium-robotics'
+``chain.xml``.  They differ from Franka's published ones in two joints: joint 4's upper limit
+(Franka: -0.0698) and joint 6, whose zero is shifted in that model (Franka: [-0.0175, 3.7525]).
+They are MuJoCo joint limits (soft constraints).  Franka's velocity limits (2.175 rad/s joints 1-4, 2.61 rad/s joints 5-7) are
 documented as ``VELOCITY_LIMITS`` but not enforced by the simulation.
 
 Inverse-dynamics acceleration interface (:class:`InverseDynamics`)

@@ -1,7 +1,8 @@
 """Tests of promp_gym/QuadLinkViaPoint-v1 (thesis Sec. 3.4.4, Fig. 3.5-3.7) and its demonstrator.
 
 Measured with the default demonstrator: 30 of 30 demonstrations (seeds 0-29) meet both
-via-points, distances mean 6 mm and at most 10 mm for the 0.05 m tolerance.
+via-points, distances mean 3.1 mm and at most 9.7 mm for the 0.05 m tolerance (v1's end-effector
+reading; v0's stale one gave a mean of 6 mm).
 """
 import os
 
@@ -64,6 +65,8 @@ def test_thirty_demonstrations_meet_the_via_points(demos):
     assert len(demos) == 30
     assert demos.success_rate() >= 0.9                        # measured: 30 / 30
     assert max(ep["infos"]["max_via_error"] for ep in demos.episodes) < 0.05
+    distances = np.array([ep["infos"]["via_distances"] for ep in demos.episodes])   # (30, 2)
+    assert distances.mean() < 0.005 and distances.max() < 0.012    # measured: 3.1 mm and 9.7 mm
 
 
 def test_wide_in_joint_space_narrow_at_the_task_space_via_points(demos):

@@ -414,8 +414,9 @@ class QuadLinkViaPointDemonstrator:
 
     ``ID`` = mj_inverse on an arm-only scratch model, ``eps ~ N(0, torque_noise_std^2)``.
 
-    Measured (30 demonstrations, seeds 0-29): all meet both via-points, distance 6 mm on
-    average and 10 mm at most; at the via-points the end-effector's std is 1-2 mm while the
+    Measured (30 demonstrations, seeds 0-29, ``tests/tasks/test_quad_link_via_point.py``): all
+    meet both via-points, distance 3.1 mm on average and 9.7 mm at most (v1's end-effector
+    reading; v0's, one substep stale, gave 6 mm on average); at the via-points the end-effector's std is 1-2 mm while the
     joints' is 0.17-0.33 rad; peak torques (227, 147, 72, 20) N m.
 
     :param env: the (unwrapped) quad-link via-point environment.

@@ -32,9 +32,12 @@ desired angle corrected by the measured angle bias of :data:`ANGLE_TABLE`.
 Noise (a human's imprecision; stated defaults, all parameters): the aim angle ``angle_noise_std``
 = 1.0 degree, the relative impact speed ``speed_noise_std`` = 2 %, the postures
 ``posture_noise_std`` = 0.005 rad per joint of the backswing and follow-through postures and of the
-impact posture's null space (the contact is very sensitive to the blade's pose at impact: the same
-noise on the whole impact posture gave a distance spread of 0.13 m at 1.5 m, against 0.04 m from the
-speed noise; the aim noise alone gives an angle spread of 0.75 degrees).  Drawn per episode from the env's
+impact posture's null space (the contact is very sensitive to the blade's pose at impact, so the noise
+is kept out of the pose that touches the puck).  Measured, 100 straight shots at (0 degrees, 1.5 m)
+per source, the env's reset noise off (``OMP_NUM_THREADS=1 python scripts/diagnose_hockey_noise.py
+--json scripts/results/diag_hockey_noise.json``, 2 min): the aim noise alone spreads the resting
+angle 1.08 degrees, the speed noise alone the distance 0.052 m, the posture noise alone 0.01 degrees
+and 0.001 m; all three 1.08 degrees and 0.052 m.  Drawn per episode from the env's
 ``np_random`` at ``act(obs, 0)`` (episode ``i`` of :func:`promp_gym.collect_demonstrations`
 depends only on its reset seed) or from the demonstrator's own ``seed``.
 """

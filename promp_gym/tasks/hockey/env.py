@@ -172,10 +172,11 @@ class HockeyEnv(MujocoEnv, GoalEnv):
     ## Speed
 
     Measured with ``OMP_NUM_THREADS=1 python scripts/bench_hockey_speed.py --json OUT`` (2-core
-    machine shared with other work, mujoco 4.0.1; two runs): 7,700-8,700 steps/s with zero
-    actions, 2,600-2,900 agent steps/s for the demonstrator's strikes counting the puck's slide
-    inside the final step (4,900-5,400 physics steps/s), about 3 episodes per second; raw
-    ``mj_step`` of the scene 51,000-56,000 steps/s.
+    machine, mujoco 4.0.1; three runs of this release, ``scripts/results/bench_hockey_speed.json``
+    one of them): 8,900-14,300 steps/s with zero actions, 3,800-4,300 agent steps/s for the
+    demonstrator's strikes counting the puck's slide inside the final step (7,100-8,100 physics
+    steps/s), about 4 episodes per second; raw ``mj_step`` of the scene 77,000-81,000 steps/s.
+    The machine is shared, so single runs vary by tens of percent.
 
     ## Version History
 
