@@ -46,7 +46,8 @@ def evaluate(policy, env_id: str | None = None, n_episodes: int = 100, seed: int
     ``predict(obs, state, deterministic)`` (then pass ``env_id``).
 
     Episode ``i`` is reset with seed ``seed + i``; the policy's noise is reseeded with
-    ``seed``.  Sampling the controller noise (``deterministic=False``) is the default
+    ``seed`` (a ProMPPolicy's ``seed()``; an SB3 model's ``set_random_seed()``, which seeds torch's
+    sampling).  Sampling the controller noise (``deterministic=False``) is the default
     because the stochastic controller is what reproduces the distribution.
 
     :return: dict with ``task``, ``episodes``, ``success_rate``, ``ci95``, ``mean_return``,
@@ -62,8 +63,10 @@ def evaluate(policy, env_id: str | None = None, n_episodes: int = 100, seed: int
         raise ValueError("env_id is needed: the policy names no task (only a ProMPPolicy does)")
     kwargs = dict(getattr(policy, "env_kwargs", {}) if env_kwargs is None else env_kwargs)
     env = gym.make(env_id, **kwargs)
-    if hasattr(policy, "seed"):
-        policy.seed(seed)
+    # an SB3 model's ``seed`` is the int (or None) it was built with, not a method
+    reseed = getattr(policy, "set_random_seed", None) or getattr(policy, "seed", None)
+    if callable(reseed):
+        reseed(seed)
     if hasattr(policy, "reset_statistics"):
         policy.reset_statistics()
     returns, successes, unstable, infos = [], 0, 0, {}
@@ -114,7 +117,8 @@ def thesis_comparison(row: dict, env, policy=None) -> dict | None:
     the quantity (the task's ``measure`` returns None).
 
     The figure is the thesis's for an imitation policy on the task as registered.  For a row run
-    with other env arguments (``row["env_kwargs"]``), or a ``policy`` refined by RL, learned from a
+    with other env arguments (``row["env_kwargs"]``), a ``policy`` that is not a ProMPPolicy (an SB3
+    model), or a ProMPPolicy refined by RL, learned from a
     demonstrator with other arguments, or fitted with other settings than the figure's (the spec's
     ``"fit"``, e.g. ``{"regularization": "ridge"}``, against ``metadata["training"]["fit"]``), the
     quantity is still measured but ``"thesis"`` is None and ``"not_comparable"`` says why.
@@ -133,7 +137,10 @@ def thesis_comparison(row: dict, env, policy=None) -> dict | None:
     metadata = (getattr(policy, "metadata", None) or {}) if policy is not None else {}
     training = metadata.get("training", {})
     fit = training.get("fit")   # (a policy without a record of its fit is taken as it is)
+    from .policy import ProMPPolicy
+
     why = ("another variant of the task" if row.get("env_kwargs") else
+           "not a ProMP policy" if policy is not None and not isinstance(policy, ProMPPolicy) else
            "refined by RL" if "refinement" in training or "refinement" in metadata else
            "another demonstrator" if training.get("demonstrator_kwargs") else
            "other fit settings" if fit is not None and any(fit.get(k) != v for k, v in spec.get("fit", {}).items())

@@ -747,3 +747,17 @@ def test_an_evaluation_row_summarises_its_own_seeded_episodes(policy):
         if not deterministic:
             stochastic = returns
     assert not np.allclose(stochastic, returns)     # the noise was on, then off
+
+
+def test_evaluate_takes_an_sb3_model_and_seeds_its_sampling():
+    """``evaluate`` of an SB3 model (its docstring: "anything with SB3's predict"): it called the model's
+    ``seed`` attribute, an int, and crashed; the model's sampling is now seeded by ``set_random_seed``,
+    so the same seed gives the same row, and its row is not compared with the thesis's ProMP figure."""
+    from stable_baselines3 import PPO
+
+    from promp_gym.evaluation import evaluate
+
+    model = PPO("MlpPolicy", gym.make(ENV_ID), n_steps=64, batch_size=64, seed=0, device="cpu")
+    rows = [evaluate(model, env_id=ENV_ID, n_episodes=2, seed=s) for s in (0, 0, 1)]
+    assert rows[0]["mean_return"] == rows[1]["mean_return"] != rows[2]["mean_return"]
+    assert rows[0]["thesis"]["thesis"] is None and rows[0]["thesis"]["not_comparable"] == "not a ProMP policy"

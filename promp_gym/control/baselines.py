@@ -4,7 +4,7 @@ Each controller has the interface of :class:`~promp_gym.control.model_based.Mode
 ``act(y, t, rng=None, deterministic=False)`` takes a state ``y = [q, qdot]`` of shape
 ``(2 d,)`` or a batch ``(B, 2 d)`` and the step index ``t`` (an int or ``(B,)``) and
 returns ``(d,)`` or ``(B, d)`` commanded accelerations.  Steps past the horizon reuse
-the last step; a negative step is refused with a ``ValueError`` (as by the model-free
+the last step (the DMP's canonical system runs on instead, so it settles at its goal); a negative step is refused with a ``ValueError`` (as by the model-free
 controller), not read as step 0.  All three are written for a plant integrated with explicit Euler steps,
 ``q' = q + dt qdot``, ``qdot' = qdot + dt u`` (the via-point task): where a controller
 needs the velocity or acceleration of a reference it takes forward differences, which
@@ -63,9 +63,9 @@ def _finite_array(name, value, ndim):
     return a
 
 
-def _batch(y, t, n_state, horizon):
-    """``(B, n)`` states, ``(B,)`` step indices clipped to the horizon and whether the input was a single state;
-    ``ValueError`` for a negative step."""
+def _batch(y, t, n_state, horizon, clip: bool = True):
+    """``(B, n)`` states, ``(B,)`` step indices (clipped to the horizon unless ``clip`` is false) and whether
+    the input was a single state; ``ValueError`` for a negative step."""
     y = np.asarray(y, dtype=float)
     if y.ndim not in (1, 2) or y.shape[-1] != n_state:
         raise ValueError(f"y must have shape ({n_state},) or (B, {n_state}), got {y.shape}")
@@ -79,7 +79,7 @@ def _batch(y, t, n_state, horizon):
     if np.any(ta < 0):
         raise ValueError(f"t must be >= 0, got {t!r}")
     try:
-        tb = np.broadcast_to(np.minimum(ta, horizon - 1), (yb.shape[0],))
+        tb = np.broadcast_to(np.minimum(ta, horizon - 1) if clip else ta, (yb.shape[0],))
     except ValueError:
         raise ValueError(f"t must be an int or have one entry per state ({yb.shape[0]}), "
                          f"got shape {ta.shape}") from None
@@ -113,7 +113,9 @@ class DMPController:
     trajectory up to the regression error, and with noise it pulls back to it with the
     constant gains ``K, D``.  The amplitude scaling ``(g - q_0)`` of the forcing term,
     which only matters for changing the goal, is left out (it degenerates when the goal
-    equals the start).
+    equals the start).  Past the horizon the canonical system keeps decaying, ``f -> 0``, and
+    the DMP settles at its goal, the attractor property of Ijspeert's DMP (steps past the
+    horizon used to reuse the last step's forcing, which held the arm off the goal).
 
     :param positions: ``(T + 1, d)`` reference positions at the steps ``0..T`` (e.g. the
         demonstrations' mean); a ``(T + 1,)`` array is one DoF.
@@ -195,7 +197,8 @@ class DMPController:
     def act(self, y, t, rng: np.random.Generator | None = None, deterministic: bool = False) -> np.ndarray:
         """Commanded acceleration for state(s) ``y`` at step(s) ``t`` (deterministic; ``rng`` is unused)."""
         d = self.n_dof
-        yb, tb, single = _batch(y, t, 2 * d, self.horizon)
+        # the canonical system runs on past the horizon (x -> 0, so f -> 0 and the DMP settles at its goal)
+        yb, tb, single = _batch(y, t, 2 * d, self.horizon, clip=False)
         q, qd = yb[:, :d], yb[:, d:]
         u = self.stiffness * (self.goal - q) - self.damping * qd + self.forcing(tb) / self.tau ** 2
         return u[0] if single else u

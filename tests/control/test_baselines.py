@@ -114,6 +114,20 @@ def test_dmp_from_the_via_point_demonstrations_mean_retraces_it():
     assert np.abs(out["states"][0, :, 0] - mean[:, 0]).max() < 2e-3
 
 
+def test_dmp_run_past_its_horizon_settles_at_its_goal():
+    """A DMP is a goal attractor: past the horizon x = exp(-alpha_x t dt / tau) keeps decaying and the
+    forcing term with it.  Run five times its duration without noise it ends at its goal (5e-6 off;
+    the forcing decays as x does, 0.1 off after twice the duration); it settled an offset of
+    f / (tau^2 K), 0.74 and 1.03 here, off it while steps past the horizon reused the last step's
+    forcing (x frozen at exp(-3))."""
+    q = _smooth_trajectory(d=2)
+    dmp = DMPController(q, DT, stiffness=400.0, n_basis=40)
+    states = _euler(dmp, np.r_[q[0], (q[1] - q[0]) / DT], steps=5 * T)
+    np.testing.assert_allclose(states[-1, :2], dmp.goal, atol=1e-4)
+    np.testing.assert_allclose(states[-1, 2:], 0.0, atol=1e-3)
+    assert np.abs(dmp.forcing([5 * T])).max() < 1e-4 * np.abs(dmp.forcing([T - 1])).max()
+
+
 def test_dmp_is_a_constant_gain_feedback_controller():
     dmp = DMPController(_smooth_trajectory(), DT, stiffness=250.0, damping_ratio=0.8)
     d_expected = 2 * 0.8 * np.sqrt(250.0)
