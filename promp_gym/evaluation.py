@@ -27,8 +27,8 @@ __all__ = ["wilson_interval", "evaluate", "evaluate_shipped", "format_table", "t
 
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054):
     """95% Wilson score interval ``(low, high)`` of a success rate (Wilson 1927)."""
-    if n <= 0:
-        raise ValueError(f"n must be positive, got {n!r}")
+    n = count("n", n)
+    successes = count("successes", successes, minimum=0)
     if not 0 <= successes <= n:
         raise ValueError(f"successes must lie in [0, n={n}], got {successes!r}")
     p = successes / n

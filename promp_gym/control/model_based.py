@@ -103,7 +103,9 @@ def state_regularization(reg, n: int, n_sensor: int = 0) -> np.ndarray:
     ``[q, qdot, s]`` with ``n_sensor`` sensor channels (``n = 2 d + n_sensor``).
 
     :param reg: a scalar; a ``(position, velocity)`` pair of variances (sensors take the
-        velocity's); a ``(position, velocity, sensor)`` triple; or an ``(n, n)`` PSD matrix.
+        velocity's); a ``(position, velocity, sensor)`` triple, whose sensor entry a state without
+        sensors does not use (the model-free controller's default is a triple, with or without
+        sensor channels); or an ``(n, n)`` PSD matrix.
     """
     try:
         r = np.asarray(reg, dtype=float)

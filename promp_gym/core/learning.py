@@ -18,6 +18,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import linalg
 
+from .checks import is_number
+
 __all__ = ["nearest_spd", "fit_weights", "weight_distribution", "em_weight_distribution",
            "check_spd", "symmetrize"]
 
@@ -135,8 +137,11 @@ def weight_distribution(weights: np.ndarray, prior_scale: float = 1e-6, prior_do
     w = np.asarray(weights, dtype=float)
     n = w.shape[0]
     mean = w.mean(axis=0)
-    if alpha is not None and not (np.isfinite(alpha) and alpha > 0):   # checked even where it is not needed
+    if alpha is not None and not (is_number(alpha) and alpha > 0):   # checked even where it is not needed
         raise ValueError(f"alpha must be a positive number, got {alpha!r}")
+    for name, value in (("prior_scale", prior_scale), ("prior_dof", prior_dof)):   # (also where alpha is used)
+        if not is_number(value) or value < 0:
+            raise ValueError(f"{name} must be a number >= 0, got {value!r}")
     if n_fitted > 1 and n <= n_fitted and alpha is None:
         raise ValueError(f"{n} demonstrations cannot estimate a covariance after fitting {n_fitted} "
                          "parameters per weight: give more demonstrations or pass alpha")
@@ -146,8 +151,6 @@ def weight_distribution(weights: np.ndarray, prior_scale: float = 1e-6, prior_do
                 "a single demonstration has no sample covariance: pass alpha (> 0) for the "
                 "prior covariance alpha*I (thesis footnote 2), or give at least two demonstrations")
         return mean, float(alpha) * np.eye(w.shape[1])
-    if prior_scale < 0 or prior_dof < 0:
-        raise ValueError(f"prior_scale and prior_dof must be >= 0, got {prior_scale!r}, {prior_dof!r}")
     d = w - mean
     sample = d.T @ d / (n - n_fitted)
     cov = (n * sample + prior_scale * np.eye(w.shape[1])) / (n + prior_dof)

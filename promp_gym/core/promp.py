@@ -532,6 +532,8 @@ class ProMP:
         max_harmonic = count("max_harmonic", max_harmonic)
         if not is_number(tol) or tol < 0:
             raise ValueError(f"tol must be a number >= 0, got {tol!r}")
+        if not is_number(ridge) or ridge < 0:
+            raise ValueError(f"ridge must be a number >= 0, got {ridge!r}")
         lo, hi = (float(v) for v in segment_length)
         if not 0 < lo <= hi < 1:
             raise ValueError(f"segment_length must be (lo, hi) fractions of a period with 0 < lo <= hi < 1, "

@@ -71,6 +71,8 @@ import mujoco
 import numpy as np
 
 from ..control.model_based import COVARIANCE_TARGETS, ModelBasedController
+from ..core.checks import count
+from ..core.checks import seed as check_seed
 from ..core.promp import ContextualProMP, ProMP
 from ..demonstrations import SET_SEED_STRIDE, collect_demonstration_sets, collect_demonstrations
 from ..files import atomic_savefig
@@ -141,9 +143,15 @@ def cost_ratio_interval(demo_costs, rep_costs, n_boot: int = 2000, level: float 
     each a finite sample), so the interval shows how far the ratio of acceptance point 1 moves
     with the sampling alone.
     """
-    d, r = np.asarray(demo_costs, dtype=float).ravel(), np.asarray(rep_costs, dtype=float).ravel()
+    d, r = np.asarray(demo_costs, dtype=float), np.asarray(rep_costs, dtype=float)
+    if d.ndim != 1 or r.ndim != 1:
+        raise ValueError(f"demo_costs and rep_costs must be 1-D samples of costs, got shapes {d.shape} and {r.shape}")
     if d.size < 2 or r.size < 2:
         raise ValueError(f"demo_costs and rep_costs need at least two values each, got {d.size} and {r.size}")
+    if not (np.all(np.isfinite(d)) and np.all(np.isfinite(r))):
+        raise ValueError("demo_costs and rep_costs must be finite (leave unscored shots out, scored_mask)")
+    if np.any(d < 0) or np.any(r < 0) or not d.sum() > 0:
+        raise ValueError("costs must be >= 0 and the demonstrations' not all zero (their mean divides the ratio)")
     if isinstance(n_boot, bool) or not isinstance(n_boot, (int, np.integer)) or n_boot < 1:
         raise ValueError(f"n_boot must be a positive integer, got {n_boot!r}")
     if not 0 < level < 1:
@@ -172,7 +180,10 @@ def execute(env, promp, n, seed, goals=None, promp_for=None, regularization=REGU
         raise ValueError(f"feedback must be one of {FEEDBACK}, got {feedback!r}")
     if reference_start not in ("promp", "measured"):
         raise ValueError(f"reference_start must be 'promp' or 'measured', got {reference_start!r}")
-    rng = np.random.default_rng(seed)
+    n = count("n", n)
+    if goals is not None and len(goals) != n:
+        raise ValueError(f"goals must hold one (angle, distance) goal per execution ({n}), got {len(goals)}")
+    rng = np.random.default_rng(check_seed(seed))
 
     def controller(p):
         return ModelBasedController(p, env.dynamics_model(), horizon=env.horizon, regularization=regularization,
@@ -422,6 +433,7 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
     (:func:`execute`) as ``reproductions["conditioned_deterministic"]``: the conditioned means.
     ``context_features``: the context of (f)'s map (Eq. 2.23), :data:`CONTEXT_FEATURES`.
     """
+    check_seed(seed)   # (before any recording: a float would be truncated for the demonstrations, refused later)
     if context_features not in CONTEXT_FEATURES:
         raise ValueError(f"context_features must be one of {CONTEXT_FEATURES}, got {context_features!r}")
     if feedback not in FEEDBACK:

@@ -203,6 +203,18 @@ def test_weight_distribution_prior_makes_covariance_pd_with_few_demos():
     assert np.linalg.eigvalsh(cov).min() == pytest.approx(1e-4 / 5, rel=1e-6)
 
 
+@pytest.mark.parametrize("kwargs, match", [
+    ({"prior_dof": float("nan")}, "prior_dof must be a number >= 0, got nan"),   # (was nearest_spd's "a must be finite")
+    ({"prior_scale": float("inf")}, "prior_scale must be a number >= 0, got inf"),
+    ({"prior_scale": "1"}, "prior_scale must be a number >= 0, got '1'"),          # (was a bare TypeError)
+    ({"prior_scale": -5.0, "alpha": 0.1}, "prior_scale must be a number >= 0"),    # (checked with alpha too)
+])
+def test_weight_distribution_names_a_bad_prior(kwargs, match):
+    w = np.random.default_rng(0).standard_normal((4 if "alpha" not in kwargs else 1, 3))
+    with pytest.raises(ValueError, match=match):
+        weight_distribution(w, **kwargs)
+
+
 def test_single_demonstration_prior_alpha_identity():
     # footnote 2: with one demonstration the prior variance profile alpha I is the covariance
     w = np.array([[1.0, -2.0, 3.0]])

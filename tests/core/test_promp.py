@@ -812,6 +812,8 @@ def test_fit_periodic_noise_estimate_divides_by_the_residual_degrees_of_freedom(
     ({"max_iter": 2.5}, "max_iter must be a positive integer"),
     ({"tol": -1.0}, "tol must be a number >= 0"),
     ({"tol": "x"}, "tol must be a number >= 0"),
+    ({"ridge": -1e-4}, "ridge must be a number >= 0, got -0.0001"),   # (was "singular; increase ridge")
+    ({"ridge": float("nan")}, "ridge must be a number >= 0, got nan"),
 ])
 def test_fit_periodic_rejects_bad_input(kwargs, match):
     t = np.arange(200) * 0.01

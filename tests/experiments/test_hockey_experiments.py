@@ -236,6 +236,26 @@ def test_cost_ratio_interval():
             hx.cost_ratio_interval(demo, rep, **kwargs)
     with pytest.raises(ValueError, match="demo_costs and rep_costs"):
         hx.cost_ratio_interval([1.0], rep)
+    # meaningless samples are refused rather than giving [nan, nan] or a flattened ratio
+    for bad_demo, match in (([1.0, np.nan, 2.0], "finite"), ([0.0, 0.0, 0.0], "not all zero"),
+                            ([[1.0, 2.0], [3.0, 4.0]], "1-D")):
+        with pytest.raises(ValueError, match=match):
+            hx.cost_ratio_interval(bad_demo, rep)
+
+
+def test_execute_and_run_experiments_check_their_counts_and_seeds_before_any_work():
+    """A negative or fractional number of executions, goals of another length and a fractional seed are
+    named errors (they returned [], raised deep inside numpy, or truncated the seed for the
+    demonstrations and failed ten seconds later)."""
+    for n, match in ((-1, "n must be a positive integer"), (2.5, "n must be a positive integer")):
+        with pytest.raises(ValueError, match=match):
+            hx.execute(None, None, n, 0)
+    with pytest.raises(ValueError, match=r"goals must hold one .* per execution \(2\), got 1"):
+        hx.execute(None, None, 2, 0, goals=[(0.0, 1.5)])
+    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+        hx.execute(None, None, 2, 1.5)
+    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+        hx.run_experiments(seed=1.5, episodes=2, conditioned_episodes=2, teacher_episodes=0, diagnose=False)
 
 
 def test_run_reports_every_primitive(result):

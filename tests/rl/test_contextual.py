@@ -230,6 +230,9 @@ def test_wilson_interval_matches_known_values():
     np.testing.assert_allclose(wilson_interval(95, 100), (0.8883, 0.9785), atol=5e-4)
     with pytest.raises(ValueError, match="successes"):
         wilson_interval(11, 10)
+    for args, name in (((2.5, 10), "successes must be a non-negative integer"), ((5, 10.5), "n must be a positive")):
+        with pytest.raises(ValueError, match=name):    # (fractional counts gave an interval)
+            wilson_interval(*args)
 
 
 def test_each_episode_runs_the_primitive_conditioned_on_its_own_goal(contextual):
