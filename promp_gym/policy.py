@@ -683,19 +683,19 @@ def _check_movement_spans_episode(distributions, controller_kwargs: dict, base) 
     speed, dt = controller_kwargs.get("speed", 1.0), getattr(base, "dt", None)
     if dt is None or not isinstance(speed, (int, float, np.integer, np.floating)) or not speed > 0:
         return   # the controller checks its own settings
+    speed, dt = float(speed), float(dt)
+    episode = base.horizon * dt   # seconds
     for dist in distributions:
         # a ProMP's basis, a ModelFreeProMP's position basis (model-free primitives are strokes)
         basis = getattr(dist, "basis", getattr(dist, "position_basis", None))
         duration = getattr(dist, "duration", None)
         if basis is None or duration is None or getattr(basis, "periodic", False):
             continue
-        end = float(speed) * base.horizon * float(dt)
-        if end > float(duration) * (1 + 1e-9):
+        if speed * episode > float(duration) * (1 + 1e-9):
             raise ValueError(f"speed={speed}: the {duration:g}-s movement would end at step "
-                             f"{int(np.floor(duration / (float(speed) * float(dt)) + 1e-9))} of the env's "
-                             f"{base.horizon}-step episode ({base.horizon * float(dt):g} s), and a stroke primitive "
-                             f"defines no movement after its end; use speed <= {duration / (base.horizon * float(dt)):g}"
-                             f" or an episode of {duration / float(speed):g} s")
+                             f"{int(np.floor(duration / (speed * dt) + 1e-9))} of the env's {base.horizon}-step "
+                             f"episode ({episode:g} s), and a stroke primitive defines no movement after its end; "
+                             f"use speed <= {duration / episode:g} or an episode of {duration / speed:g} s")
 
 
 def make_controller(kind: str, promp, controller_kwargs: dict, *, horizon: int, dt: float | None = None,

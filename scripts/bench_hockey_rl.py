@@ -144,7 +144,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import time
@@ -177,11 +176,12 @@ def paired_change(before, after) -> dict:
     b, a = np.asarray(before, dtype=bool), np.asarray(after, dtype=bool)
     if b.shape != a.shape or b.ndim != 1:
         raise ValueError(f"before and after must be flags for the same targets, got shapes {b.shape} and {a.shape}")
+    from scipy.stats import binomtest
+
     gained, lost = int(np.sum(~b & a)), int(np.sum(b & ~a))
     n = gained + lost
-    tail = sum(math.comb(n, k) for k in range(min(gained, lost) + 1)) / 2 ** n
     return {"gained": gained, "lost": lost, "both": int(np.sum(b & a)), "neither": int(np.sum(~b & ~a)),
-            "mcnemar_p": float(min(1.0, 2 * tail))}
+            "mcnemar_p": float(binomtest(gained, n, 0.5).pvalue) if n else 1.0}
 
 
 #: edges (degrees) of the angle bins of the docstring's before/after split

@@ -355,6 +355,7 @@ def stats(rows) -> dict:
     ``success_rate`` is over all ``episodes``; ``rest_positions`` holds every shot.
     """
     keep = [i for i, r in enumerate(rows) if _is_scored(r)]
+    unscored = [i for i, r in enumerate(rows) if not _is_scored(r)]
     a = np.array([rows[i]["angle"] for i in keep], dtype=float)
     d = np.array([rows[i]["distance"] for i in keep], dtype=float)
     out = summary(a, d)
@@ -363,8 +364,7 @@ def stats(rows) -> dict:
                 "torque_clipped_steps_mean": float(np.mean([r["n_torque_clipped"] for r in rows])),
                 "unstable": int(sum(unstable)),
                 "missed": int(sum(not u and not bool(r.get("hit", True)) for r, u in zip(rows, unstable))),
-                "scored": len(keep), "unscored": len(rows) - len(keep),
-                "unscored_shots": sorted(set(range(len(rows))) - set(keep)),
+                "scored": len(keep), "unscored": len(unscored), "unscored_shots": unscored,
                 "rest_positions": [[r["angle"], r["distance"]] for r in rows]})
     return out
 
@@ -507,10 +507,9 @@ def run_experiments(seed: int = 0, episodes: int = 50, conditioned_episodes: int
     for key in variants:
         keep = scored_mask(reps[key])
         errs = np.array([r[0] for r in reps[key]["rest_positions"]])[keep] - targets[keep]
-        nan = float("nan")
-        reps[key]["angle_error"] = {"mean": float(errs.mean()) if errs.size else nan,
-                                    "std": float(errs.std()) if errs.size else nan,
-                                    "abs_max": float(np.abs(errs).max()) if errs.size else nan}
+        reps[key]["angle_error"] = ({"mean": float(errs.mean()), "std": float(errs.std()),
+                                     "abs_max": float(np.abs(errs).max())} if errs.size
+                                    else dict.fromkeys(("mean", "std", "abs_max"), float("nan")))
     diagnosis = {}
     if diagnose:
         # what the representation itself shoots (no controller): (i) each demonstration's own

@@ -306,9 +306,8 @@ class EpisodicWeightSpace(gym.Env):
                                                 ctx_space.shape, np.float32)
         else:
             self.observation_space = spaces.Box(0.0, 1.0, (1,), np.float32)
-        self.mixture = policy.controller_name == "mixture"
-        self.model_free = policy.controller_name in ("model_free", "mixture")
-        self._dynamics = None if self.model_free else self.base.dynamics_model()
+        model_free = policy.controller_name in ("model_free", "mixture")
+        self._dynamics = None if model_free else self.base.dynamics_model()
         self._obs = None
         self._task_seed = None
         self._ctrl_rng = None
