@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["is_number", "count", "positive", "seed"]
+__all__ = ["is_number", "count", "positive", "seed", "generator"]
 
 
 def is_number(x) -> bool:
@@ -43,3 +43,12 @@ def seed(value, name: str = "seed", allow_none: bool = False):
     if value is None or isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
         raise ValueError(f"{name} must be a non-negative integer{' or None' if allow_none else ''}, got {value!r}")
     return int(value)
+
+
+def generator(value, name: str = "rng") -> np.random.Generator:
+    """A ``numpy.random.Generator`` from ``value``: a Generator (used as it is), a non-negative
+    integer seed, or ``None`` (fresh entropy); anything else raises ``ValueError`` naming ``name``
+    (``numpy.random.default_rng(1.5)`` fails with a message about ``SeedSequence``)."""
+    if isinstance(value, np.random.Generator):
+        return value
+    return np.random.default_rng(seed(value, name, allow_none=True))

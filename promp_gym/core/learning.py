@@ -36,7 +36,9 @@ def nearest_spd(a, min_eig: float | None = None) -> np.ndarray:
     the eigen-decomposition of its symmetric part with negative eigenvalues set to
     zero.  To return a matrix that is strictly positive definite (so that Cholesky
     succeeds), eigenvalues are clipped at ``min_eig`` instead of 0; the default is
-    ``1e-12 * max(1, largest |eigenvalue|)``.
+    ``1e-12 * max(1, largest |eigenvalue|)``, so variances far below that (a ProMP
+    conditioned to 1e-14) are raised to it; :meth:`ProMP.sample_weights` therefore factors the
+    covariance itself and uses this projection only where it is not positive definite.
 
     :param a: square matrix, or a stack of them ``(..., n, n)``.
     """
@@ -50,8 +52,10 @@ def nearest_spd(a, min_eig: float | None = None) -> np.ndarray:
     if min_eig is None:
         scale = np.maximum(1.0, np.abs(vals).max(axis=-1, keepdims=True))
         floor = 1e-12 * scale
+    elif not is_number(min_eig) or min_eig <= 0:
+        raise ValueError(f"min_eig must be a positive number (the result is positive definite), got {min_eig!r}")
     else:
-        floor = np.asarray(min_eig, dtype=float)
+        floor = float(min_eig)
     vals = np.maximum(vals, floor)
     out = (vecs * vals[..., None, :]) @ np.swapaxes(vecs, -1, -2)
     return symmetrize(out)
@@ -165,15 +169,44 @@ def em_weight_distribution(phis, ys, mean0, cov0, obs_noise: float = 1e-6, max_i
     the weights ``w_i ~ N(mu_w, Sigma_w)`` are latent.  The E-step is Eq. 2.16-2.17 (with
     the observation noise added to ``Psi_i Sigma_w Psi_i^T`` so that segments shorter
     than the number of weights stay well posed); the M-step is Eq. 2.19.  Iterates until
-    the log-likelihood improves by less than ``tol``.
+    the log-likelihood changes by less than ``tol`` relative to its magnitude
+    (``|ll_k - ll_{k-1}| < tol * max(1, |ll_{k-1}|)``: a log-likelihood summed over thousands of
+    samples is in the thousands, and an absolute test would depend on the amount of data), or
+    ``max_iter`` iterations.
 
     :param phis: list of ``(T_i, D)`` observation matrices of the segments.
     :param ys: list of ``(T_i,)`` observations.
+    :param mean0, cov0: the start ``(D,)`` and ``(D, D)`` (projected onto the SPD cone).
+    :param obs_noise: variance of the observation noise (> 0).
     :return: ``(mean, cov, log_likelihoods)``.
     """
-    mu = np.asarray(mean0, dtype=float).copy()
-    cov = nearest_spd(cov0)
+    mu = np.asarray(mean0, dtype=float).reshape(-1).copy()
     dim = mu.size
+    cov0 = np.asarray(cov0, dtype=float)
+    if dim == 0 or not np.all(np.isfinite(mu)):
+        raise ValueError(f"mean0 must be a finite non-empty vector, got shape {np.shape(mean0)}")
+    if cov0.shape != (dim, dim):
+        raise ValueError(f"cov0 must have shape ({dim}, {dim}) to match mean0, got {cov0.shape}")
+    cov = nearest_spd(cov0)
+    if not is_number(obs_noise) or obs_noise <= 0:
+        raise ValueError(f"obs_noise must be a positive variance, got {obs_noise!r}")
+    for name, value in (("tol", tol), ("prior_scale", prior_scale)):   # tol = 0: all max_iter iterations
+        if not is_number(value) or value < 0:
+            raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+        raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
+    phis, ys = list(phis), list(ys)
+    if not phis or len(phis) != len(ys):
+        raise ValueError(f"phis and ys must be non-empty lists of the same length (one entry per segment), "
+                         f"got {len(phis)} and {len(ys)}")
+    phis = [np.asarray(p, dtype=float) for p in phis]
+    ys = [np.asarray(y, dtype=float).reshape(-1) for y in ys]
+    for i, (p, y) in enumerate(zip(phis, ys)):
+        if p.ndim != 2 or p.shape[1] != dim or p.shape[0] != y.size or y.size == 0:
+            raise ValueError(f"segment {i}: phis[{i}] must have shape (T_i, {dim}) and ys[{i}] T_i > 0 entries, "
+                             f"got {p.shape} and {y.size}")
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(y))):
+            raise ValueError(f"segment {i}: phis[{i}] and ys[{i}] must be finite")
     history = []
     for _ in range(max_iter):
         means, covs, ll = [], [], 0.0

@@ -28,7 +28,7 @@ from scipy import linalg, optimize
 from scipy.linalg import lapack
 
 from .basis import Basis, GaussianBasis, VonMisesBasis, basis_from_config
-from .checks import count, is_number
+from .checks import count, generator, is_number, positive
 from .learning import (check_psd, check_spd, em_weight_distribution, fit_weights, nearest_spd, symmetrize,
                        weight_distribution)
 
@@ -222,11 +222,25 @@ class ProMP:
         return np.concatenate([self._block(phi), self._block(vel)], axis=1)
 
     def sample_weights(self, n: int, rng=None) -> np.ndarray:
-        """``n`` weight vectors ``(n, d*K)`` from ``N(mu_w, Sigma_w)``."""
+        """``n`` weight vectors ``(n, d*K)`` from ``N(mu_w, Sigma_w)``.
+
+        ``Sigma_w`` is factored as it is (Cholesky); a singular one (conditioned exactly on a
+        state) by its eigen-decomposition with negative round-off eigenvalues set to zero.  It is
+        not lifted onto the SPD cone first: that floor (1e-12 of the largest eigenvalue,
+        :func:`~promp_gym.core.learning.nearest_spd`) would widen a primitive conditioned more
+        tightly than it (a 1e-14 via-point variance sampled at 8 times its standard deviation).
+
+        :param rng: a ``numpy.random.Generator`` or a non-negative integer seed (None: fresh entropy).
+        """
         n = count("n", n, minimum=0)
-        rng = np.random.default_rng(rng)
-        chol = np.linalg.cholesky(nearest_spd(self.weight_cov))
-        return self.weight_mean + rng.standard_normal((n, self.dim)) @ chol.T
+        rng = generator(rng)
+        cov = symmetrize(self.weight_cov)
+        try:
+            factor = np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            vals, vecs = np.linalg.eigh(cov)
+            factor = vecs * np.sqrt(np.clip(vals, 0.0, None))
+        return self.weight_mean + rng.standard_normal((n, self.dim)) @ factor.T
 
     def sample_trajectories(self, z, n: int, rng=None, speed: float = 1.0, dt=None,
                             velocity: str = "analytic") -> np.ndarray:
@@ -415,7 +429,11 @@ class ProMP:
         :param regularization: ``"ridge"`` (Eq. 2.11) or ``"jerk"`` (Eq. 2.12).
         :param ridge: ``lambda`` of Eq. 2.11, also added under the jerk penalty.
         :param jerk_weight: weight of ``Gamma^T Gamma`` in Eq. 2.12, with ``Gamma`` the
-            third *time* derivative of the basis (units: position^2 per jerk^2).
+            third *time* derivative of the basis (units: position^2 per jerk^2; the thesis gives
+            no value).  The default 1e-12 is a light touch: on ViaPoint-v0's demonstrations
+            (20 bases) it lowers the fits' RMS jerk by about 1 % (1e-8: by two thirds, with a
+            five times larger fit residual).  Table 2.2's pilot (``scripts/bench_via_point.py``)
+            found the cost lowest at 1e-13 to 1e-12 and rising above, so the default stays small.
         :param prior_scale, prior_dof: inverse-Wishart prior of Eq. 2.14.
         :param alpha: prior variance ``alpha I`` used when there is a single demonstration.
         :param dt: sample period of plain arrays in seconds; the duration of the ProMP is
@@ -526,8 +544,7 @@ class ProMP:
             raise ValueError(f"trajectory must be a (T, n_dof) array with T >= 8, got shape {np.shape(trajectory)}")
         if not np.all(np.isfinite(y)):
             raise ValueError("trajectory contains NaN or inf values")
-        if isinstance(dt, bool) or not np.isfinite(dt) or dt <= 0:
-            raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        dt = positive("dt", dt)
         max_iter = count("max_iter", max_iter)   # (0 would return the initial guess as the fit)
         max_harmonic = count("max_harmonic", max_harmonic)
         if not is_number(tol) or tol < 0:
@@ -586,7 +603,7 @@ class ProMP:
         count("n_segments", n_segments, minimum=2)
         z = np.mod(np.arange(n_t) * dt / period, 1.0)
         phi_all = b(z)
-        rng = np.random.default_rng(seed)
+        rng = generator(seed, "seed")
         lengths = rng.integers(min_len, max_len + 1, size=int(n_segments))
         starts = np.array([rng.integers(0, n_t - n + 1) for n in lengths])
         mean0 = fit_weights(phi_all, y, ridge=ridge).reshape(-1)
@@ -623,6 +640,13 @@ class ProMP:
 
     @classmethod
     def from_dict(cls, d: dict) -> "ProMP":
+        """The ProMP of :meth:`to_dict`'s dictionary (``basis``, ``n_dof``, ``weight_mean``,
+        ``weight_cov``, ``duration``); a missing key raises ``ValueError`` naming it."""
+        if not isinstance(d, dict):
+            raise TypeError(f"d must be a dict as ProMP.to_dict() returns, got {type(d).__name__}")
+        missing = [k for k in ("basis", "n_dof", "weight_mean", "weight_cov", "duration") if k not in d]
+        if missing:
+            raise ValueError(f"not a ProMP dictionary (ProMP.to_dict()): missing {', '.join(missing)}")
         return cls(basis_from_config(d["basis"]), int(d["n_dof"]), d["weight_mean"],
                    d["weight_cov"], float(d["duration"]))
 
@@ -737,7 +761,10 @@ class BlendedDistribution:
     joint of consecutive states, which Eq. 2.25-2.26 leave open (:meth:`joint_moments`: its
     marginals are Eq. 2.26 at both phases).  Per-step covariances of a primitive that starts
     from a fixed state are singular, so ``jitter * I`` is added before inverting; primitives
-    with activation 0 are skipped exactly.
+    with activation 0 are skipped exactly.  The jitter is absolute (default 1e-9, a variance):
+    where two or more primitives are active it is a floor of the blend's variance, so a
+    primitive conditioned more tightly than that (e.g. to 1e-12) blends to about the jitter;
+    pass a smaller ``jitter`` for such primitives.
     """
 
     def __init__(self, promps: Sequence[ProMP], activations: Callable, jitter: float = 1e-9):

@@ -66,11 +66,38 @@ def test_nonlinear_plant_is_linearised_online():
     ({"system_noise": np.eye(2)}, r"system_noise must have shape \(1, 1\)"),
     ({"velocity": "central"}, "velocity must be"),
     ({"c": np.zeros(3)}, r"c must have shape \(2,\)"),
+    ({"A": np.full((2, 2), np.nan)}, "A must be finite"),
+    ({"c": [np.nan, 0.0]}, "c must be finite"),
+    ({"B": np.ones(2)}, r"B must be a 2-D matrix, got shape \(2,\) \(for a column write B.reshape"),
+    ({"dt": True}, "dt must be a positive"),
+    ({"dt": "0.01"}, "dt must be a positive"),
+    ({"dt": None}, "dt must be a positive"),
+    ({"system_noise": -np.eye(1)}, "system_noise must be symmetric positive semi-definite, got smallest eigenvalue -1"),
+    ({"system_noise": [[np.nan]]}, "system_noise must be finite"),
 ])
 def test_bad_arguments_name_themselves(kwargs, match):
     args = {"A": np.zeros((2, 2)), "B": np.array([[0.0], [1.0]]), **kwargs}
     with pytest.raises(ValueError, match=match):
         LinearDynamics(**args)
+
+
+def test_a_non_symmetric_noise_intensity_and_a_wrong_linearisation_are_refused():
+    b = np.eye(2)
+    with pytest.raises(ValueError, match="system_noise must be symmetric positive semi-definite, got a non-symmetric"):
+        LinearDynamics(np.zeros((2, 2)), b, system_noise=[[1.0, 0.5], [0.0, 1.0]])
+    with pytest.raises(TypeError, match="linearize must be a callable"):
+        LinearDynamics(np.zeros((2, 2)), b, linearize="pendulum")
+    dyn = LinearDynamics(np.zeros((2, 2)), b, linearize=lambda y, t: (np.eye(3), np.ones((3, 2)), np.zeros(3)))
+    with pytest.raises(ValueError, match=r"linearize must return A \(2, 2\), B \(2, 2\) and c \(2,\)"):
+        dyn.discrete(np.zeros(2), 0.0)
+
+
+@pytest.mark.parametrize("args, match", [((0, 0.01), "n_dof must be a positive integer"),
+                                         ((1, 0.01, -0.5), "noise_std must be a non-negative number")])
+def test_double_integrator_names_bad_arguments(args, match):
+    # n_dof = 0 built an empty model; noise_std = -0.5 became the variance 0.25
+    with pytest.raises(ValueError, match=match):
+        LinearDynamics.double_integrator(*args)
 
 
 def test_via_point_plant_matches_its_dynamics_model():

@@ -380,6 +380,39 @@ def test_fit_rejects_malformed_demos(demos, err, match):
 
 
 # ------------------------------------------------------------------- EM (Alg. 2)
+@pytest.mark.parametrize("min_eig", [-1.0, 0.0, np.nan, "1e-3"])
+def test_nearest_spd_refuses_a_floor_that_is_not_positive(min_eig):
+    # min_eig = -1 returned eigenvalues [-1, 3] from a function that promises a positive definite result
+    with pytest.raises(ValueError, match="min_eig must be a positive number"):
+        nearest_spd(np.array([[1.0, 2.0], [2.0, 1.0]]), min_eig=min_eig)
+
+
+def _em_problem():
+    b = VonMisesBasis(4)
+    z = np.linspace(0.0, 0.5, 10)
+    return [b(z), b(z + 0.3)], [np.ones(10), np.zeros(10)], np.zeros(4), np.eye(4)
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"mean0": np.zeros(5)}, r"cov0 must have shape \(5, 5\)"),
+    ({"cov0": np.eye(3)}, r"cov0 must have shape \(4, 4\)"),
+    ({"obs_noise": 0.0}, "obs_noise must be a positive variance"),
+    ({"obs_noise": -1.0}, "obs_noise must be a positive variance"),
+    ({"tol": -1.0}, "tol must be a number >= 0"),
+    ({"max_iter": 0}, "max_iter must be a positive integer"),
+    ({"phis": [], "ys": []}, "phis and ys must be non-empty lists of the same length"),
+    ({"ys": [np.ones(10)]}, "same length"),
+    ({"ys": [np.ones(9), np.zeros(10)]}, r"segment 0: phis\[0\] must have shape \(T_i, 4\)"),
+    ({"ys": [np.full(10, np.nan), np.zeros(10)]}, "segment 0: .* must be finite"),
+])
+def test_em_names_bad_input(change, match):
+    # these crashed inside numpy (matmul core dimension, "8-th leading minor", broadcasting)
+    phis, ys, mean0, cov0 = _em_problem()
+    args = {"phis": phis, "ys": ys, "mean0": mean0, "cov0": cov0, "obs_noise": 1e-4, **change}
+    with pytest.raises(ValueError, match=match):
+        em_weight_distribution(**args)
+
+
 def test_em_learns_rhythmic_distribution_from_partial_segments():
     # 150 segments, each a third to two thirds of a period starting at a random phase (so they
     # wrap past z = 1), with 1e-3 observation noise.  No segment alone covers the period,

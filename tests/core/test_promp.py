@@ -518,6 +518,31 @@ def test_sample_weights_statistics_and_seed():
     np.testing.assert_array_equal(p.sample_trajectories(z, 3, rng=1), p.sample_trajectories(z, 3, rng=1))
 
 
+def test_sampling_a_tightly_conditioned_promp_keeps_its_tiny_spread():
+    # conditioned on q = 1 at z = 0.5 with variance 1e-14 (std 1e-7): the weights were lifted onto
+    # the SPD cone (floor 1e-12 of the largest eigenvalue) before sampling, and the samples spread
+    # 8.8e-7 there.  20000 samples: the sample std has a relative standard error of 0.5 %; 5 % is 10 SE.
+    p = make_promp(seed=52, n_dof=1).condition(0.5, q=[1.0], cov=1e-14)
+    mean, cov = p.state_distribution(np.array([0.5]))
+    q = p.sample_trajectories(np.array([0.5]), 20000, rng=1)[:, 0, 0]
+    assert np.sqrt(cov[0, 0, 0]) < 1.1e-7
+    assert q.std() == pytest.approx(np.sqrt(cov[0, 0, 0]), rel=0.05)
+    # a singular covariance (rank 1, norm 19) is sampled inside its span to round-off: the samples
+    # leave it by 1.9e-7 at most (the Cholesky's sqrt(eps)-sized pivots); lifted by the floor they
+    # left it by 1.7e-5
+    v = np.linspace(1.0, 2.0, 8)
+    r = ProMP(GaussianBasis(8), 1, np.zeros(8), np.outer(v, v), 1.0)
+    w = r.sample_weights(1000, rng=2)
+    assert np.abs(w - np.outer(w @ v / (v @ v), v)).max() < 1e-6
+    assert np.std(w @ v / np.linalg.norm(v)) == pytest.approx(np.linalg.norm(v), rel=0.1)
+
+
+@pytest.mark.parametrize("rng", [1.5, "1", -1])
+def test_sampling_names_a_bad_seed(rng):
+    with pytest.raises(ValueError, match="rng must be a non-negative integer or None"):
+        make_promp().sample_weights(2, rng=rng)
+
+
 # ------------------------------------------------------------------ context (Eq. 2.23)
 def _contextual_data(rng, n, noise):
     k, d = 6, 2
@@ -681,6 +706,15 @@ def test_to_dict_from_dict_round_trip(basis, tmp_path):
         np.testing.assert_array_equal(a, b)
 
 
+def test_from_dict_names_what_is_missing():
+    d = make_promp().to_dict()
+    del d["n_dof"], d["duration"]
+    with pytest.raises(ValueError, match="not a ProMP dictionary .*: missing n_dof, duration"):
+        ProMP.from_dict(d)
+    with pytest.raises(TypeError, match="d must be a dict"):
+        ProMP.from_dict([("basis", None)])
+
+
 # ------------------------------------------------------------------ rhythmic learning (Alg. 2)
 def _rhythmic_trajectory(seed, n_periods=400, tau=3.0, k=8, d=2, period=0.8, dt=0.01):
     """One trajectory of ``n_periods`` periods: the von Mises weights of period p follow a stationary
@@ -814,6 +848,8 @@ def test_fit_periodic_noise_estimate_divides_by_the_residual_degrees_of_freedom(
     ({"tol": "x"}, "tol must be a number >= 0"),
     ({"ridge": -1e-4}, "ridge must be a number >= 0, got -0.0001"),   # (was "singular; increase ridge")
     ({"ridge": float("nan")}, "ridge must be a number >= 0, got nan"),
+    ({"dt": "0.01"}, "dt must be a positive number"),     # (was numpy's "ufunc 'isfinite' not supported")
+    ({"seed": 1.5}, "seed must be a non-negative integer or None, got 1.5"),   # (was SeedSequence's TypeError)
 ])
 def test_fit_periodic_rejects_bad_input(kwargs, match):
     t = np.arange(200) * 0.01
