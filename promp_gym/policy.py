@@ -234,7 +234,8 @@ class ProMPPolicy:
     :param controller_kwargs: passed to the controller (e.g. ``regularization``,
         ``discretization``, ``speed``; model-free: ``kp``, ``kd``, ``alpha``, ``beta``, ...;
         mixture: also ``offset_mean``, ``offset_std``, ``n_offsets``, ``memory``).  The
-        model-free controllers run with the environment's ``dt`` and ``horizon`` unless given.
+        model-free controllers run with the environment's ``dt`` and ``horizon`` unless given; a
+        ``dt`` other than the env's is an error (the controller's clock must step with the env's).
         The movement must last the whole episode: ``speed`` (Eq. 2.5) above ``duration / (horizon
         dt)``, which ends the phase before the episode does, and a ``horizon`` shorter than the
         env's are errors.  Past its end a stroke ProMP defines no movement: the controllers hold
@@ -676,6 +677,15 @@ def _check_movement_spans_episode(distributions, controller_kwargs: dict, base) 
     """``ValueError`` when the controller's movement would end before the env's episode does (see
     :class:`ProMPPolicy`'s ``controller_kwargs``): a ``horizon`` setting shorter than the episode, or a
     ``speed`` whose phase reaches 1 before the last step (periodic primitives have no end)."""
+    step = controller_kwargs.get("dt")
+    env_dt = getattr(base, "dt", None)
+    if (step is not None and env_dt is not None and isinstance(step, (int, float, np.integer, np.floating))
+            and not np.isclose(float(step), float(env_dt), rtol=1e-9, atol=0.0)):
+        # the controller advances its phase by its own dt at every env step: a dt of 5 env steps ran a
+        # 100-step episode's movement in 20 steps (the case the speed check refuses)
+        raise ValueError(f"dt={step}: the controller would advance {step} s of its movement per env step of "
+                         f"{env_dt:g} s; it must step with the env: leave dt out (a faster or slower movement: "
+                         "speed)")
     horizon = controller_kwargs.get("horizon")
     if horizon is not None and isinstance(horizon, (int, np.integer)) and int(horizon) < base.horizon:
         raise ValueError(f"horizon={int(horizon)}: the controller would plan {int(horizon)} steps of the env's "

@@ -78,6 +78,7 @@ import os
 import platform
 import sys
 import time
+import warnings
 
 import numpy as np
 
@@ -85,6 +86,12 @@ from promp_gym.files import atomic_write_json
 import promp_gym
 from promp_gym.control import ModelBasedController
 from promp_gym.control.baselines import DMPController, InverseCovarianceController, ModelFreeGaussianController
+
+# the inverse-covariance search tries damping ratios (0.35, 0.5, 1.4) at which the capped stiffness (at the
+# fixed start, where the variance is ~0) is unstable under explicit Euler (the max_stiffness docstring); the
+# controller warns for each such point, and the search judges them by their cost like the others (the chosen
+# ratio, 0.64, is stable), so the warning is silenced here rather than printed per grid point
+warnings.filterwarnings("ignore", message="InverseCovarianceController: with damping_ratio", category=UserWarning)
 from promp_gym.tasks.via_point.batch import rollout_batch
 from promp_gym.tasks.via_point.demonstrator import LQRDemonstrator
 from promp_gym.tasks.via_point.env import COMBINATION_VIA_POINTS, DEFAULT_VIA_POINTS, ViaPointEnv

@@ -359,6 +359,18 @@ def test_controller_settings_may_override_the_env_horizon(promp):
     assert pol.controller.horizon == 150
     with pytest.raises(ValueError, match=r"horizon=50: .* 100-step episode"):
         ProMPPolicy(promp, ENV_ID, horizon=50)
+    # a float passed the episode check and built a 50-step controller
+    with pytest.raises(ValueError, match="horizon must be a positive integer, got 50.0"):
+        ProMPPolicy(promp, ENV_ID, horizon=50.0)
+
+
+def test_a_controller_dt_other_than_the_envs_is_refused(box_primitives):
+    """dt=0.05 on the 0.01-s box env ran the model-free controller's 2-s movement in 40 of the 200 steps
+    (its phases [0, .5, 1, 1, ...]), the outcome the speed check refuses; the env's own dt is accepted."""
+    with pytest.raises(ValueError, match=r"dt=0.05: the controller would advance 0.05 s of its movement per env "
+                                         r"step of 0.01 s"):
+        ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", dt=0.05)
+    assert ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", dt=0.01).controller.dt == 0.01
 
 
 def test_a_faster_movement_must_last_the_episode(promp, box_primitives):

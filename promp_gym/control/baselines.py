@@ -41,13 +41,14 @@ is what that plant measures (see ``LinearDynamics`` ``velocity="forward"``).
 """
 from __future__ import annotations
 
+import warnings
 from typing import Sequence
 
 import numpy as np
 
 from ..core.learning import symmetrize
-from .model_based import state_regularization
-from ..core.checks import count as _positive_int, positive as _positive
+from .model_based import batch_states as _batch, state_regularization
+from ..core.checks import count as _positive_int, flag, generator, positive as _positive
 
 __all__ = ["DMPController", "InverseCovarianceController", "ModelFreeGaussianController"]
 
@@ -63,27 +64,12 @@ def _finite_array(name, value, ndim):
     return a
 
 
-def _batch(y, t, n_state, horizon, clip: bool = True):
-    """``(B, n)`` states, ``(B,)`` step indices (clipped to the horizon unless ``clip`` is false) and whether
-    the input was a single state; ``ValueError`` for a negative step."""
-    y = np.asarray(y, dtype=float)
-    if y.ndim not in (1, 2) or y.shape[-1] != n_state:
-        raise ValueError(f"y must have shape ({n_state},) or (B, {n_state}), got {y.shape}")
-    single = y.ndim == 1
-    yb = np.atleast_2d(y)
-    ta = np.asarray(t)
-    if ta.dtype.kind not in "iu":
-        if not np.all(np.isfinite(ta)) or np.any(ta != np.round(ta)):
-            raise ValueError(f"t must be an integer step index (or one per state), got {t!r}")
-        ta = ta.astype(int)
-    if np.any(ta < 0):
-        raise ValueError(f"t must be >= 0, got {t!r}")
-    try:
-        tb = np.broadcast_to(np.minimum(ta, horizon - 1) if clip else ta, (yb.shape[0],))
-    except ValueError:
-        raise ValueError(f"t must be an int or have one entry per state ({yb.shape[0]}), "
-                         f"got shape {ta.shape}") from None
-    return yb, tb, single
+def _euler_stable_limit(zeta: float) -> float:
+    """Largest ``sqrt(k) dt`` for which ``q'' = -k q - 2 zeta sqrt(k) q'`` integrated by explicit Euler
+    (``q' = q + dt v``, ``v' = v + dt u``) is stable (see :class:`InverseCovarianceController`)."""
+    if zeta <= 1.0:
+        return 2.0 * zeta
+    return 2.0 / (zeta + np.sqrt(zeta ** 2 - 1.0))
 
 
 def _forward_derivatives(positions, velocities, dt):
@@ -257,9 +243,15 @@ class InverseCovarianceController:
     :param horizon: number of steps; default ``round(duration / dt)``.
     :param position_regularization: variance added before inverting (the start state is
         fixed, so its variance is 0).
-    :param max_stiffness: cap on the eigenvalues of ``K_t``; default ``1 / dt^2``, below the
-        limit ``(2 zeta / dt)^2`` at which the explicit-Euler closed loop becomes unstable
-        for ``zeta >= 0.5``.
+    :param max_stiffness: cap on the eigenvalues of ``K_t``; default ``1 / dt^2``.  The explicit-Euler
+        closed loop of one stiffness ``k`` with damping ``2 zeta sqrt(k)`` is stable exactly when
+        ``x = sqrt(k) dt`` satisfies ``x < 2 zeta`` and, for ``zeta > 1``, ``x < 2 / (zeta +
+        sqrt(zeta^2 - 1))`` (the Jury conditions of ``lambda^2 - (2 - D dt) lambda + 1 - D dt + k
+        dt^2``).  The default ``x = 1`` is inside for ``0.5 < zeta < 1.25`` only (marginal at 0.5:
+        an error neither grows nor decays); with another ``zeta`` a step where the cap binds
+        grows the error, so the constructor warns and :attr:`stable` is False.  Table 2.2's search
+        (``scripts/bench_via_point.py``) keeps the default and judges such grid points by their cost
+        like the others (its chosen ``zeta``, 0.64, is stable).
     :param feedforward: add the mean's acceleration (default True; without it the
         controller lags behind the mean, the "latency" the thesis sees in Fig. 2.2(c)).
     :param velocity: how the plant's velocity relates to its positions (``"forward"``
@@ -316,6 +308,14 @@ class InverseCovarianceController:
             raise ValueError("the position covariance plus position_regularization is singular at step "
                              f"{int(np.argmax(vals.min(axis=1) <= 0))}; increase position_regularization")
         kv = np.minimum(self.scale / vals, self.max_stiffness)
+        #: every step's stiffness/damping pair is inside the explicit-Euler stable region (max_stiffness)
+        self.stable = bool(np.all(np.sqrt(kv.max(axis=1)) * self.dt < _euler_stable_limit(self.damping_ratio)))
+        if not self.stable:
+            warnings.warn(f"InverseCovarianceController: with damping_ratio={self.damping_ratio:g} the largest "
+                          f"stiffness {float(kv.max()):.4g} (max_stiffness {self.max_stiffness:.4g}) is unstable "
+                          f"under explicit Euler at dt={self.dt:g}: stable stiffnesses are below "
+                          f"{(_euler_stable_limit(self.damping_ratio) / self.dt) ** 2:.4g} (see max_stiffness)",
+                          UserWarning, stacklevel=3)
         swap = np.swapaxes(vecs, -1, -2)
         self.stiffness = (vecs * kv[:, None, :]) @ swap                         # (T+1, d, d)
         self.damping = (vecs * (2.0 * self.damping_ratio * np.sqrt(kv))[:, None, :]) @ swap
@@ -348,9 +348,10 @@ class ModelFreeGaussianController:
     :param regularization: ``Lambda`` added to ``S_yy``: a scalar, a ``(position,
         velocity)`` pair of variances or a ``(2 d, 2 d)`` matrix.  With a fixed start the
         state covariance of the first steps is singular, so it must be > 0 there.
+    :param seed: seed of the controller's generator, used by :meth:`act` when no ``rng`` is passed.
     """
 
-    def __init__(self, states, actions, regularization=1e-6):
+    def __init__(self, states, actions, regularization=1e-6, seed: int | None = None):
         s = _finite_array("states", states, 3)
         a = _finite_array("actions", actions, 3)
         if a.shape[0] != s.shape[0]:
@@ -369,9 +370,15 @@ class ModelFreeGaussianController:
         syy = np.einsum("nti,ntj->tij", dy, dy) / (n - 1)
         suy = np.einsum("nti,ntj->tij", du, dy) / (n - 1)
         suu = np.einsum("nti,ntj->tij", du, du) / (n - 1)
+        self.rng = generator(seed, "seed")
         reg = symmetrize(syy) + self.regularization
         # K = S_uy reg^-1  <=>  reg K^T = S_yu
-        gain = np.swapaxes(np.linalg.solve(reg, np.swapaxes(suy, -1, -2)), -1, -2)   # (T, d, 2d)
+        try:
+            gain = np.swapaxes(np.linalg.solve(reg, np.swapaxes(suy, -1, -2)), -1, -2)   # (T, d, 2d)
+        except np.linalg.LinAlgError:
+            first = int(np.argmin(np.linalg.eigvalsh(reg)[:, 0]))
+            raise ValueError(f"the demonstrations' state covariance S_yy + regularization is singular (e.g. at "
+                             f"step {first}: a fixed start has zero variance): increase regularization") from None
         self.gains = gain
         self.offsets = m_u - np.einsum("tij,tj->ti", gain, m_y)
         cond = symmetrize(suu - gain @ np.swapaxes(suy, -1, -2))
@@ -381,7 +388,7 @@ class ModelFreeGaussianController:
         self._noise_chol = vecs * np.sqrt(vals)[..., None, :]
 
     @classmethod
-    def from_demonstrations(cls, demos, regularization=1e-6) -> "ModelFreeGaussianController":
+    def from_demonstrations(cls, demos, regularization=1e-6, seed: int | None = None) -> "ModelFreeGaussianController":
         """From a :class:`~promp_gym.demonstrations.DemonstrationSet` (episodes of equal length)."""
         if not (hasattr(demos, "states") and hasattr(demos, "actions")):
             raise ValueError("demos must be a DemonstrationSet (with states() and actions()), "
@@ -390,14 +397,14 @@ class ModelFreeGaussianController:
         lengths = {len(x) for x in actions}
         if len(lengths) != 1:
             raise ValueError(f"demos must all have the same number of steps, got lengths {sorted(lengths)}")
-        return cls(np.stack(states), np.stack(actions), regularization)
+        return cls(np.stack(states), np.stack(actions), regularization, seed)
 
     def act(self, y, t, rng: np.random.Generator | None = None, deterministic: bool = False) -> np.ndarray:
         """Conditional mean action plus (unless ``deterministic``) a draw of the conditional noise."""
         d = self.n_dof
         yb, tb, single = _batch(y, t, 2 * d, self.horizon)
         u = np.einsum("bij,bj->bi", self.gains[tb], yb) + self.offsets[tb]
-        if not deterministic:
-            rng = np.random.default_rng() if rng is None else rng
+        if not flag("deterministic", deterministic):
+            rng = self.rng if rng is None else rng
             u = u + np.einsum("bij,bj->bi", self._noise_chol[tb], rng.standard_normal(u.shape))
         return u[0] if single else u

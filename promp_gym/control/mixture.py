@@ -46,6 +46,7 @@ from typing import Sequence
 import numpy as np
 from scipy.special import ndtri
 
+from ..core.checks import flag, generator, is_number
 from .model_free import ModelFreeController, ModelFreeProMP, _act, _batch, _log_likelihood, _positive
 
 __all__ = ["PrimitiveMixture", "offset_samples", "estimate_offsets"]
@@ -155,9 +156,9 @@ class PrimitiveMixture:
                 if o.ndim != 1 or o.size == 0 or not np.all(np.isfinite(o)):
                     raise ValueError(f"offsets[{j}] must be a non-empty 1-D array of finite seconds, got {o!r}")
                 samples.append(o)
+        if not is_number(memory) or not 0.0 <= memory <= 1.0:
+            raise ValueError(f"memory must be a number in [0, 1], got {memory!r}")
         self.memory = float(memory)
-        if not (0.0 <= self.memory <= 1.0):
-            raise ValueError(f"memory must lie in [0, 1], got {memory!r}")
         n_l = max(len(s) for s in samples)
         # pad shorter offset lists by repeating an offset; padded hypotheses are masked out
         self.offsets = np.array([np.r_[s, np.full(n_l - len(s), s[-1])] for s in samples])      # (P, L)
@@ -176,7 +177,7 @@ class PrimitiveMixture:
         self.alpha, self.beta, self.likelihood = first.alpha, first.beta, first.likelihood
         self.correction = first.correction
         self.n_state = ref.n_state
-        self.rng = np.random.default_rng(seed)
+        self.rng = generator(seed, "seed")
         self._scores = None
         self.selected_primitive = self.selected_offset = self.selected_offset_index = None
         self.last_correction_weight = None
@@ -198,7 +199,7 @@ class PrimitiveMixture:
 
     def log_likelihoods(self, y, t) -> np.ndarray:
         """``log p(ytilde_t | b_i; theta_j)`` of states ``y (B, n)`` at steps ``t``: ``(B, P, L)``."""
-        yb, tb, _ = _batch(y, t, self.n_state, self.horizon)
+        yb, tb, _ = _batch(y, t, self.n_state, self.horizon, what="[q, qdot, s]")
         tab = self.tables
         mean = np.moveaxis(tab["lik_mean"][:, :, tb], 2, 0)                   # (B, P, L, n)
         whiten = np.moveaxis(tab["state_whiten"][:, :, tb], 2, 0)             # (B, P, L, n, n)
@@ -217,7 +218,7 @@ class PrimitiveMixture:
 
         Rows whose ``t`` is 0 start a new history.
         """
-        yb, tb, _ = _batch(y, t, self.n_state, self.horizon)
+        yb, tb, _ = _batch(y, t, self.n_state, self.horizon, what="[q, qdot, s]")
         ll = self.log_likelihoods(yb, tb)
         raw_t = np.broadcast_to(np.asarray(t), (yb.shape[0],))
         if self._scores is None or self._scores.shape[0] != yb.shape[0]:
@@ -241,10 +242,10 @@ class PrimitiveMixture:
         :param t: step index (int or one per row); 0 starts a new episode for that row.
         :return: ``(m,)`` or ``(B, m)`` actions.
         """
-        yb, tb, single = _batch(y, t, self.n_state, self.horizon)
+        yb, tb, single = _batch(y, t, self.n_state, self.horizon, what="[q, qdot, s]")
         j, i = self.observe(yb, np.broadcast_to(np.asarray(t), (yb.shape[0],)))
         rows = {k: v[j, i, tb] for k, v in self.tables.items()}
-        u, w = _act(rows, yb, np.arange(len(yb)), self.rng if rng is None else rng, deterministic,
+        u, w = _act(rows, yb, np.arange(len(yb)), self.rng if rng is None else rng, flag("deterministic", deterministic),
                     self.primitives[0].n_dof, self.kp, self.kd, self.alpha, self.beta, self.likelihood,
                     self.correction)
         self.last_correction_weight = w

@@ -38,17 +38,32 @@ Control noise (both discretisations, Eq. 2.41-2.45).  The noise the distribution
 requires is read from the cross-covariance of consecutive steps,
 ``Sigma_s dt = Sigma_{t+1} - C_t^T Sigma_t^-1 C_t`` (Eq. 2.43) and
 ``Sigma_u = B^+ Sigma_s B^+T`` (Eq. 2.44).  The plant already has noise ``Sigma'_u``; the
-controller injects only the positive part of ``Sigma_u - Sigma'_u`` (Eq. 2.45, negative
-eigenvalues set to zero as the thesis prescribes), and the gains are computed for the
-total noise ``Sigma'_u + injected``.  Where the required noise is smaller than the
-plant's -- every step for a smooth basis on the via-point task -- this is the thesis'
+controller injects ``Sigma_u - Sigma'_u`` (Eq. 2.45), and the gains are computed for the
+total noise ``Sigma'_u + injected``.  Where that difference is not positive definite the
+thesis sets the control noise to zero (below Eq. 2.45); ``control_noise`` chooses:
+``"positive_part"`` (default) injects its positive part (negative eigenvalues set to zero),
+which is the thesis' rule for one actuator and, with several, keeps the noise the
+distribution needs along the directions where the plant's own noise falls short;
+``"thesis"`` injects nothing at such a step.  Where the required noise is smaller than the
+plant's -- every step for a smooth basis on the via-point task -- both are the thesis'
 rule "use the control noise of the system to calculate the feedback gain matrix"
 (below Eq. 2.44).  ``deterministic=True`` switches the injected noise off.
 
 Regularisation.  From a fixed start the state covariance is almost singular near
 ``t = 0``; unregularised, Eq. 2.38 gives position gains of about ``-1e5`` followed by
 positive feedback.  ``Sigma_t + regularization`` is what the gains invert (default
-``diag(1e-5 I, 1e-3 I)`` for positions and velocities); it is a parameter.
+``diag(1e-5 I, 1e-3 I)`` for positions and velocities); it is a parameter.  It also sets a floor
+on what the controller reproduces: the gains treat a variance below the regularisation as if it
+were about the regularisation, so a primitive conditioned more tightly than that passes its
+via-point with about the regularisation's spread (a 1-DoF ProMP conditioned to a 1e-6 variance,
+standard deviation 0.001, reproduced 0.0032 with the default ``1e-5``: ``sqrt(1e-5)``; with
+``regularization=0``, 0.00099; ``tests/control/test_model_based.py``).  Condition more tightly
+than ``1e-5`` only with a smaller regularisation.
+
+Actuation.  The gains and the feed-forward act through ``B^+`` (Eq. 2.38, 2.40, 2.44), so an
+underactuated plant (``B`` of rank below the DoF count, e.g. one motor driving two joints)
+reproduces only the part of the distribution its actuators reach: the rest is dropped without
+an error (``unmatched`` does not flag it).  The distribution should be one the plant can follow.
 
 What the gains map (``covariance_target``, ``"exact"`` only).  ``"regularized"`` (default, as
 above): ``F (Sigma_t + R) F^T + noise = Sigma_{t+1}``.  The closed loop, though, carries
@@ -76,17 +91,49 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.checks import count, flag, generator, positive
 from ..core.dynamics import LinearDynamics
 from ..core.learning import symmetrize
 
-__all__ = ["ModelBasedController", "compute_gains", "state_regularization", "COVARIANCE_TARGETS"]
+__all__ = ["ModelBasedController", "compute_gains", "state_regularization", "batch_states", "COVARIANCE_TARGETS"]
 
 #: what the exact gains map to ``Sigma_{t+1}`` (see :class:`ModelBasedController`).
 COVARIANCE_TARGETS = ("regularized", "closed_loop")
+#: what is injected where Eq. 2.45's difference is not positive definite (module docstring).
+CONTROL_NOISE_RULES = ("positive_part", "thesis")
 
 
 def _t(a):
     return np.swapaxes(a, -1, -2)
+
+
+def batch_states(y, t, n_state: int, horizon: int, clip: bool = True, what: str = "[q, qdot]"):
+    """The checked input of every controller's ``act``: ``(B, n)`` states, ``(B,)`` step indices
+    (clipped to the last step ``horizon - 1`` unless ``clip`` is false) and whether ``y`` was a single
+    state.  ``ValueError`` for a state of the wrong shape or with NaN/inf entries, and for a step
+    that is negative, fractional, not a number or not one per state."""
+    try:
+        y = np.asarray(y, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"y must be a numeric array of shape ({n_state},) or (B, {n_state})") from None
+    if y.ndim not in (1, 2) or y.shape[-1] != n_state:
+        raise ValueError(f"y must have shape ({n_state},) or (B, {n_state}) = {what}, got {y.shape}")
+    if not np.all(np.isfinite(y)):
+        raise ValueError("y contains NaN or inf values")
+    single = y.ndim == 1
+    yb = np.atleast_2d(y)
+    ta = np.asarray(t)
+    if ta.dtype.kind not in "iu":
+        if ta.dtype.kind != "f" or not np.all(np.isfinite(ta)) or np.any(ta != np.round(ta)):
+            raise ValueError(f"t must be an integer step index (or one per state), got {t!r}")
+        ta = ta.astype(int)
+    if np.any(ta < 0):
+        raise ValueError(f"t must be >= 0, got {ta.tolist()!r}")
+    try:
+        tb = np.broadcast_to(np.minimum(ta, horizon - 1) if clip else ta, (yb.shape[0],))
+    except ValueError:
+        raise ValueError(f"t must be an int or have one entry per state ({yb.shape[0]}), got shape {ta.shape}") from None
+    return yb, tb, single
 
 
 def _psd_part(a):
@@ -96,7 +143,7 @@ def _psd_part(a):
     return (vecs * vals[..., None, :]) @ _t(vecs), (vecs * np.sqrt(vals)[..., None, :]) @ _t(vecs)
 
 
-def state_regularization(reg, n: int, n_sensor: int = 0) -> np.ndarray:
+def state_regularization(reg, n: int, n_sensor: int = 0, name: str = "regularization") -> np.ndarray:
     """The ``(n, n)`` matrix added to a state covariance before it is inverted.
 
     The state is ``[q, qdot]`` (``n = 2 d``) or, for the model-free controller,
@@ -106,11 +153,12 @@ def state_regularization(reg, n: int, n_sensor: int = 0) -> np.ndarray:
         velocity's); a ``(position, velocity, sensor)`` triple, whose sensor entry a state without
         sensors does not use (the model-free controller's default is a triple, with or without
         sensor channels); or an ``(n, n)`` PSD matrix.
+    :param name: the argument's name in the error messages.
     """
     try:
         r = np.asarray(reg, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"regularization must be numeric, got {reg!r}") from None
+        raise ValueError(f"{name} must be numeric, got {reg!r}") from None
     d = (n - n_sensor) // 2
     if r.ndim == 0:
         out = np.eye(n) * r
@@ -120,10 +168,10 @@ def state_regularization(reg, n: int, n_sensor: int = 0) -> np.ndarray:
     elif r.shape == (n, n):
         out = r
     else:
-        raise ValueError(f"regularization must be a scalar, a (position, velocity[, sensor]) tuple of "
+        raise ValueError(f"{name} must be a scalar, a (position, velocity[, sensor]) tuple of "
                          f"variances or an ({n}, {n}) matrix, got shape {r.shape}")
     if not np.all(np.isfinite(out)) or np.any(np.linalg.eigvalsh(symmetrize(out)) < 0):
-        raise ValueError(f"regularization must be finite and positive semi-definite, got {reg!r}")
+        raise ValueError(f"{name} must be finite and positive semi-definite, got {reg!r}")
     return symmetrize(out)
 
 
@@ -193,7 +241,7 @@ def _independent_inputs(bd):
 def compute_gains(ad, bd, cd, mean_t, cov_t, mean_n, cov_n, cross, system_noise, dt,
                   regularization, discretization="exact", dmean=None, dcov_half=None,
                   a_cont=None, b_cont=None, c_cont=None, covariance_target="regularized",
-                  closed_loop_iterations=3):
+                  closed_loop_iterations=3, control_noise="positive_part"):
     """Gains ``K``, feed-forward ``k`` and injected noise ``Sigma_u`` for a batch of steps.
 
     All arrays carry a leading batch (time) axis, or broadcast against it.
@@ -208,15 +256,26 @@ def compute_gains(ad, bd, cd, mean_t, cov_t, mean_n, cov_n, cross, system_noise,
     :param a_cont, b_cont, c_cont: continuous-time plant for ``"continuous"``.
     :param covariance_target: ``"regularized"`` or ``"closed_loop"`` (``"exact"`` only; see
         :class:`ModelBasedController`); ``closed_loop_iterations`` fixed-point steps for the latter.
+    :param control_noise: ``"positive_part"`` or ``"thesis"`` (Eq. 2.45; module docstring).
     :return: dict with ``K (..., m, n)``, ``k (..., m)``, ``noise (..., m, m)`` (injected
         intensity), ``required_noise`` (Eq. 2.44), ``unmatched`` (per step: the plant's
         noise exceeds what the distribution allows, so the covariance cannot be matched).
     """
     _check_covariance_target(covariance_target, discretization, closed_loop_iterations)
+    if control_noise not in CONTROL_NOISE_RULES:
+        raise ValueError(f"control_noise must be one of {CONTROL_NOISE_RULES}, got {control_noise!r}")
     n = cov_t.shape[-1]
     m = bd.shape[-1]
     cov_r = symmetrize(cov_t) + regularization
-    chol = np.linalg.cholesky(cov_r)
+    try:
+        chol = np.linalg.cholesky(cov_r)
+    except np.linalg.LinAlgError:
+        vals = np.linalg.eigvalsh(cov_r).min(axis=-1)
+        bad = np.flatnonzero(np.atleast_1d(vals <= 0))
+        raise ValueError(f"the state covariance Sigma_t + regularization is not positive definite at "
+                         f"{bad.size} step(s) (first: {int(bad[0]) if bad.size else 0}, smallest eigenvalue "
+                         f"{float(np.min(vals)):.3g}): a fixed start or an exact conditioning has zero variance "
+                         "there; increase regularization") from None
     # regression F0 = C^T Sigma^-1 and its whitened form G0 = F0 L = C^T L^-T
     x = np.linalg.solve(chol, cross)            # L^-1 C
     g0_full = _t(x)                              # G0
@@ -224,6 +283,12 @@ def compute_gains(ad, bd, cd, mean_t, cov_t, mean_n, cov_n, cross, system_noise,
     bd_pinv = np.linalg.pinv(bd)
     required = symmetrize(dt * bd_pinv @ req_state @ _t(bd_pinv))   # Sigma_u (Eq. 2.44)
     injected, _ = _psd_part(required - system_noise)                # Eq. 2.45 and the rule below 2.44
+    if control_noise == "thesis":
+        # below Eq. 2.45: "if the resulting controller noise is not positive definite ... we set the
+        # control noise to zero" (semi-definite counts as definite: a zero difference injects zero anyway)
+        diff = np.linalg.eigvalsh(symmetrize(required - system_noise))
+        indefinite = diff.min(axis=-1) < -1e-12 * np.maximum(1.0, np.abs(diff).max(axis=-1))
+        injected = np.where(indefinite[..., None, None], 0.0, injected)
     total = system_noise + injected
 
     if discretization == "continuous":
@@ -276,11 +341,14 @@ class ModelBasedController:
         ``rng`` is passed.
     :param covariance_target: ``"regularized"`` (default) or ``"closed_loop"`` (module docstring:
         what the gains map to ``Sigma_{t+1}``); ``closed_loop_iterations`` its fixed-point steps.
+    :param control_noise: ``"positive_part"`` (default) or ``"thesis"``: the injected noise where
+        Eq. 2.45's difference is not positive definite (module docstring).
     """
 
     def __init__(self, distribution, dynamics: LinearDynamics, horizon: int | None = None,
                  speed: float = 1.0, regularization=(1e-5, 1e-3), discretization: str = "exact",
-                 seed: int | None = None, covariance_target: str = "regularized", closed_loop_iterations: int = 3):
+                 seed: int | None = None, covariance_target: str = "regularized", closed_loop_iterations: int = 3,
+                 control_noise: str = "positive_part"):
         if not isinstance(dynamics, LinearDynamics):
             raise TypeError(f"dynamics must be a LinearDynamics, got {type(dynamics).__name__}")
         if not hasattr(distribution, "joint_moments"):
@@ -289,25 +357,28 @@ class ModelBasedController:
         if discretization not in ("exact", "continuous"):
             raise ValueError(f"discretization must be 'exact' or 'continuous', got {discretization!r}")
         _check_covariance_target(covariance_target, discretization, closed_loop_iterations)
+        if control_noise not in CONTROL_NOISE_RULES:
+            raise ValueError(f"control_noise must be one of {CONTROL_NOISE_RULES}, got {control_noise!r}")
+        self.control_noise = control_noise
         if discretization == "continuous" and not hasattr(distribution, "basis_matrix"):
             raise ValueError("discretization='continuous' needs a ProMP (it uses the analytic basis derivatives)")
         n = dynamics.n_state
         if 2 * distribution.n_dof != n:
             raise ValueError(f"the distribution has {distribution.n_dof} DoFs (state size "
                              f"{2 * distribution.n_dof}) but the dynamics' state has size {n}")
-        if not np.isfinite(speed) or speed <= 0:
-            raise ValueError(f"speed must be positive, got {speed!r}")
+        speed = positive("speed", speed)
         self.distribution, self.dynamics = distribution, dynamics
-        self.rng = np.random.default_rng(seed)
+        self.rng = generator(seed, "seed")
         self.speed, self.discretization = float(speed), discretization
         self.covariance_target, self.closed_loop_iterations = covariance_target, int(closed_loop_iterations)
         self.dt = dynamics.dt
         self.duration = distribution.duration
         if horizon is None:
             horizon = int(round(self.duration / (self.speed * self.dt)))
-        if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
-            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
-        self.horizon = int(horizon)
+            if horizon < 1:
+                raise ValueError(f"the movement ({self.duration:g} s at speed {self.speed:g}) is shorter than half "
+                                 f"a control step of {self.dt:g} s: use a smaller dt or pass horizon")
+        self.horizon = count("horizon", horizon)   # (an int: 50.0 is refused, as the policy's checks expect)
         self.regularization = state_regularization(regularization, n)
         self._moments = self._precompute_moments()
         self.gains = None
@@ -357,7 +428,8 @@ class ModelBasedController:
         return compute_gains(ad, bd, cd, mo["mean_t"], mo["cov_t"], mo["mean_n"], mo["cov_n"], mo["cross"],
                              self.dynamics.system_noise, self.dt, self.regularization, self.discretization,
                              covariance_target=self.covariance_target,
-                             closed_loop_iterations=self.closed_loop_iterations, **extra)
+                             closed_loop_iterations=self.closed_loop_iterations, control_noise=self.control_noise,
+                             **extra)
 
     @staticmethod
     def _chol(noise):
@@ -394,21 +466,24 @@ class ModelBasedController:
     def act(self, y, t: int, rng: np.random.Generator | None = None, deterministic: bool = False) -> np.ndarray:
         """Action for state ``y`` (``(n,)`` or batch ``(B, n)``) at step ``t`` (int or ``(B,)``).
 
-        Steps past the horizon reuse the last step's gains.
+        Steps past the horizon reuse the last step's gains.  A state of the wrong shape or with
+        NaN/inf entries, and a negative or fractional step, raise ``ValueError``
+        (:func:`batch_states`).
         """
+        if deterministic is not False and deterministic is not True:
+            deterministic = flag("deterministic", deterministic)
         y = np.asarray(y, dtype=float)
         rng = self.rng if rng is None else rng
-        if self.gains is not None and y.ndim == 1 and isinstance(t, (int, np.integer)):
-            # single state, precomputed gains: the per-step path of an environment loop
-            ti = min(max(int(t), 0), self.horizon - 1)
+        if (self.gains is not None and y.shape == (self.dynamics.n_state,) and isinstance(t, (int, np.integer))
+                and not isinstance(t, bool) and t >= 0 and np.isfinite(y).all()):
+            # single valid state, precomputed gains: the per-step path of an environment loop
+            ti = min(int(t), self.horizon - 1)
             u = self._k_gain[ti] @ y
             u += self._k_ff[ti]
             if not deterministic and self._has_noise[ti]:
                 u += (self._noise_chol[ti] @ rng.standard_normal(u.shape[0])) * self._inv_sqrt_dt
             return u
-        single = y.ndim == 1
-        yb = np.atleast_2d(y)
-        tb = np.broadcast_to(np.clip(np.asarray(t, dtype=int), 0, self.horizon - 1), (yb.shape[0],))
+        yb, tb, single = batch_states(y, t, self.dynamics.n_state, self.horizon)
         if self.gains is not None:
             gk, kk, ch = self.gains["K"][tb], self.gains["k"][tb], self._noise_chol[tb]
         else:

@@ -99,6 +99,7 @@ Decisions the thesis leaves open, with their reasons:
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 from scipy import linalg
@@ -106,8 +107,8 @@ from scipy.special import expit
 
 from ..core.basis import Basis, GaussianBasis, basis_from_config
 from ..core.learning import check_spd, fit_weights, symmetrize, weight_distribution
-from ..core.checks import count as _count, positive as _positive
-from .model_based import state_regularization
+from ..core.checks import count as _count, flag, generator, is_number, positive as _positive
+from .model_based import batch_states as _batch, state_regularization
 
 __all__ = ["ModelFreeProMP", "ModelFreeController", "observation_regularization"]
 
@@ -126,10 +127,10 @@ def _psd_root(cov):
     return (vecs * vals[..., None, :]) @ _t(vecs), vecs * np.sqrt(vals)[..., None, :]
 
 
-def observation_regularization(reg, n_dof: int, n_sensor: int) -> np.ndarray:
+def observation_regularization(reg, n_dof: int, n_sensor: int, name: str = "regularization") -> np.ndarray:
     """The ``(n, n)`` matrix ``Lambda`` added to the covariance of ``ytilde = [q, qdot, s]``
     (``n = 2 n_dof + n_sensor``); see :func:`~promp_gym.control.model_based.state_regularization`."""
-    return state_regularization(reg, 2 * n_dof + n_sensor, n_sensor)
+    return state_regularization(reg, 2 * n_dof + n_sensor, n_sensor, name)
 
 
 def _as_basis(spec, name, width_factor):
@@ -568,11 +569,17 @@ class ModelFreeProMP:
 
 # ------------------------------------------------------------------ controller
 def _gain_matrix(name, value, m, d):
-    a = np.asarray(value, dtype=float)
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite scalar, ({d},) vector or ({m}, {d}) matrix, got {value!r}") from None
     if a.ndim == 0 or a.shape == (d,):
         if m != d:
             raise ValueError(f"{name} as a scalar or vector needs as many controls as DoFs ({m} vs {d}); "
                              f"give an ({m}, {d}) matrix")
+        if np.any(a < 0):
+            # a negative diagonal gain pushes away from the mean (a full matrix may couple with any sign)
+            raise ValueError(f"{name} must be >= 0 as a scalar or per-DoF vector, got {value!r}")
         a = np.diag(np.broadcast_to(a, (d,)).astype(float))
     if a.shape != (m, d) or not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be a finite scalar, ({d},) vector or ({m}, {d}) matrix, got {value!r}")
@@ -646,33 +653,7 @@ def _likelihood_noise(value, promp):
         return np.diag(promp.observation_noise[:n])
     if value is False or value is None:
         return None
-    return observation_regularization(value, promp.n_dof, promp.n_sensor)
-
-
-def _batch(y, t, n_state, horizon):
-    """``(B, n)`` states, ``(B,)`` clipped step indices and whether ``y`` was a single state."""
-    try:
-        y = np.asarray(y, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"y must be a numeric array of shape ({n_state},) or (B, {n_state})") from None
-    if y.ndim not in (1, 2) or y.shape[-1] != n_state:
-        raise ValueError(f"y must have shape ({n_state},) or (B, {n_state}) = [q, qdot, s], got {y.shape}")
-    if not np.all(np.isfinite(y)):
-        raise ValueError("y contains NaN or inf values")
-    single = y.ndim == 1
-    yb = np.atleast_2d(y)
-    ta = np.asarray(t)
-    if ta.dtype.kind not in "iu":
-        if ta.dtype.kind not in "f" or not np.all(np.isfinite(ta)) or np.any(ta != np.round(ta)):
-            raise ValueError(f"t must be an integer step index (or one per state), got {t!r}")
-        ta = ta.astype(int)
-    if np.any(ta < 0):
-        raise ValueError(f"t must be >= 0, got {t!r}")
-    try:
-        tb = np.broadcast_to(np.minimum(ta, horizon - 1), (yb.shape[0],))
-    except ValueError:
-        raise ValueError(f"t must be an int or have one entry per state ({yb.shape[0]}), got shape {ta.shape}") from None
-    return yb, tb, single
+    return observation_regularization(value, promp.n_dof, promp.n_sensor, "observation_noise")
 
 
 class ModelFreeController:
@@ -692,7 +673,14 @@ class ModelFreeController:
     :param promp: the :class:`ModelFreeProMP`.
     :param dt: control step in seconds (default the ProMP's ``dt``).
     :param horizon: number of steps (default ``round(duration / (speed dt))``); later steps reuse the last.
-    :param speed: temporal modulation factor (Eq. 2.5).
+    :param speed: temporal modulation factor (Eq. 2.5) of the state rows only.  The control rows are
+        the demonstrated controls at their phase: a model-free ProMP has no model that says how the
+        controls change with the tempo (for an acceleration-controlled plant they would scale by
+        ``speed^2``; gravity or friction torques do not), and the thesis does not modulate model-free
+        primitives in time.  The state feedback (Eq. 3.22) pulls towards the re-timed states, but the
+        feed-forward keeps the demonstrated tempo: on the tests' double integrator (500 rollouts)
+        the mean leaves the ProMP's by up to 1.9 and 2.0 standard deviations at ``speed`` 0.5 and 2
+        (0.2 at 1).  A ``speed`` other than 1 therefore warns; demonstrate at the tempo you need.
     :param time_offset: ``b`` of Eq. 3.26 in seconds: step ``t`` uses the phase of time ``t dt + b``.
     :param regularization: ``Lambda`` added to the covariance of ``[q, qdot, s]`` before it is
         inverted: a scalar, ``(position, velocity[, sensor])`` variances or a matrix.
@@ -731,6 +719,10 @@ class ModelFreeController:
             dt = promp.dt
         self.dt = _positive("dt", dt)
         self.speed = _positive("speed", speed)
+        if self.speed != 1.0:
+            warnings.warn(f"ModelFreeController(speed={self.speed:g}) re-times the states but not the "
+                          "controls, which keep the demonstrated tempo (see the speed parameter); the "
+                          "reproduction will not follow the re-timed distribution", UserWarning, stacklevel=2)
         try:
             self.time_offset = float(time_offset)
         except (TypeError, ValueError):
@@ -743,10 +735,10 @@ class ModelFreeController:
         if likelihood not in ("relative", "absolute"):
             raise ValueError(f"likelihood must be 'relative' or 'absolute', got {likelihood!r}")
         self.likelihood = likelihood
-        self.correction = bool(correction)
+        self.correction = flag("correction", correction)
+        if not is_number(alpha):
+            raise ValueError(f"alpha must be a finite number, got {alpha!r}")
         self.alpha = float(alpha)
-        if not math.isfinite(self.alpha):
-            raise ValueError(f"alpha must be finite, got {alpha!r}")
         self.beta = _positive("beta", beta)
         d, m = promp.n_dof, promp.n_control
         # the PD gains are only needed (and checked) when the correction is on
@@ -754,14 +746,12 @@ class ModelFreeController:
         self.kd = _gain_matrix("kd", kd, m, d) if self.correction else None
         self.regularization = observation_regularization(regularization, d, promp.n_sensor)
         self.likelihood_noise = _likelihood_noise(observation_noise, promp)
-        self.rng = np.random.default_rng(seed)
+        self.rng = generator(seed, "seed")
         if reference not in ("demonstrated", "current"):
             raise ValueError(f"reference must be 'demonstrated' or 'current', got {reference!r}")
         self.reference = reference
         ref = promp.demonstrated if reference == "demonstrated" else promp
-        if not isinstance(sensor_feedback, (bool, np.bool_)):
-            raise ValueError(f"sensor_feedback must be True or False, got {sensor_feedback!r}")
-        self.sensor_feedback = bool(sensor_feedback)
+        self.sensor_feedback = flag("sensor_feedback", sensor_feedback)
         self.tables = controller_tables(promp, self.phases(), self.speed, self.dt, self.regularization,
                                         self.likelihood_noise, ref, self.sensor_feedback)
         self.gains = {"K": self.tables["K"], "k": self.tables["k"], "noise": self.tables["noise"]}
@@ -785,7 +775,7 @@ class ModelFreeController:
 
     def correction_weight(self, y, t) -> np.ndarray:
         """``1 - sigma(q, qdot)`` of Eq. 3.25 for states ``y`` at steps ``t``: ``(B,)`` (or a float)."""
-        yb, tb, single = _batch(y, t, self.promp.n_state, self.horizon)
+        yb, tb, single = _batch(y, t, self.promp.n_state, self.horizon, what="[q, qdot, s]")
         w = _correction_weight(self.tables, yb, tb, 2 * self.promp.n_dof, self.alpha, self.beta, self.likelihood)
         return float(w[0]) if single else w
 
@@ -797,8 +787,8 @@ class ModelFreeController:
         :param deterministic: return the conditional mean (no ``Sigma_u`` noise).
         :return: ``(m,)`` or ``(B, m)`` actions.
         """
-        yb, tb, single = _batch(y, t, self.promp.n_state, self.horizon)
-        u, w = _act(self.tables, yb, tb, self.rng if rng is None else rng, deterministic,
+        yb, tb, single = _batch(y, t, self.promp.n_state, self.horizon, what="[q, qdot, s]")
+        u, w = _act(self.tables, yb, tb, self.rng if rng is None else rng, flag("deterministic", deterministic),
                     self.promp.n_dof, self.kp, self.kd, self.alpha, self.beta, self.likelihood, self.correction)
         self._record(w)
         return u[0] if single else u

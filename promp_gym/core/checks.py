@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["is_number", "count", "positive", "seed", "generator"]
+__all__ = ["is_number", "count", "positive", "seed", "generator", "flag"]
 
 
 def is_number(x) -> bool:
@@ -52,3 +52,11 @@ def generator(value, name: str = "rng") -> np.random.Generator:
     if isinstance(value, np.random.Generator):
         return value
     return np.random.default_rng(seed(value, name, allow_none=True))
+
+
+def flag(name: str, value) -> bool:
+    """``value`` as a bool, raising ``ValueError`` naming ``name`` unless it is ``True`` or ``False``
+    (a Python or numpy bool): ``bool("no")`` is True, so a string would silently mean yes."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)

@@ -225,3 +225,48 @@ def test_bad_input_names_the_argument(via_promp):
         ModelFreeGaussianController(s, np.full_like(a, np.nan))
     with pytest.raises(ValueError, match="regularization"):
         ModelFreeGaussianController(s, a, regularization=-1.0)
+    # found by a fourth probe: each crashed inside numpy or returned NaN
+    with pytest.raises(ValueError, match="y contains NaN"):
+        DMPController(q, DT).act(np.array([np.nan, 0.0]), 1)
+    with pytest.raises(ValueError, match="t must be an integer step index"):
+        DMPController(q, DT).act(np.zeros(2), "1")
+    with pytest.raises(ValueError, match="S_yy \\+ regularization is singular"):
+        ModelFreeGaussianController(s, a, regularization=0.0)
+    with pytest.raises(ValueError, match="seed must be a non-negative integer or None"):
+        ModelFreeGaussianController(s, a, seed=1.5)
+    with pytest.raises(ValueError, match="deterministic must be True or False"):
+        ModelFreeGaussianController(s, a).act(np.zeros(2), 0, deterministic="no")
+
+
+def test_model_free_gaussian_draws_from_its_own_seeded_generator():
+    # without a seed and an rng, act drew from fresh entropy: two identical calls differed
+    env, _, out = _lqr_demos(50, seed=3, noise=0.5)
+    states, actions = out["states"], out["actions"]
+    y = states[0, 10]
+    a = ModelFreeGaussianController(states, actions, seed=0)
+    b = ModelFreeGaussianController(states, actions, seed=0)
+    assert a.act(y, 10) == pytest.approx(b.act(y, 10), abs=0)
+    assert not np.allclose(a.act(y, 10), a.act(y, 10))     # the generator advances
+
+
+@pytest.mark.parametrize("zeta, stable", [(0.3, False), (0.5, False), (0.64, True), (1.0, True), (1.2, True),
+                                          (1.3, False), (2.0, False)])
+def test_inverse_covariance_warns_where_its_capped_stiffness_is_unstable(zeta, stable):
+    """The max_stiffness docstring's region: with the default cap 1/dt^2 (x = sqrt(k) dt = 1) the
+    explicit-Euler loop is stable for 0.5 < zeta < 1.25 only.  A 0.01 push on a distribution tight
+    enough that every step sits at the cap: stable pairs pull it back, unstable ones grow it."""
+    z = np.arange(T + 1)
+    mean = np.zeros((T + 1, 2))
+    cov = np.tile(np.eye(2) * 1e-12, (T + 1, 1, 1))
+    if stable:
+        ctrl = InverseCovarianceController.from_moments(mean, cov, DT, damping_ratio=zeta)
+    else:
+        with pytest.warns(UserWarning, match="unstable under explicit Euler"):
+            ctrl = InverseCovarianceController.from_moments(mean, cov, DT, damping_ratio=zeta)
+    assert ctrl.stable == stable
+    assert np.all(ctrl.stiffness[:, 0, 0] == ctrl.max_stiffness) and len(z) == T + 1
+    final = abs(_euler(ctrl, [0.01, 0.0])[-1, 0])
+    if stable:
+        assert final < 1e-4
+    else:
+        assert final > 0.005          # marginal at 0.5 (no decay), growing elsewhere

@@ -278,6 +278,94 @@ def test_bad_arguments_are_clear_errors(shipped_promp):
     with pytest.raises(ValueError, match="closed_loop_iterations"):
         ModelBasedController(shipped_promp, env.dynamics_model(), covariance_target="closed_loop",
                              closed_loop_iterations=0)
+    # a float horizon ran (the policy's episode check only knew ints); a string speed crashed in numpy
+    with pytest.raises(ValueError, match="horizon must be a positive integer, got 50.0"):
+        ModelBasedController(shipped_promp, env.dynamics_model(), horizon=50.0)
+    with pytest.raises(ValueError, match="speed must be a positive number"):
+        ModelBasedController(shipped_promp, env.dynamics_model(), speed="2")
+    with pytest.raises(ValueError, match="control_noise must be one of"):
+        ModelBasedController(shipped_promp, env.dynamics_model(), control_noise="zero")
+    # a derived horizon of 0 steps said "horizon must be a positive integer, got 0" to a caller who gave none
+    with pytest.raises(ValueError, match=r"the movement \(1 s at speed 1\) is shorter than half a control step of 2 s"):
+        ModelBasedController(shipped_promp, LinearDynamics.double_integrator(1, 2.0))
+
+
+@pytest.mark.parametrize("y, t, match", [
+    ([np.nan, 0.0], 3, "y contains NaN or inf"),
+    ([0.0, 0.0, 0.0], 3, r"y must have shape \(2,\) or \(B, 2\)"),
+    ([0.0, 0.0], -5, "t must be >= 0, got -5"),
+    ([0.0, 0.0], 3.7, "t must be an integer step index"),
+    ([0.0, 0.0], "3", "t must be an integer step index"),
+    ([0.0, 0.0], True, "t must be an integer step index"),
+    ([[0.0, 0.0], [0.0, 0.0]], [1, 2, 3], "t must be an int or have one entry per state"),
+])
+def test_act_refuses_bad_states_and_steps(shipped_promp, y, t, match):
+    # a NaN state returned NaN actions, t = -5 ran step 0, t = 3.7 step 3, t = "3" step 3 (for the
+    # single-state path and the batched one alike)
+    env = gym.make(ENV_ID).unwrapped
+    ctl = ModelBasedController(shipped_promp, env.dynamics_model(), horizon=env.horizon)
+    with pytest.raises(ValueError, match=match):
+        ctl.act(y, t)
+    if np.ndim(y) == 1 and not isinstance(t, (list, str, bool)):   # the batched path too
+        with pytest.raises(ValueError, match=match.split(",")[0]):
+            ctl.act(np.atleast_2d(y), np.atleast_1d(t))
+
+
+def test_a_singular_state_covariance_without_regularisation_names_itself():
+    # a fixed start (zero weight covariance) with regularization=0 raised a bare LinAlgError
+    p = promp_gym.ProMP(promp_gym.GaussianBasis(5), 1, np.ones(5), np.zeros((5, 5)), 1.0)
+    with pytest.raises(ValueError, match=r"Sigma_t \+ regularization is not positive definite at 100 step\(s\)"):
+        ModelBasedController(p, LinearDynamics.double_integrator(1, 0.01, 0.1), regularization=0.0)
+
+
+def _conditioned_rollouts(p, dyn, n=4000, steps=50, **kwargs):
+    """``n`` rollouts of the 1-DoF double integrator (noise std 0.1) for ``steps`` steps: the positions."""
+    ctl = ModelBasedController(p, dyn, **kwargs)
+    ad, bd, _ = dyn.discrete()
+    rng = np.random.default_rng(1)
+    y = rng.multivariate_normal(*ctl.start_distribution(), size=n)
+    for t in range(steps):
+        u = ctl.act(y, np.full(n, t), rng=rng) + rng.normal(size=(n, 1)) * 0.1 / np.sqrt(dyn.dt)
+        y = y @ ad.T + u @ bd.T
+    return y[:, 0], ctl
+
+
+def test_the_regularisation_floors_the_reproduced_variance_of_a_tight_via_point():
+    # the module docstring's numbers: conditioned to a 1e-6 variance (std 0.001) at z = 0.5, the
+    # default regularisation (1e-5 on positions) reproduces about sqrt(1e-5) = 0.0032 and none 0.001.
+    # 4000 rollouts: the sample std has a relative standard error of 1.1 %; 10 % bands are 9 SE.
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(10, 10)) * 0.3
+    p = promp_gym.ProMP(promp_gym.GaussianBasis(10), 1, rng.normal(size=10), a @ a.T + 1e-3 * np.eye(10))
+    pc = p.condition(0.5, q=[1.0], cov=1e-6)
+    dyn = LinearDynamics.double_integrator(1, 0.01, 0.1)
+    target = np.sqrt(pc.state_distribution([0.5])[1][0, 0, 0])
+    assert target == pytest.approx(1e-3, rel=0.01)
+    default, ctl = _conditioned_rollouts(pc, dyn)
+    assert default.std() == pytest.approx(np.sqrt(1e-5), rel=0.1)
+    assert np.sqrt(ctl.closed_loop_covariance()[50, 0, 0]) == pytest.approx(default.std(), rel=0.1)
+    none, _ = _conditioned_rollouts(pc, dyn, regularization=0.0)
+    assert none.std() == pytest.approx(target, rel=0.1)
+    assert abs(none.mean() - 1.0) < 5 * target / np.sqrt(len(none))
+
+
+def test_thesis_control_noise_rule_injects_nothing_where_eq_2_45_is_indefinite():
+    # two actuators on two DoFs; the plant is noisy on the first only, so Sigma_u - Sigma'_u has a
+    # negative and a positive direction wherever the distribution asks for noise the second lacks
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(16, 16)) * 0.3
+    p = promp_gym.ProMP(promp_gym.GaussianBasis(8), 2, rng.normal(size=16), a @ a.T + 1e-3 * np.eye(16))
+    dyn = LinearDynamics(np.block([[np.zeros((2, 2)), np.eye(2)], [np.zeros((2, 4))]]),
+                         np.vstack([np.zeros((2, 2)), np.eye(2)]), dt=0.01, system_noise=np.diag([50.0, 0.0]))
+    part = ModelBasedController(p, dyn, control_noise="positive_part")
+    thesis = ModelBasedController(p, dyn, control_noise="thesis")
+    diff = np.linalg.eigvalsh(part.gains["required_noise"] - dyn.system_noise)
+    indefinite = (diff[:, 0] < 0) & (diff[:, 1] > 0)
+    assert indefinite.sum() > 10
+    np.testing.assert_array_equal(thesis.gains["noise"][indefinite], 0.0)
+    assert np.all(np.linalg.eigvalsh(part.gains["noise"][indefinite])[:, 1] > 0)
+    # where the difference is positive semi-definite the two rules agree
+    np.testing.assert_allclose(thesis.gains["noise"][~indefinite], part.gains["noise"][~indefinite], atol=1e-12)
 
 
 def test_closed_loop_target_hands_back_the_variance_the_regularisation_swallows():

@@ -254,9 +254,44 @@ def test_correction_reference_is_the_demonstrated_distribution_unless_current_is
 def test_speed_shortens_the_default_horizon(promp):
     """Eq. 2.5 temporal modulation of the model-free controller: at ``speed=2`` the 1 s primitive takes
     ``round(duration / (2 dt)) = 50`` steps, whose phases advance by 2 dt / duration per step."""
-    ctl = ModelFreeController(promp, speed=2.0)
+    with pytest.warns(UserWarning, match="re-times the states but not the controls"):
+        ctl = ModelFreeController(promp, speed=2.0)
     assert ctl.horizon == 50
     np.testing.assert_allclose(ctl.phases(), 2 * DT * np.arange(50) / promp.duration, atol=1e-12)
+
+
+def _largest_mean_offset(promp, speed, n=500, seed=1):
+    """Largest |rollout mean - ProMP mean| / ProMP std of the position over the steps >= 5, for ``n``
+    rollouts of the tests' double integrator at ``speed``."""
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        ctl = ModelFreeController(promp, speed=speed, seed=0)
+    rng = np.random.default_rng(seed)
+    y = np.zeros((n, 2))
+    ys = [y]
+    for t in range(ctl.horizon):
+        u = ctl.act(y, t, rng=rng)
+        eps = rng.standard_normal(n) * NOISE_STD / np.sqrt(DT)
+        y = np.stack([y[:, 0] + DT * y[:, 1], y[:, 1] + DT * (u[:, 0] + eps)], axis=1)
+        ys.append(y)
+    z = np.minimum(np.arange(ctl.horizon + 1) * speed * DT / promp.duration, 1.0)
+    mean, cov = promp.state_distribution(z, speed, DT)
+    err = (np.array(ys)[:, :, 0].mean(axis=1) - mean[:, 0]) / np.sqrt(cov[:, 0, 0])
+    return float(np.abs(err[5:]).max())
+
+
+def test_speed_re_times_the_states_but_not_the_controls():
+    """The ``speed`` docstring's numbers (200 demonstrations, seed 0; 500 rollouts, seed 1): the
+    demonstrated controls keep their tempo, so the rollouts leave the re-timed distribution.  The
+    standard error of a 500-rollout mean is 0.045 of a standard deviation, so 0.4 (the bound at speed
+    1) is 9 SE and 1.5 (the bound at 0.5 and 2) is far above it."""
+    states, actions = demonstrations(200, seed=0)
+    p = ModelFreeProMP.fit(states, actions, dt=DT, n_basis=20)
+    offsets = {s: _largest_mean_offset(p, s) for s in (1.0, 0.5, 2.0)}
+    print(offsets)
+    assert offsets[1.0] < 0.4
+    assert offsets[0.5] > 1.5 and offsets[2.0] > 1.5
 
 
 # ------------------------------------------------------------ controller algebra
@@ -498,6 +533,16 @@ def test_bad_input_raises_value_errors_that_name_the_argument(promp):
         ctl.act(np.zeros(2), -1)
     with pytest.raises(ValueError, match="y contains"):
         ctl.act(np.array([np.nan, 0.0]), 0)
+    # loose settings that were read as something else or crashed in numpy
+    for kwargs, match in (({"correction": "no"}, "correction must be True or False"),
+                          ({"kp": -400.0}, "kp must be >= 0"), ({"kp": "a"}, "kp must be a finite scalar"),
+                          ({"alpha": "x"}, "alpha must be a finite number"),
+                          ({"observation_noise": "yes"}, "observation_noise must be numeric"),
+                          ({"seed": 1.5}, "seed must be a non-negative integer or None")):
+        with pytest.raises(ValueError, match=match):
+            ModelFreeController(promp, **kwargs)
+    with pytest.raises(ValueError, match="deterministic must be True or False"):
+        ctl.act(np.zeros(2), 0, deterministic="no")
     with pytest.raises(ValueError, match="format"):
         ModelFreeProMP.from_dict({"format": "promp"})
     with pytest.raises(ValueError, match="missing"):
