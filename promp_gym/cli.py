@@ -27,7 +27,7 @@ import sys
 import numpy as np
 
 import promp_gym  # noqa: F401  (registers the environments)
-from .files import atomic_imsave, atomic_write_json
+from .files import atomic_imsave, atomic_write_json, open_npz
 from .pipelines import (check_demonstration_files, check_trainable, demonstrator_kwargs_of, fit_command, fit_task,
                         train_budget, train_command, train_task)
 from .tasks import TASKS
@@ -72,7 +72,7 @@ def _writable(path: str, flag: str = "--out") -> None:
     (as the writers do) and must take a new file."""
     import tempfile
 
-    if os.path.isdir(path):
+    if os.path.isdir(path) or path.endswith(("/", os.sep)):
         raise ValueError(f"{flag} {path!r} is a folder; give a file name")
     folder = os.path.dirname(os.path.abspath(path))
     existing = folder
@@ -93,7 +93,7 @@ def _file_format(path: str) -> str | None:
     """The ``format`` of a promp-gym npz file at ``path`` (policy or demonstrations), None for
     anything else (no file, another kind of file, unreadable)."""
     try:
-        with np.load(path, allow_pickle=False) as f:
+        with open_npz(path) as f:
             return json.loads(str(f["metadata"])).get("format") if "metadata" in f.files else None
     except Exception:   # noqa: BLE001  (any unreadable file is "not ours")
         return None
@@ -126,15 +126,39 @@ def _replacing_another_policy(path: str, given: bool, command: str) -> None:
                          f"with another: pass --out FILE (--out {path} replaces it on purpose)")
 
 
-def _image_out(path: str, flag: str = "--out") -> None:
-    """``path`` must name an image format matplotlib writes (by its extension) and be writable."""
+def _writes(fmt: str, kind: str) -> bool:
+    """Whether matplotlib writes ``fmt`` here: a tiny figure (``kind="figure"``, ``savefig``) or a tiny
+    image (``"image"``, ``imsave``, which hands raster formats to Pillow) written to memory.  Probed,
+    not listed: pgf needs a LaTeX installation, and Pillow knows fewer names than matplotlib lists
+    (raw, rgba, svgz, tif)."""
+    import io
+
+    from matplotlib.figure import Figure
+    from matplotlib.image import imsave
+
+    try:
+        if kind == "figure":
+            fig = Figure(figsize=(0.5, 0.5))
+            fig.text(0.5, 0.5, "x")           # (text makes pgf call LaTeX, as the real figure's labels do)
+            fig.savefig(io.BytesIO(), format=fmt)
+        else:
+            imsave(io.BytesIO(), np.zeros((2, 2, 3), dtype=np.uint8), format=fmt)
+    except Exception:   # noqa: BLE001  (any failure: the format is not writable here)
+        return False
+    return True
+
+
+def _image_out(path: str, flag: str = "--out", kind: str = "figure") -> None:
+    """``path`` must name an image format matplotlib writes here (by its extension; ``kind`` as in
+    :func:`_writes`) and be writable."""
     from matplotlib.figure import Figure
 
     formats = Figure().canvas.get_supported_filetypes()
     ext = os.path.splitext(path)[1].lower().lstrip(".")
-    if ext not in formats:
-        raise ValueError(f"{flag} {path!r}: the extension must be an image format, one of "
-                         f"{', '.join(sorted(formats))}; got {('.' + ext) if ext else 'none'}")
+    if ext not in formats or not _writes(ext, kind):
+        usable = sorted(f for f in formats if _writes(f, kind))
+        raise ValueError(f"{flag} {path!r}: the extension must be an image format this machine writes, one of "
+                         f"{', '.join(usable)}; got {('.' + ext) if ext else 'none'}")
     _writable(path, flag)
 
 
@@ -404,7 +428,7 @@ def _run(args) -> int:
         import gymnasium as gym
 
         env_id = _task(args.task)
-        _image_out(args.out)
+        _image_out(args.out, kind="image")
         if args.policy is None and "fit" not in TASKS[env_id]:
             # no shipped policy (goal-conditioned Hockey-v0): show the task's demonstrator instead
             from .demonstrations import make_demonstrator

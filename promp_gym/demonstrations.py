@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 from .core.checks import seed as check_seed
-from .files import atomic_save_npz
+from .files import atomic_save_npz, open_npz
 
 __all__ = ["DemonstrationSet", "collect_demonstrations", "collect_demonstration_sets", "make_demonstrator",
            "atomic_save_npz", "npz_problem"]
@@ -133,12 +133,22 @@ class DemonstrationSet:
         return [ep["actions"] for ep in self.episodes]
 
     def success_rate(self) -> float:
+        """Fraction of the episodes whose final ``info`` says ``is_success``; ``ValueError`` for an empty set."""
+        if not self.episodes:
+            raise ValueError("the demonstration set is empty: it has no success rate")
         return float(np.mean([bool(ep["infos"].get("is_success", False)) for ep in self.episodes]))
 
     def save(self, path: str) -> None:
-        arrays = {"metadata": np.array(json.dumps({
-            "format": _FORMAT, "version": 1, "env_id": self.env_id, "dt": self.dt, "n_dof": self.n_dof,
-            "n_episodes": len(self.episodes), **self.metadata}))}
+        """Write the set to ``path`` (npz, no pickle; atomically).  ``metadata`` may not hold the file's
+        own header fields (format, version, env_id, dt, n_dof, n_episodes) with other values: they
+        would be what :meth:`load` believes (``n_episodes: 1`` reloaded a 3-episode set as one)."""
+        header = {"format": _FORMAT, "version": 1, "env_id": self.env_id, "dt": self.dt, "n_dof": self.n_dof,
+                  "n_episodes": len(self.episodes)}
+        clash = sorted(k for k in set(header) & set(self.metadata) if self.metadata[k] != header[k])
+        if clash:
+            raise ValueError(f"metadata entries {clash} are the file's own header fields and differ from the set's "
+                             f"({', '.join(f'{k}={header[k]!r}' for k in clash)}); rename them")
+        arrays = {"metadata": np.array(json.dumps({**self.metadata, **header}))}
         for i, ep in enumerate(self.episodes):
             arrays[f"ep{i:05d}_observations"] = ep["observations"]
             arrays[f"ep{i:05d}_actions"] = ep["actions"]
@@ -149,21 +159,30 @@ class DemonstrationSet:
     @classmethod
     def load(cls, path: str) -> "DemonstrationSet":
         try:
-            with np.load(path, allow_pickle=False) as data:
+            with open_npz(path) as data:
                 meta = json.loads(str(data["metadata"]))
-                if meta.get("format") != _FORMAT:
-                    raise ValueError(f"{path} is not a promp-gym demonstration file (format {meta.get('format')!r})")
+                if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
+                    got = meta.get("format") if isinstance(meta, dict) else f"a JSON {type(meta).__name__}"
+                    raise ValueError(f"{path} is not a promp-gym demonstration file (format {got!r})")
+                n_episodes = meta.get("n_episodes")
+                if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 0:
+                    raise ValueError(f"{path} is not a valid promp-gym demonstration file (n_episodes "
+                                     f"{n_episodes!r}; the file is corrupted)")
                 episodes = []
-                for i in range(int(meta["n_episodes"])):
+                for i in range(n_episodes):
                     episodes.append({k: data[f"ep{i:05d}_{k}"] for k in ("observations", "actions", "rewards")})
-                    episodes[-1]["infos"] = json.loads(str(data[f"ep{i:05d}_infos"]))
+                    infos = json.loads(str(data[f"ep{i:05d}_infos"]))
+                    if not isinstance(infos, dict):
+                        raise ValueError(f"{path} is not a valid promp-gym demonstration file (episode {i}'s infos "
+                                         f"are a JSON {type(infos).__name__}, not an object; the file is corrupted)")
+                    episodes[-1]["infos"] = infos
         except FileNotFoundError:
             raise
         except (zipfile.BadZipFile, EOFError, KeyError, OSError, json.JSONDecodeError) as exc:
             raise ValueError(f"cannot read demonstrations from {path}: truncated or not a promp-gym "
                              f"demonstration file ({type(exc).__name__}: {exc})") from None
         except ValueError as exc:
-            if "promp-gym demonstration file" in str(exc):
+            if "promp-gym demonstration file" in str(exc) or "not an npz archive" in str(exc):
                 raise
             # numpy's own ValueErrors: object arrays (pickle), bad headers
             raise ValueError(f"cannot read demonstrations from {path}: truncated or not a promp-gym "
@@ -171,6 +190,9 @@ class DemonstrationSet:
         missing = [k for k in ("env_id", "dt", "n_dof") if k not in meta]
         if missing:
             raise ValueError(f"demonstration file {path} has incomplete metadata (missing {missing})")
+        n_dof = meta["n_dof"]
+        if isinstance(n_dof, bool) or not isinstance(n_dof, int) or n_dof < 1:
+            raise ValueError(f"demonstration file {path}: n_dof {n_dof!r} is not a positive integer (the file is corrupted)")
         widths = set()
         for i, ep in enumerate(episodes):
             obs, act, rew = (np.asarray(ep[k]) for k in ("observations", "actions", "rewards"))
@@ -178,6 +200,9 @@ class DemonstrationSet:
                 raise ValueError(f"demonstration file {path}: episode {i} has observations {obs.shape}, actions "
                                  f"{act.shape} and rewards {rew.shape}; an episode of T steps has T + 1 observation "
                                  f"rows, T action rows and T rewards (the file is corrupted)")
+            if obs.shape[1] < 2 * n_dof:
+                raise ValueError(f"demonstration file {path}: episode {i} has {obs.shape[1]} observation columns, "
+                                 f"fewer than the 2 x {n_dof} of its state (the file is corrupted)")
             widths.add((obs.shape[1], act.shape[1]))
         if len(widths) > 1:
             raise ValueError(f"demonstration file {path}: its episodes have different observation/action widths "
@@ -272,19 +297,24 @@ def collect_demonstration_sets(env_id: str, names=None, seed: int = 0) -> dict:
     """
     from .tasks import TASKS
 
+    seed = check_seed(seed)   # (before the arithmetic: 1.7 recorded seed 1, -1 the angle set from 999)
     _check_task(env_id)
     sets = TASKS[env_id].get("demonstration_sets")
     if not sets:
         raise ValueError(f"task {env_id!r} has no named demonstration sets")
     order = list(sets)
+    if isinstance(names, str):
+        raise ValueError(f"names must be a list of set names, got the string {names!r}; pass [{names!r}]")
     names = order if names is None else list(names)
+    if not names:
+        raise ValueError(f"names must name at least one of {order} (or be None: all)")
     unknown = [n for n in names if n not in sets]
     if unknown:
         raise ValueError(f"names: unknown demonstration sets {unknown} of {env_id!r}; known: {order}")
     out = {}
     for name in names:
         cfg = sets[name]
-        demos = collect_demonstrations(env_id, n=int(cfg["n_demos"]), seed=int(seed) + SET_SEED_STRIDE * order.index(name),
+        demos = collect_demonstrations(env_id, n=int(cfg["n_demos"]), seed=seed + SET_SEED_STRIDE * order.index(name),
                                        env_kwargs=cfg.get("env_kwargs"),
                                        demonstrator_kwargs=cfg.get("demonstrator_kwargs"))
         demos.metadata["set_name"] = name

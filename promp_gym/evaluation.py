@@ -38,6 +38,12 @@ def wilson_interval(successes: int, n: int, z: float = 1.959963984540054):
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def _task_name(env_id) -> str:
+    """``"promp_gym/ViaPoint"`` of ``"promp_gym/ViaPoint-v0"`` (the ID without its version)."""
+    head, _, version = str(env_id).rpartition("-v")
+    return head if head and version.isdigit() else str(env_id)
+
+
 def evaluate(policy, env_id: str | None = None, n_episodes: int = 100, seed: int = 0,
              env_kwargs: dict | None = None, deterministic: bool = False) -> dict:
     """Run ``n_episodes`` of ``policy`` and summarise them.
@@ -58,7 +64,12 @@ def evaluate(policy, env_id: str | None = None, n_episodes: int = 100, seed: int
     """
     count("n_episodes", n_episodes)
     seed = check_seed(seed)
-    env_id = env_id or getattr(policy, "env_id", None)
+    own = getattr(policy, "env_id", None)
+    if env_id is not None and isinstance(own, str) and _task_name(env_id) != _task_name(own):
+        # (another version of the same task runs: e.g. a v0 policy checked on v1's reading)
+        raise ValueError(f"env_id {env_id!r}: the policy is for {own!r}, another task (its controller, "
+                         "observations and actions are that task's); evaluate it on its own task")
+    env_id = env_id or own
     if env_id is None:
         raise ValueError("env_id is needed: the policy names no task (only a ProMPPolicy does)")
     kwargs = dict(getattr(policy, "env_kwargs", {}) if env_kwargs is None else env_kwargs)

@@ -13,7 +13,7 @@ import tempfile
 
 import numpy as np
 
-__all__ = ["atomic_write", "atomic_save_npz", "atomic_write_json", "atomic_savefig", "atomic_imsave"]
+__all__ = ["atomic_write", "atomic_save_npz", "atomic_write_json", "atomic_savefig", "atomic_imsave", "open_npz"]
 
 
 def atomic_write(path, write, suffix: str = "") -> None:
@@ -29,10 +29,15 @@ def atomic_write(path, write, suffix: str = "") -> None:
         raise type(exc)(exc.errno, f"cannot write {path!r}: its folder {folder!r} cannot hold a new file "
                                    f"({exc.strerror})") from None
     try:
-        # mkstemp creates the file 0600; give it the permissions a plain open() would (0666 less the umask)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        # mkstemp creates the file 0600; give it the permissions a plain open() would: those of the file
+        # it replaces, else 0666 less the umask
+        try:
+            mode = os.stat(path).st_mode & 0o7777
+        except OSError:
+            umask = os.umask(0)
+            os.umask(umask)
+            mode = 0o666 & ~umask
+        os.chmod(tmp, mode)
         with os.fdopen(fd, "wb") as fh:
             write(fh)
             fh.flush()
@@ -74,3 +79,12 @@ def atomic_imsave(path, image) -> None:
 
     fmt = _image_format(path)
     atomic_write(path, lambda fh: imsave(fh, image, format=fmt), suffix="." + (fmt or "png"))
+
+
+def open_npz(path):
+    """``np.load(path, allow_pickle=False)`` that must be an ``.npz`` archive: a ``.npy`` array (which
+    ``np.load`` also reads, as a bare array with no ``with`` support) raises ``ValueError`` saying so."""
+    data = np.load(path, allow_pickle=False)
+    if not isinstance(data, np.lib.npyio.NpzFile):
+        raise ValueError(f"{path} is not an npz archive: it holds a single numpy array (.npy format)")
+    return data

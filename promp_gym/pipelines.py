@@ -318,6 +318,8 @@ def check_demonstration_files(env_id: str, paths) -> list:
     task_sets = spec.get("demonstration_sets", {})
     sets = [DemonstrationSet.load(path) for path in paths]
     for name, path, d in zip(names, paths, sets):
+        if d.env_id != env_id:
+            raise ValueError(f"--demos {path}: the demonstrations are of {d.env_id!r}, not {env_id!r}")
         want = {k: json.loads(json.dumps(task_sets.get(name, {}).get(k) or {}))
                 for k in ("env_kwargs", "demonstrator_kwargs")}
         got = {k: json.loads(json.dumps(d.metadata.get(k) or {})) for k in want}

@@ -22,6 +22,8 @@ def rollout_observations(policy, env_id: str, n: int, seed: int = 0, env_kwargs:
     in ``env`` if given (it is closed afterwards), else in ``gym.make(env_id, **env_kwargs)``.
     ``deterministic`` is passed to ``predict``; each episode's final ``info`` is appended to ``infos``
     if given."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n must be a positive integer (episodes), got {n!r}")
     env = gym.make(env_id, **dict(env_kwargs or {})) if env is None else env
     policy.seed(seed)
     out = []
@@ -86,6 +88,12 @@ def plot_distributions(demo_states: np.ndarray, repro_states: np.ndarray, dt: fl
 
     d = demo_states.shape[-1] // 2
     targets = None if via_times is None or via_targets is None else np.atleast_2d(np.asarray(via_targets, dtype=float))
+    if targets is not None and targets.shape[0] != np.size(via_times):
+        raise ValueError(f"via_targets must have one row per via-point time ({np.size(via_times)}), got shape "
+                         f"{targets.shape}")
+    for name, states in (("demo_states", demo_states), ("repro_states", repro_states)):
+        if np.ndim(states) != 3 or np.shape(states)[0] < 1 or np.shape(states)[-1] % 2:
+            raise ValueError(f"{name} must be (n >= 1, T+1, 2 d) states, got shape {np.shape(states)}")
     joint_space = targets is not None and targets.shape[1] == d
     k = 0
     if task_space is not None:

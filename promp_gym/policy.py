@@ -81,7 +81,7 @@ from .core.checks import seed as check_seed
 from .core.learning import check_psd
 from .core.promp import BlendedDistribution, ContextualProMP, ProMP
 from .demonstrations import npz_problem
-from .files import atomic_save_npz
+from .files import atomic_save_npz, open_npz
 
 __all__ = ["ProMPPolicy", "context_feature_vector", "context_feature_params", "n_context_features", "CONTEXT_FEATURES",
            "RBF_CENTRES", "RBF_WIDTH"]
@@ -823,7 +823,7 @@ def _jsonable(d: dict) -> dict:
 def _read(path):
     """``(metadata, arrays)`` of a policy file; ``ValueError`` for truncated or foreign files."""
     try:
-        with np.load(path, allow_pickle=False) as data:
+        with open_npz(path) as data:
             keys = set(data.files)
             if "metadata" not in keys:
                 need = ["metadata"] + [k for k in ("weight_mean", "weight_cov") if k not in keys]

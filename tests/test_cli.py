@@ -352,6 +352,19 @@ def test_bad_arguments_fail_before_any_work(tmp_path, capsys):
         assert "cannot be written" in err and str(blocker) in err, (cmd, err)
     assert main(["demos", "ViaPoint-v0", "--out", str(tmp_path)]) == 2
     assert "is a folder; give a file name" in capsys.readouterr().err
+    # a folder that does not exist yet: it failed after the recording, naming the hidden temporary file
+    assert main(["demos", "ViaPoint-v0", "--n", "1", "--out", str(tmp_path / "newdir") + "/"]) == 2
+    assert "is a folder; give a file name" in capsys.readouterr().err
+    # extensions matplotlib lists but cannot write here: they ran the whole episode, then a traceback
+    # (render: Pillow's KeyError for .raw/.tif; plot: .pgf needs a LaTeX installation)
+    for cmd, ext in (("render", "raw"), ("render", "tif"), ("render", "svgz")):
+        assert main([cmd, "ViaPoint-v0", "--policy", SHIPPED, "--out", str(tmp_path / f"x.{ext}")]) == 2
+        err = capsys.readouterr().err
+        assert "an image format this machine writes" in err and "png" in err and f"got .{ext}" in err, err
+    import shutil
+    if shutil.which("xelatex") is None:
+        assert main(["plot", "ViaPoint-v0", "--policy", SHIPPED, "--out", str(tmp_path / "x.pgf")]) == 2
+        assert "got .pgf" in capsys.readouterr().err
 
 
 def test_evaluate_of_a_named_task_says_why_its_file_was_skipped(tmp_path, capsys):
@@ -534,6 +547,12 @@ def test_demos_records_a_named_set_and_fit_refuses_a_file_of_other_settings(tmp_
     assert "plain.npz: recorded with {'env_kwargs': {}, 'demonstrator_kwargs': {}}, the task's set 'default' with " in err
     assert "{'env_kwargs': {}, 'demonstrator_kwargs': {'posture_noise_std': 0.15" in err
     assert "promp-gym demos promp_gym/QuadLinkViaPoint-v1 --set default" in err and not (tmp_path / "p.npz").exists()
+    # a file of another task is named as such (it was blamed on its recording arguments)
+    assert main(["demos", "ViaPoint-v0", "--n", "2", "--out", str(tmp_path / "via.npz")]) == 0
+    assert main(["fit", "QuadLinkViaPoint-v1", "--demos", str(tmp_path / "via.npz"), "--out",
+                 str(tmp_path / "p.npz")]) == 2
+    assert "via.npz: the demonstrations are of 'promp_gym/ViaPoint-v0', not 'promp_gym/QuadLinkViaPoint-v1'" in \
+        capsys.readouterr().err
     # a set recorded so is fitted, and the provenance gives its own seed, not fit's default 0
     named = str(tmp_path / "named.npz")
     assert main(["demos", "QuadLinkViaPoint-v1", "--set", "default", "--seed", "5", "--out", named]) == 0

@@ -85,6 +85,21 @@ def test_a_file_that_cannot_be_written_names_its_path(demos, tmp_path, capsys):
     assert "cannot be written: " + repr(str(blocker)) + " is a file, not a folder" in capsys.readouterr().err
 
 
+def test_a_replaced_file_keeps_its_permissions(tmp_path):
+    """A plain open() keeps the mode of the file it overwrites; the atomic writers reset a 0600 file to
+    0644 (found by a fourth probe)."""
+    import os
+    import stat
+
+    from promp_gym.files import atomic_write_json
+
+    path = tmp_path / "r.json"
+    path.write_text("{}")
+    os.chmod(path, 0o600)
+    atomic_write_json(str(path), {"a": 1})
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o600 and path.read_text().startswith("{")
+
+
 def test_saved_files_get_the_permissions_of_a_plain_open(tmp_path):
     """Atomic writes go through mkstemp, which creates files 0600; they are given 0666 less the umask
     (the shipped policies were 0600, unreadable to other users of a shared checkout)."""
@@ -125,6 +140,39 @@ def test_a_corrupted_demonstration_file_is_named(demos, tmp_path):
     np.savez(tmp_path / "other.npz", **{**arrays, "metadata": other})
     with pytest.raises(ValueError, match=r"other.npz is not a promp-gym demonstration file \(format 'promp-gym-poli"):
         DemonstrationSet.load(str(tmp_path / "other.npz"))
+    # damaged but parseable entries (found by a fourth probe): a JSON list as an episode's infos loaded
+    # and crashed fit's success_rate; a list as the metadata raised AttributeError; n_episodes -1 loaded
+    # as an empty set; n_dof 0 or 7 loaded
+    for name, change, match in (
+            ("infos", {"ep00002_infos": np.array("[1, 2]")}, "episode 2's infos are a JSON list"),
+            ("metalist", {"metadata": np.array("[1, 2]")}, r"not a promp-gym demonstration file \(format 'a JSON list'"),
+            ("negative", {"metadata": np.array(json.dumps({**meta, "n_episodes": -1}))}, "n_episodes -1"),
+            ("nodof", {"metadata": np.array(json.dumps({**meta, "n_dof": 0}))}, "n_dof 0 is not a positive integer"),
+            ("sevendof", {"metadata": np.array(json.dumps({**meta, "n_dof": 7}))},
+             "episode 0 has 3 observation columns, fewer than the 2 x 7 of its state")):
+        np.savez(tmp_path / f"{name}.npz", **{**arrays, **change})
+        with pytest.raises(ValueError, match=match):
+            DemonstrationSet.load(str(tmp_path / f"{name}.npz"))
+    # a .npy array: np.load returns a bare array, and `with` failed with a TypeError
+    from promp_gym.policy import ProMPPolicy
+    np.save(tmp_path / "a.npy", np.zeros(3))
+    for load in (DemonstrationSet.load, ProMPPolicy.load, ProMPPolicy.read_metadata):
+        with pytest.raises(ValueError, match="not an npz archive"):
+            load(str(tmp_path / "a.npy"))
+
+
+def test_metadata_cannot_overwrite_the_files_own_header(demos, tmp_path):
+    """A metadata entry n_episodes: 1 reloaded a 3-episode set as one episode, without a word."""
+    small = demos[:3]
+    for key, value in (("n_episodes", 1), ("env_id", "promp_gym/BoxPushing-v1"), ("dt", 0.5)):
+        bad = DemonstrationSet(small.episodes, small.env_id, small.dt, small.n_dof, {**small.metadata, key: value})
+        with pytest.raises(ValueError, match=rf"metadata entries \['{key}'\] are the file's own header fields"):
+            bad.save(str(tmp_path / "d.npz"))
+    same = DemonstrationSet(small.episodes, small.env_id, small.dt, small.n_dof, {**small.metadata, "n_episodes": 3})
+    same.save(str(tmp_path / "d.npz"))
+    assert len(DemonstrationSet.load(str(tmp_path / "d.npz"))) == 3
+    with pytest.raises(ValueError, match="the demonstration set is empty"):
+        small[[]].success_rate()
 
 
 @pytest.mark.parametrize("seed", ["a", 1.5, -1, None, True])
@@ -193,6 +241,20 @@ def test_an_episode_depends_only_on_its_reset_seed_not_on_the_episodes_before_it
     one = promp_gym.collect_demonstrations(env_id, n=1, seed=6)
     np.testing.assert_array_equal(two[1]["actions"], one[0]["actions"])
     np.testing.assert_array_equal(two[1]["observations"], one[0]["observations"])
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"seed": 1.7}, "seed must be a non-negative integer, got 1.7"),     # recorded with seed 1
+    ({"seed": "5"}, "seed must be a non-negative integer, got '5'"),
+    ({"seed": True}, "seed must be a non-negative integer, got True"),
+    ({"seed": -1, "names": ["angle"]}, "seed must be a non-negative integer, got -1"),   # the angle set from 999
+    ({"seed": None}, "seed must be a non-negative integer, got None"),
+    ({"names": "distance"}, r"names must be a list of set names, got the string 'distance'; pass \['distance'\]"),
+    ({"names": []}, "names must name at least one of"),
+])
+def test_named_sets_refuse_bad_seeds_and_names_before_recording(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        collect_demonstration_sets("promp_gym/Hockey-v0", **kwargs)
 
 
 def test_named_sets_get_their_seeds_by_their_place_in_the_task_whichever_are_asked_for(monkeypatch):

@@ -773,3 +773,30 @@ def test_evaluate_takes_an_sb3_model_and_seeds_its_sampling():
     rows = [evaluate(model, env_id=ENV_ID, n_episodes=2, seed=s) for s in (0, 0, 1)]
     assert rows[0]["mean_return"] == rows[1]["mean_return"] != rows[2]["mean_return"]
     assert rows[0]["thesis"]["thesis"] is None and rows[0]["thesis"]["not_comparable"] == "not a ProMP policy"
+
+
+def test_evaluate_on_another_task_names_both(tmp_path):
+    """``evaluate(quad-link policy, env_id=BoxPushing-v1)`` said "observation must have shape (9,) ...,
+    got (11,)" (a fourth probe); it now names the two tasks.  Another version of the same task runs."""
+    from promp_gym.evaluation import _task_name, evaluate
+
+    policy = ProMPPolicy.load(os.path.join(os.path.dirname(SHIPPED), "QuadLinkViaPoint-v1.npz"))
+    with pytest.raises(ValueError, match=r"env_id 'promp_gym/BoxPushing-v1': the policy is for "
+                                         r"'promp_gym/QuadLinkViaPoint-v1', another task"):
+        evaluate(policy, env_id="promp_gym/BoxPushing-v1", n_episodes=1)
+    assert _task_name("promp_gym/QuadLinkViaPoint-v1") == _task_name("promp_gym/QuadLinkViaPoint-v0")
+    assert _task_name("promp_gym/ViaPoint-v0") != _task_name("promp_gym/QuadLinkViaPoint-v0")
+
+
+def test_plotting_refuses_zero_episodes_and_mismatched_via_points(policy, tmp_path):
+    """rollout_observations(..., 0) returned shape (0,) and plot_distributions then failed inside
+    matplotlib; so did via_targets with another number of rows than via_times (a fourth probe)."""
+    from promp_gym.plotting import plot_distributions, rollout_observations
+
+    with pytest.raises(ValueError, match="n must be a positive integer"):
+        rollout_observations(policy, ENV_ID, 0)
+    states = np.zeros((3, 11, 2))
+    with pytest.raises(ValueError, match=r"via_targets must have one row per via-point time \(2\)"):
+        plot_distributions(states, states, 0.1, str(tmp_path / "x.png"), [0.4, 0.7], [[1.0]])
+    with pytest.raises(ValueError, match="repro_states must be"):
+        plot_distributions(states, np.zeros((0, 11, 2)), 0.1, str(tmp_path / "x.png"))

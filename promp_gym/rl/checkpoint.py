@@ -13,7 +13,7 @@ import zipfile
 
 import numpy as np
 
-from ..files import atomic_save_npz
+from ..files import atomic_save_npz, open_npz
 
 __all__ = ["save_state", "load_state", "split_state"]
 
@@ -70,7 +70,7 @@ def save_state(path: str, state: dict) -> None:
 def load_state(path: str) -> dict:
     """Read a state written by :func:`save_state`; ``ValueError`` if the file is not one."""
     try:
-        with np.load(path, allow_pickle=False) as data:
+        with open_npz(path) as data:
             head = json.loads(str(data["state"]))
             if not isinstance(head, dict) or head.get("format") != _FORMAT:
                 raise ValueError(f"{path} is not a promp-gym checkpoint")

@@ -167,6 +167,10 @@ def test_bad_input_raises_errors_that_name_the_argument(primitives):
         PrimitiveMixture(primitives, n_offsets=0)
     with pytest.raises(ValueError, match="memory"):
         PrimitiveMixture(primitives, memory=1.5)
+    with pytest.raises(ValueError, match="memory must be a number in"):    # (float("a") crashed)
+        PrimitiveMixture(primitives, memory="a")
+    with pytest.raises(ValueError, match="deterministic must be True or False"):   # ("no" meant yes)
+        PrimitiveMixture(primitives).act(np.zeros(primitives[0].n_state), 0, deterministic="no")
     with pytest.raises(ValueError, match="offsets"):
         PrimitiveMixture(primitives, offsets=[GRID])
     with pytest.raises(ValueError, match="time_offset"):
