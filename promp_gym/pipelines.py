@@ -19,6 +19,7 @@ import shlex
 import numpy as np
 
 import promp_gym  # noqa: F401  (registers the environments)
+from .core.checks import count, seed as check_seed
 from .tasks import TASKS
 
 __all__ = ["fit_task", "train_task", "check_trainable", "check_demonstration_files", "fit_primitive",
@@ -162,6 +163,11 @@ def fit_task(env_id: str, demos=None, out: str | None = None, eval_episodes: int
     """
     spec = TASKS[env_id]
     _check_fittable(env_id, spec)
+    # checked before anything runs or is recorded (seed=1.7 ran as 1 and recorded --seed 1.7, which the
+    # command line refuses; eval_episodes=0 failed after the fit)
+    seed = check_seed(seed, allow_none=True)
+    n_demos = None if n_demos is None else count("n_demos", n_demos)
+    eval_episodes = count("eval_episodes", eval_episodes)
     if n_demos is not None and demos is not None:
         raise ValueError(f"n_demos (--n-demos {n_demos}): the demonstrations are the ones given (--demos); "
                          "record a set of that size with promp-gym demos --n, or leave n_demos out")

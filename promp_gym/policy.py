@@ -68,6 +68,7 @@ foreign or mismatched files raise ``ValueError`` with the reason.
 from __future__ import annotations
 
 import json
+import warnings
 import zipfile
 
 import gymnasium as gym
@@ -613,7 +614,11 @@ class ProMPPolicy:
         """Load a policy file.
 
         :param env: the environment (or its ID) to run in (default: ``gym.make`` of the stored
-            task with its stored arguments).  Raises ``ValueError`` if it is another task.
+            task with its stored arguments).  Raises ``ValueError`` if it is another task.  An env
+            object runs with its own arguments: made by ``gym.make`` with other arguments than the
+            file's ``env_kwargs``, it warns (the policy then runs, and would save, the env's); built
+            without ``gym.make`` (no spec to read them from), the policy keeps the file's task and
+            ``env_kwargs`` for :meth:`save`.
         """
         meta, arrays = _read(path)
         if env is not None:
@@ -669,8 +674,18 @@ class ProMPPolicy:
         if unknown:
             raise ValueError(f"policy file {path} stores controller settings this promp-gym does not know for "
                              f"controller {name!r}: {unknown}")
-        return cls(promp, env, controller=name, seed=seed, metadata=keep,
-                   env_kwargs=None if given_object else env_kwargs, **context, **ctrl)
+        if given_object:
+            made_with = _spec_kwargs(env)
+            if made_with is not None and _as_json(made_with) != _as_json(env_kwargs):
+                warnings.warn(f"policy file {path} was saved with env_kwargs {env_kwargs!r}; the given env was made "
+                              f"with {made_with!r}, which the policy now runs (and would save)", UserWarning,
+                              stacklevel=2)
+        policy = cls(promp, env, controller=name, seed=seed, metadata=keep,
+                     env_kwargs=None if given_object else env_kwargs, **context, **ctrl)
+        if given_object and policy.env_id is None and meta.get("task"):
+            # an env built without gym.make names no task: keep the file's, so save() does not lose it
+            policy.env_id, policy.env_kwargs = meta["task"], dict(env_kwargs)
+        return policy
 
 
 def _check_movement_spans_episode(distributions, controller_kwargs: dict, base) -> None:

@@ -84,3 +84,22 @@ def test_a_demonstration_file_of_another_box_position_is_not_taken_for_the_set(t
     assert len(check_demonstration_files("promp_gym/BoxPushing-v1", [paths[2.0], paths[3.0]])) == 2   # box_2m, box_3m
     with pytest.raises(ValueError, match=r"box_3.0.npz: recorded with \{'env_kwargs': \{'box_position': 3.0\}"):
         check_demonstration_files("promp_gym/BoxPushing-v1", [paths[3.0]])
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"seed": 1.7}, "seed must be a non-negative integer or None, got 1.7"),    # ran as 1, recorded --seed 1.7
+    ({"seed": True}, "seed must be a non-negative integer or None, got True"),
+    ({"seed": "3"}, "seed must be a non-negative integer or None, got '3'"),
+    ({"n_demos": 3.5}, "n_demos must be a positive integer, got 3.5"),          # ran 3, recorded --n-demos 3.5
+    ({"n_demos": 0}, "n_demos must be a positive integer, got 0"),
+    ({"eval_episodes": 0}, "eval_episodes must be a positive integer, got 0"),  # (failed after the fit)
+])
+def test_fit_task_checks_its_settings_before_anything_runs(kwargs, match, monkeypatch):
+    import promp_gym.demonstrations as demonstrations
+
+    def no_recording(*args, **kw):
+        raise AssertionError("recorded demonstrations before checking the settings")
+
+    monkeypatch.setattr(demonstrations, "collect_demonstrations", no_recording)
+    with pytest.raises(ValueError, match=match):
+        fit_task("promp_gym/ViaPoint-v0", **kwargs)

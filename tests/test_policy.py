@@ -800,3 +800,24 @@ def test_plotting_refuses_zero_episodes_and_mismatched_via_points(policy, tmp_pa
         plot_distributions(states, states, 0.1, str(tmp_path / "x.png"), [0.4, 0.7], [[1.0]])
     with pytest.raises(ValueError, match="repro_states must be"):
         plot_distributions(states, np.zeros((0, 11, 2)), 0.1, str(tmp_path / "x.png"))
+
+
+def test_loading_into_an_env_object_says_what_it_runs_and_keeps_the_files_task(tmp_path):
+    """``load(path, env=<env object>)`` ran the env's own arguments without a word (a re-save then lost
+    the file's via-points); an env built without gym.make left the re-saved file without a task, which
+    then failed to load (a fourth probe).  Now the first warns, the second keeps the file's task."""
+    from promp_gym.tasks.via_point.env import ViaPointEnv
+
+    demos = promp_gym.collect_demonstrations(ENV_ID, n=10, seed=0)
+    kwargs = {"via_points": [[0.3, 0.5], [0.8, -1.0]], "noise_std": 0.5}
+    policy = ProMPPolicy(promp_gym.ProMP.fit(demos, n_basis=8), ENV_ID, env_kwargs=kwargs)
+    path = str(tmp_path / "p.npz")
+    policy.save(path)
+    with pytest.warns(UserWarning, match="was saved with env_kwargs .*via_points.*the given env was made with {}"):
+        other = ProMPPolicy.load(path, env=gym.make(ENV_ID))
+    assert other.env_kwargs == {}
+    raw = ProMPPolicy.load(path, env=ViaPointEnv(**kwargs))
+    assert raw.env_id == ENV_ID and raw.env_kwargs == kwargs
+    raw.save(str(tmp_path / "again.npz"))
+    again = ProMPPolicy.load(str(tmp_path / "again.npz"))
+    assert again.env_id == ENV_ID and again.env_kwargs == kwargs

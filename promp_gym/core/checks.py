@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["is_number", "count", "positive", "seed", "generator", "flag"]
+__all__ = ["is_number", "count", "positive", "seed", "generator", "flag", "action_vector"]
 
 
 def is_number(x) -> bool:
@@ -60,3 +60,20 @@ def flag(name: str, value) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise ValueError(f"{name} must be True or False, got {value!r}")
     return bool(value)
+
+
+def action_vector(action, n: int, what: str = "") -> np.ndarray:
+    """An env's action as a float ``(n,)`` array; ``ValueError`` for ``None``, a bool, text or any
+    other shape (``reshape`` let a ``(2, 2)`` array run as a 4-vector, and ``True`` as 1.0), as
+    gymnasium's MuJoCo envs refuse a control vector of another shape.  Non-finite entries are left
+    to the env (a blow-up, not a caller's mistake).  ``what`` describes the entries in the message."""
+    unit = f" ({what})" if what else ""
+    if action is None or isinstance(action, (bool, np.bool_, str, bytes)):
+        raise ValueError(f"action must be an array of shape ({n},){unit}, got {action!r}")
+    try:
+        a = np.asarray(action, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"action must be an array of shape ({n},){unit} of numbers, got {type(action).__name__}") from None
+    if a.shape != (n,) or np.asarray(action).dtype.kind == "b":
+        raise ValueError(f"action must have shape ({n},){unit}, got shape {a.shape}")
+    return a

@@ -378,7 +378,11 @@ class ProMP:
         promps = list(promps)
         if not promps or not all(isinstance(p, ProMP) for p in promps):
             raise TypeError("promps must be a non-empty sequence of ProMP")
-        acts = np.ones(len(promps)) if activations is None else np.asarray(activations, dtype=float)
+        try:
+            acts = np.ones(len(promps)) if activations is None else np.asarray(activations, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"activations must be numbers in [0, 1], one per primitive (constant over the "
+                             f"movement; time-varying activations are promp_gym.blend's), got {activations!r}") from None
         if acts.shape != (len(promps),):
             raise ValueError(f"activations must have one value per primitive ({len(promps)}), got {acts.shape}")
         if not np.all(np.isfinite(acts)) or np.any(acts < 0) or np.any(acts > 1) or not np.any(acts > 0):
@@ -701,7 +705,10 @@ class ContextualProMP:
         self.basis, self.n_dof, self.duration = basis, int(n_dof), float(duration)
         self.gain = gain        # O: (d*K, n_context)
         self.offset = offset    # o: (d*K,)
-        self.weight_cov = nearest_spd(cov)
+        # kept as given (symmetrised), as ProMP does: projecting it here rebuilt the matrix from its
+        # eigen-decomposition at every construction, so a loaded policy's covariance moved by round-off
+        # and its actions by up to 1e-8 from the saved one's
+        self.weight_cov = symmetrize(cov)
 
     @property
     def n_context(self) -> int:
@@ -740,7 +747,9 @@ class ContextualProMP:
         _, cov = weight_distribution(resid + 0.0, prior_scale=fit_kwargs.get("prior_scale", 1e-6),
                                      prior_dof=fit_kwargs.get("prior_dof", 0.0), alpha=fit_kwargs.get("alpha"),
                                      n_fitted=x.shape[1])  # unbiased: N - (n_context + 1) residual dof
-        return cls(base.basis, base.n_dof, coef[:-1].T, coef[-1], cov, base.duration)
+        # projected once more, as the constructor did until it kept its input: a fit gives the numbers
+        # it gave before (the hockey benchmarks' conditioned primitive)
+        return cls(base.basis, base.n_dof, coef[:-1].T, coef[-1], nearest_spd(cov), base.duration)
 
     def promp(self, context) -> ProMP:
         """The ProMP for the task parameters ``context`` (shape ``(n_context,)``)."""

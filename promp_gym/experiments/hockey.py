@@ -112,6 +112,11 @@ ANGLE_SET_DISTANCE = 1.5
 def costs(angle, distance) -> dict:
     """Per-shot costs of Table 2.4 (see the module docstring)."""
     angle, distance = np.asarray(angle, dtype=float), np.asarray(distance, dtype=float)
+    try:
+        np.broadcast_shapes(angle.shape, distance.shape)
+    except ValueError:
+        raise ValueError(f"angle and distance must have one value per shot (or broadcast: a scalar), got shapes "
+                         f"{angle.shape} and {distance.shape}") from None
     c_dist = (angle / ANGLE_SCALE) ** 2
     c_angle = ((distance - ANGLE_SET_DISTANCE) / DISTANCE_SCALE) ** 2
     return {"distance_cost": c_dist, "angle_cost": c_angle, "combination_cost": c_dist + c_angle}
@@ -163,6 +168,22 @@ def cost_ratio_interval(demo_costs, rep_costs, n_boot: int = 2000, level: float 
     return [float(np.quantile(ratio, (1 - level) / 2)), float(np.quantile(ratio, (1 + level) / 2))]
 
 
+_HOCKEY_INTERFACE = ("dynamics_model", "set_reference_state", "reference_state", "horizon")
+
+
+def _hockey_env(env):
+    """``env`` itself when it has the Hockey-v0 env's reference-state interface that the experiments use
+    (a HockeyEnv, or an object standing in for one), else the env under its gymnasium wrappers
+    (``gym.make`` wraps it; the wrappers do not pass those methods on), or ``TypeError``."""
+    if all(hasattr(env, name) for name in _HOCKEY_INTERFACE):
+        return env
+    base = getattr(env, "unwrapped", None)
+    if base is not None and all(hasattr(base, name) for name in _HOCKEY_INTERFACE):
+        return base
+    raise TypeError(f"env must be a Hockey-v0 environment (HockeyEnv, wrapped or not), got "
+                    f"{type(getattr(env, 'unwrapped', env)).__name__}")
+
+
 def execute(env, promp, n, seed, goals=None, promp_for=None, regularization=REGULARIZATION,
             feedback: str = "reference", covariance_target: str = "closed_loop", reference_start: str = "promp",
             deterministic: bool = False):
@@ -184,6 +205,7 @@ def execute(env, promp, n, seed, goals=None, promp_for=None, regularization=REGU
     if goals is not None and len(goals) != n:
         raise ValueError(f"goals must hold one (angle, distance) goal per execution ({n}), got {len(goals)}")
     rng = np.random.default_rng(check_seed(seed))
+    env = _hockey_env(env)
 
     def controller(p):
         return ModelBasedController(p, env.dynamics_model(), horizon=env.horizon, regularization=regularization,
@@ -221,10 +243,15 @@ def playback(env, promp, weights, seed_offset: int = 10000):
     Reset seed ``seed_offset + i``; scored against the combination goal.  No stochastic
     controller: this separates what the representation shoots from what the controller adds.
     """
+    env = _hockey_env(env)
+    weights = np.asarray(weights, dtype=float)
+    if weights.ndim != 2 or weights.shape[1] != promp.dim:
+        raise ValueError(f"weights must be (n, {promp.dim}) weight vectors of the ProMP (one row per shot), got "
+                         f"shape {weights.shape}")
     z = np.arange(env.horizon + 1) / env.horizon
     psi = promp.basis_matrix(z)[:, : promp.n_dof]
     rows = []
-    for i, w in enumerate(np.asarray(weights, dtype=float)):
+    for i, w in enumerate(weights):
         q = psi @ w
         qd = np.diff(q, axis=0) / env.dt
         qd = np.vstack([qd[:1], qd])          # qd[k] = (q[k] - q[k-1]) / dt, the start's velocity qd[0] = qd[1]
@@ -354,6 +381,9 @@ def stats(rows) -> dict:
     "Unscored shots"); ``unscored`` counts both and ``unscored_shots`` lists their indices.
     ``success_rate`` is over all ``episodes``; ``rest_positions`` holds every shot.
     """
+    rows = list(rows)
+    if not rows:
+        raise ValueError("rows must hold at least one execution (stats of no shots have no success rate)")
     keep = [i for i, r in enumerate(rows) if _is_scored(r)]
     unscored = [i for i, r in enumerate(rows) if not _is_scored(r)]
     a = np.array([rows[i]["angle"] for i in keep], dtype=float)

@@ -29,6 +29,7 @@ import math
 
 import numpy as np
 
+from ..core.checks import count, seed as check_seed
 from ..core.promp import ContextualProMP
 from ..demonstrations import collect_demonstration_sets
 from ..policy import RBF_CENTRES, RBF_WIDTH, ProMPPolicy, n_context_features
@@ -66,10 +67,15 @@ def conditioned_policy(seed: int = 0, angle_range=TABLE_ANGLE_RANGE, distance: f
 
     :return: ``(policy, info)``; ``info`` has the demonstrations' resting angles and distances.
     """
-    sets = collect_demonstration_sets(ENV_ID, names=["angle"], seed=int(seed))
+    seed = check_seed(seed)    # (1.5 ran as seed 1)
+    sets = collect_demonstration_sets(ENV_ID, names=["angle"], seed=seed)
     ds = sets["angle"]
-    episodes = ds.episodes if n_demos is None else ds.episodes[: int(n_demos)]
-    positions = ds.positions() if n_demos is None else ds.positions()[: int(n_demos)]
+    if n_demos is not None:
+        n_demos = count("n_demos", n_demos, minimum=2)   # (-3 sliced off the last three)
+        if n_demos > len(ds):
+            raise ValueError(f"n_demos must be at most the angle set's {len(ds)} demonstrations, got {n_demos}")
+    episodes = ds.episodes if n_demos is None else ds.episodes[:n_demos]
+    positions = ds.positions() if n_demos is None else ds.positions()[:n_demos]
     contexts = np.array([[ep["infos"]["rest_angle"]] for ep in episodes])
     fitted = ContextualProMP.fit(positions, contexts, n_basis=int(n_basis), dt=ds.dt)
     lo, hi = (float(v) for v in angle_range)

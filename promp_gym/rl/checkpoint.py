@@ -80,3 +80,11 @@ def load_state(path: str) -> dict:
     except (zipfile.BadZipFile, EOFError, OSError, KeyError, json.JSONDecodeError) as exc:
         raise ValueError(f"cannot read checkpoint {path}: truncated or not a promp-gym checkpoint "
                          f"({type(exc).__name__}: {exc})") from None
+    except ValueError as exc:
+        if "promp-gym checkpoint" in str(exc) or "not an npz archive" in str(exc):
+            raise
+        # numpy's own: any file that is neither a zip nor .npy is "pickled (object) data ... load it
+        # unsafely", which misleads (and invites allow_pickle); say what the file is instead
+        from ..demonstrations import npz_problem
+        raise ValueError(f"cannot read checkpoint {path}: not a promp-gym checkpoint "
+                         f"({npz_problem(path) or exc})") from None

@@ -59,6 +59,7 @@ from __future__ import annotations
 import abc
 import json
 import math
+import warnings
 import numbers
 from typing import Any
 
@@ -227,15 +228,16 @@ def _state_array(state: dict, key: str, shape: tuple) -> np.ndarray:
 
 
 def kl_to_uniform(weights) -> float:
-    """``KL(p || uniform) = sum_i p_i log(N p_i)`` of normalised sample weights ``p``.
+    """``KL(p || uniform) = sum_i p_i log(N p_i)`` of sample weights ``p`` (normalised here; they must
+    not all be zero).
 
     The episodic REPS dual makes this equal to the bound ``epsilon`` at its optimum
     (Deisenroth et al. 2013, Sec. 2.4.2): the empirical version of the KL divergence between the
     reweighted and the sampling distribution.
     """
     p = np.asarray(weights, dtype=float)
-    if p.ndim != 1 or p.size == 0 or np.any(p < 0) or not np.all(np.isfinite(p)):
-        raise ValueError("weights must be a non-empty 1-D array of finite non-negative numbers")
+    if p.ndim != 1 or p.size == 0 or np.any(p < 0) or not np.all(np.isfinite(p)) or not p.sum() > 0:
+        raise ValueError("weights must be a non-empty 1-D array of finite non-negative numbers, not all zero")
     p = p / p.sum()
     nz = p > 0
     return float(np.sum(p[nz] * np.log(p.size * p[nz])))
@@ -286,13 +288,29 @@ def reps_dual_weights(returns, epsilon: float, features=None, eta_range=(1e-8, 1
         ``v`` (list, in return units, for the given features).
     """
     r = np.asarray(returns, dtype=float)
+    if r.ndim != 1 or r.size == 0:
+        raise ValueError(f"returns must be a non-empty 1-D array (one per sample), got shape {r.shape}")
+    if not np.all(np.isfinite(r)):
+        raise ValueError("returns must be finite, got NaN or inf entries")
     n = r.size
     epsilon = _check_float(epsilon, "epsilon", positive=True)
     phi = np.zeros((n, 0)) if features is None else np.asarray(features, dtype=float)
     if phi.ndim != 2 or phi.shape[0] != n:
         raise ValueError(f"features must have shape ({n}, m), got {phi.shape}")
+    if not np.all(np.isfinite(phi)):
+        raise ValueError("features must be finite, got NaN or inf entries")
     m = phi.shape[1]
-    scale = float(np.std(r))
+    with np.errstate(over="ignore", invalid="ignore"):
+        scale = float(np.std(r))
+        if not math.isfinite(scale):
+            # np.std of returns near 1e155 overflows (its squares pass 1e308): the same standard deviation
+            # from the deviations divided by the largest of them
+            dev = r - r.max()
+            spread = float(np.max(np.abs(dev)))
+            scale = spread * float(np.std(dev / spread))
+    if not math.isfinite(scale):
+        raise ValueError(f"returns must differ by less than the float64 range (from {float(r.min()):.3g} to "
+                         f"{float(r.max()):.3g}); rescale them")
     if n < 2 or not scale > 1e-300 * max(1.0, float(np.max(np.abs(r)))):
         p = np.full(n, 1.0 / n)
         return p, {"eta": None, "kl": 0.0, "n_eff": float(n), "dual_converged": True,
@@ -330,11 +348,48 @@ def reps_dual_weights(returns, epsilon: float, features=None, eta_range=(1e-8, 1
     # L-BFGS-B can end on a line-search failure at the optimum (ftol 1e-15): the dual's own optimality
     # conditions decide too -- the bound binds (or eta sits at its lower bound with KL below it) and
     # the weighted features match their mean
-    features_ok = m == 0 or float(np.max(np.abs(phi_hat - p @ phi))) <= 1e-6 * (1.0 + float(np.max(np.abs(phi))))
+    feature_tol = 1e-6 * (1.0 + float(np.max(np.abs(phi)))) if m else 0.0
+    features_ok = m == 0 or float(np.max(np.abs(phi_hat - p @ phi))) <= feature_tol
     kl_ok = abs(kl - epsilon) <= 1e-6 * max(1.0, epsilon) or (x[0] <= lo + 1e-9 and kl <= epsilon)
+    converged = bool(res.success or (features_ok and kl_ok))
+    repaired = None
+    if not converged and (kl > epsilon * (1 + 1e-6) or not features_ok):
+        # no finite optimum was found (e.g. context features nearly as many as samples: matching their
+        # means leaves the weights almost no freedom and the dual's minimum lies at infinity) and the
+        # weights break a constraint: step from uniform weights (feasible) towards them only as far as
+        # both constraints hold
+        p, repaired = _feasible_blend(p, phi, phi_hat, epsilon, feature_tol)
+        kl = kl_to_uniform(p)
+        warnings.warn(f"REPS dual not solved ({res.message!s:.60}); the weights broke the KL bound or the "
+                      f"context-feature matching, so the update uses {repaired:.3g} of the way from uniform "
+                      f"weights to them ({m} features, {n} samples: fewer features or more samples per update "
+                      "avoid this)", RuntimeWarning, stacklevel=2)
     info = {"eta": eta * scale, "kl": kl, "n_eff": float(1.0 / np.sum(p ** 2)),
-            "dual_converged": bool(res.success or (features_ok and kl_ok)), "v": (x[1:] * scale).tolist()}
+            "dual_converged": converged, "v": (x[1:] * scale).tolist()}
+    if repaired is not None:
+        info["repaired_fraction"] = float(repaired)
     return p, info
+
+
+def _feasible_blend(p, phi, phi_hat, epsilon, feature_tol):
+    """``(q, lam)``: ``q = (1 - lam) u + lam p`` (``u`` uniform) with the largest ``lam`` in [0, 1] for
+    which ``KL(q || u) <= epsilon`` and the features' weighted means are within ``feature_tol`` of
+    their means (both hold at ``lam = 0``; the mismatch grows linearly and the KL convexly in ``lam``)."""
+    n = p.size
+    u = np.full(n, 1.0 / n)
+    lam = 1.0
+    if phi.shape[1]:
+        mismatch = float(np.max(np.abs(phi_hat - p @ phi)))
+        if mismatch > feature_tol:
+            lam = feature_tol / mismatch
+    if kl_to_uniform((1 - lam) * u + lam * p) > epsilon:
+        lo_, hi_ = 0.0, lam
+        for _ in range(60):   # bisection on the convex KL(lam)
+            mid = 0.5 * (lo_ + hi_)
+            lo_, hi_ = (mid, hi_) if kl_to_uniform((1 - mid) * u + mid * p) <= epsilon else (lo_, mid)
+        lam = lo_
+    q = (1 - lam) * u + lam * p
+    return q / q.sum(), lam
 
 
 # ----------------------------------------------------------------------------- base class
@@ -611,7 +666,11 @@ class PoWER(_GaussianSearch):
                                  f"improper probabilities), got min {r.min():.6g}; use "
                                  "transform='exp' or 'rank'")
             return r.copy()
-        spread = float(r.max() - r.min())
+        with np.errstate(over="ignore"):
+            spread = float(r.max() - r.min())
+        if not math.isfinite(spread):
+            raise ValueError(f"returns must differ by less than the float64 range (from {float(r.min()):.3g} to "
+                             f"{float(r.max()):.3g}); rescale them")
         if spread <= 1e-300 * max(1.0, float(np.abs(r).max())):
             return np.ones_like(r)
         if self.transform == "exp":
@@ -849,13 +908,19 @@ class EpisodicREPS(_GaussianSearch):
         if self._memory.count_with(x.shape[0]) < 2:
             raise ValueError("samples must hold at least 2 rows for a REPS update "
                              f"(with the reused batches), got {x.shape[0]}")
+        before = self._memory.to_state()
         self._memory.add(x, r, np.zeros((x.shape[0], 0)))
-        xs, rs = self._memory.x, self._memory.r
-        p, info = reps_dual_weights(rs, self.epsilon)
-        mean = p @ xs
-        sw = _weighted_cov(xs - mean, p, self.unbiased_cov)
-        self._cov = _blend_cov(self._cov, sw, info["n_eff"], self.cov_prior_count,
-                               self.min_std, self.cov_shrink_target)
+        try:   # an update that fails leaves the optimiser as it was (the batch is not kept for reuse)
+            xs, rs = self._memory.x, self._memory.r
+            p, info = reps_dual_weights(rs, self.epsilon)
+            mean = p @ xs
+            sw = _weighted_cov(xs - mean, p, self.unbiased_cov)
+            cov = _blend_cov(self._cov, sw, info["n_eff"], self.cov_prior_count,
+                             self.min_std, self.cov_shrink_target)
+        except BaseException:
+            self._memory.load(before)
+            raise
+        self._cov = cov
         self._mean = mean
         self.last_weights = p
         info.pop("v", None)
@@ -1035,6 +1100,8 @@ class ContextualREPS(Optimizer):
         """
         c = np.asarray(context, dtype=float)
         if c.ndim == 1 and c.shape == (self.n_context,):
+            if not np.all(np.isfinite(c)):
+                raise ValueError("context must be finite, got NaN or inf entries")
             return self._a + self._A @ c
         if c.ndim == 2:
             c = _as_contexts(c, c.shape[0], self.n_context, "context")

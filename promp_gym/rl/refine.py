@@ -446,10 +446,9 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     if algorithm not in ALGORITHMS:
         raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
     require_weight_vector(policy)
-    if isinstance(episodes, bool) or int(episodes) != episodes or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
-    if isinstance(n_envs, bool) or int(n_envs) != n_envs or n_envs < 1:
-        raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
+    # integers only: None, 'abc', nan and inf crashed in int() without the argument's name, and 10.0 ran
+    episodes = count("episodes", episodes)
+    n_envs = count("n_envs", n_envs)
     if common_random_numbers is not None and not isinstance(common_random_numbers, (bool, np.bool_)):
         raise TypeError(f"common_random_numbers must be None, True or False, got {common_random_numbers!r}")
     if start not in ("imitation", "random"):
@@ -570,8 +569,8 @@ def _refine_ppo(policy, spec, fingerprint, settings, n_envs, out_dir, progress, 
     the episodes collected so far) evaluates the policy after ``r - 1`` updates: read off this
     curve, episodes-to-target count one rollout more than the policy has learned from.  A last
     row, at the episode count of the last rollout, evaluates the policy after all updates (the one
-    returned), so the curve has ``iterations + 1`` rows, as the ask/tell optimisers' curve has with
-    its row for iteration 0.  The budget is run in whole rollouts (``episodes_used`` records the
+    returned), so the curve has ``iterations + 1`` rows (the ask/tell optimisers' curves have one
+    row per evaluated iteration, from iteration 1; the contextual one adds iteration 0).  The budget is run in whole rollouts (``episodes_used`` records the
     number).  ``out_dir/checkpoint.npz``
     holds, in one atomically written file, the SB3 model (its own zip format, as bytes), the
     running reward statistics of ``VecNormalize``, the curve and the settings.  It is written

@@ -218,9 +218,13 @@ class EpisodicWeightSpace(gym.Env):
 
     ## Rewards
 
-    The task episode's return.  An episode that blows up (``info["sim_unstable"]``), returns
-    a non-finite value, or whose controller raises, gets ``unstable_return`` instead
-    (default ``DEFAULT_UNSTABLE_RETURN = -1e7``) and ``info["unstable"] = True``.
+    The task episode's return.  An episode that blows up (``info["sim_unstable"]``), whose
+    controller raises or whose action is not finite gets ``min(unstable_return, its return so
+    far)`` (default ``DEFAULT_UNSTABLE_RETURN = -1e7``; the minimum, so that a blow-up never scores
+    better than the task charged it: ViaPoint-v0 charges a non-finite state far more), one whose
+    return is not finite gets ``unstable_return``; all get ``info["unstable"] = True``.  ``unstable_return`` should lie
+    below the task's worst finite return within the search's reach (on ViaPoint-v0 an action of 1e6
+    returns -2e11): a penalty above it ranks a blow-up better than a bad but finite rollout.
 
     ## Episode End
 
@@ -315,9 +319,10 @@ class EpisodicWeightSpace(gym.Env):
     # ------------------------------------------------------------------ helpers
     def mean_weights(self, context=None) -> np.ndarray:
         """The weights that ``a = 0`` executes: ``mu_w``, or for a contextual policy the conditioned
-        mean ``O phi(s) + o`` of ``context`` (default: the context of the current episode)."""
+        mean ``O phi(s) + o`` of ``context`` (default: the context of the current episode).  A copy:
+        changing it changes neither the policy nor the whitening."""
         if not self.contextual:
-            return self._weight_mean
+            return self._weight_mean.copy()
         if context is None:
             if self.context is None:
                 raise RuntimeError("call reset() first (or pass the context): the whitening of a contextual "
@@ -404,6 +409,9 @@ class EpisodicWeightSpace(gym.Env):
         info["episode_return"] = ret
         info["unstable"] = unstable
         info["is_success"] = bool(final.get("is_success", False)) and not unstable
-        reward = self.unstable_return if unstable else ret
+        if not unstable:
+            reward = ret
+        else:   # never better than the task's own (finite) charge
+            reward = min(self.unstable_return, ret) if math.isfinite(ret) else self.unstable_return
         self._obs = None  # one task episode per reset
         return self._context_obs(), float(reward), True, False, info

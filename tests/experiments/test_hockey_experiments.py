@@ -65,6 +65,29 @@ def test_unstable_and_missed_shots_are_left_out_of_the_costs_and_counted():
     assert hx.scored_mask({"rest_positions": [[0.0, 1.0]] * 2}).tolist() == [True, True]
 
 
+def test_the_experiment_functions_name_bad_input():
+    """A gym.make'd env crashed with "'OrderEnforcing' object has no attribute 'dynamics_model'";
+    1-D or mis-sized weights, and angles and distances of different lengths, failed inside numpy;
+    stats of no rows returned a NaN success rate (a fourth probe)."""
+    import gymnasium as gym
+
+    from promp_gym import ProMP
+    from promp_gym.core import GaussianBasis
+
+    promp = ProMP(GaussianBasis(3), 7, np.zeros(21), np.eye(21) * 1e-4)
+    made = gym.make(hx.ENV_ID)
+    with pytest.raises(TypeError, match="env must be a Hockey-v0 environment"):
+        hx.execute(gym.make("promp_gym/ViaPoint-v0"), promp, 1, 0)
+    assert hx._hockey_env(made) is made.unwrapped
+    for bad in (promp.weight_mean, np.zeros((1, 5))):
+        with pytest.raises(ValueError, match=r"weights must be \(n, 21\) weight vectors"):
+            hx.playback(made, promp, bad)
+    with pytest.raises(ValueError, match="angle and distance must have one value per shot"):
+        hx.costs([0.0, 3.0, 1.0], [1.5, 1.6])
+    with pytest.raises(ValueError, match="rows must hold at least one execution"):
+        hx.stats([])
+
+
 def test_bad_arguments_name_the_argument():
     with pytest.raises(ValueError, match="episodes"):
         hx.run_experiments(episodes=0)

@@ -31,6 +31,13 @@ def test_bad_files_and_unstorable_objects(tmp_path):
     np.savez(tmp_path / "other.npz", state=np.array('{"format": "x"}'))
     with pytest.raises(ValueError, match="not a promp-gym checkpoint"):
         load_state(str(tmp_path / "other.npz"))
+    # a text file: numpy's message ("pickled (object) data ... load it unsafely") invited allow_pickle
+    (tmp_path / "garbage.npz").write_text("garbage\n")
+    with pytest.raises(ValueError, match=r"garbage.npz: not a promp-gym checkpoint \(it is not an npz archive"):
+        load_state(str(tmp_path / "garbage.npz"))
+    np.save(tmp_path / "array.npy", np.zeros(3))
+    with pytest.raises(ValueError, match="not an npz archive"):
+        load_state(str(tmp_path / "array.npy"))
     with pytest.raises(TypeError, match="without pickle"):
         save_state(str(path), {"f": object()})
     assert load_state(str(path))["a"].shape == (3,)   # the failed save left the old file

@@ -163,8 +163,18 @@ def test_contextual_policy_file_round_trip(contextual, tmp_path):
     assert loaded.contextual and loaded.context_dims == (0,) and loaded.context_features == "quadratic"
     np.testing.assert_array_equal(loaded.promp.gain, policy.promp.gain)
     np.testing.assert_array_equal(loaded.promp.offset, policy.promp.offset)
-    # ContextualProMP re-symmetrises (nearest SPD) the covariance it is given: equal to round-off
-    np.testing.assert_allclose(loaded.promp.weight_cov, policy.promp.weight_cov, rtol=1e-10, atol=1e-18)
+    # bit for bit: ContextualProMP projected the covariance it was given onto the SPD cone at every
+    # construction, which moved it by round-off and a loaded policy's actions by up to 1e-8
+    np.testing.assert_array_equal(loaded.promp.weight_cov, policy.promp.weight_cov)
+    obs, _ = gym.make(ENV_ID, **policy.env_kwargs).reset(seed=4)
+    for p in (policy, loaded):
+        p.seed(7)
+    first = policy.predict(obs, state=None, episode_start=np.array([True]))[0]
+    again = loaded.predict(obs, state=None, episode_start=np.array([True]))[0]
+    np.testing.assert_array_equal(first, again)
+    loaded.save(str(tmp_path / "again.npz"), metadata={"note": "x"})
+    with np.load(path) as a, np.load(str(tmp_path / "again.npz")) as b:
+        assert a.files == b.files and all(np.array_equal(a[k], b[k]) for k in a.files if k != "metadata")
     assert loaded.metadata["note"] == "x" and loaded.env_kwargs["max_settle_time"] == 0.3
     with np.load(path) as data:
         np.savez(tmp_path / "broken.npz", metadata=data["metadata"], weight_cov=data["weight_cov"])
@@ -286,6 +296,15 @@ def test_refinement_env_arguments_and_their_range():
     for bad in ((10, 10), (20, -20), (-100, 0), (0, 95), (0, float("nan"))):
         with pytest.raises(ValueError, match="angle_range"):
             rl_env_kwargs(bad)
+
+
+@pytest.mark.parametrize("kwargs, match", [({"seed": 1.5}, "seed must be a non-negative integer, got 1.5"),
+                                           ({"n_demos": -3}, "n_demos must be an integer >= 2, got -3"),
+                                           ({"n_demos": 11}, "n_demos must be at most the angle set's 10")])
+def test_the_conditioned_policy_refuses_a_float_seed_and_a_bad_demonstration_count(kwargs, match):
+    # seed=1.5 ran as seed 1 (and recorded 1); n_demos=-3 fitted the first 7 demonstrations
+    with pytest.raises(ValueError, match=match):
+        conditioned_policy(**kwargs)
 
 
 def test_the_conditioned_policy_takes_its_range_width_and_first_demonstrations(monkeypatch):

@@ -8,6 +8,7 @@ are checked to the optimiser's tolerance (1e-6); checkpoint round trips must be 
 """
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -160,11 +161,15 @@ def test_a_failed_dual_solve_is_reported_not_hidden(monkeypatch):
 
     monkeypatch.setattr(optimizers_module.optimize, "minimize", failed)
     r = np.random.default_rng(6).standard_normal(50)
-    p, info = reps_dual_weights(r, 0.1)
-    assert abs(info["kl"] - 0.1) > 0.01      # eta = 1 return std: not the optimum of the dual
-    assert info["dual_converged"] is False
+    with pytest.warns(RuntimeWarning, match="REPS dual not solved"):
+        p, info = reps_dual_weights(r, 0.1)
+    # eta = 1 return std is not the optimum: its weights broke the bound (KL > 0.1), so the update
+    # went only part of the way from uniform weights towards them, to the bound
+    assert info["dual_converged"] is False and 0 < info["repaired_fraction"] < 1
+    assert kl_to_uniform(p) == pytest.approx(0.1, rel=1e-6)
     opt = EpisodicREPS(3, seed=0, epsilon=0.1)
-    opt.tell(np.random.default_rng(7).standard_normal((50, 3)), r)
+    with pytest.warns(RuntimeWarning, match="REPS dual not solved"):
+        opt.tell(np.random.default_rng(7).standard_normal((50, 3)), r)
     assert opt.info["dual_converged"] is False
 
 
@@ -616,3 +621,71 @@ def test_reps_rejects_a_single_sample_without_changing_state():
     reuse.tell(np.eye(3), [1.0, 2.0, 3.0])
     reuse.tell(np.ones((1, 3)), [4.0])  # one new sample is enough with a reused batch
     assert reuse.state_dict()["memory_returns"].tolist() == [1.0, 2.0, 3.0, 4.0]
+
+
+def test_a_dual_without_a_finite_optimum_keeps_the_constraints_and_warns():
+    """Contextual REPS with rbf features on 2 context dimensions (14 baseline features) and 16 samples:
+    matching 14 feature means leaves the weights almost no freedom and the dual's minimum lies at
+    infinity.  The unsolved weights broke the KL bound (up to 1.36 against 0.5) and the feature
+    matching (up to 0.32) in 19 of 20 seeds, and were used silently (a fourth probe).  Now the update
+    warns and steps from uniform weights towards them only as far as both constraints hold."""
+    from promp_gym.rl.optimizers import kl_to_uniform
+
+    repaired = 0
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        o = ContextualREPS(2, seed=seed, n_context=2, features="rbf", epsilon=0.5)
+        s = rng.normal(size=(16, 2))
+        x = o.ask(16, s)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            o.tell(x, -np.sum(x ** 2, axis=1), s)
+        p = o.last_weights
+        phi = o._features((s - s.mean(0)) / s.std(0))
+        assert kl_to_uniform(p) <= 0.5 * (1 + 1e-6)
+        assert np.abs(phi.mean(0) - p @ phi).max() <= 1.001e-6 * (1 + np.abs(phi).max())   # (the tolerance, to round-off)
+        if "repaired_fraction" in o.info:
+            repaired += 1
+            assert not o.info["dual_converged"] and 0 <= o.info["repaired_fraction"] < 1
+            assert any("REPS dual not solved" in str(w.message) for w in caught)
+    assert repaired >= 15
+
+
+def test_reps_handles_huge_returns_and_leaves_its_state_on_a_failed_update():
+    """An outlier of 1e155 overflowed np.std (weights uniform, eta inf); returns whose differences pass
+    the float range failed inside numpy and, with sample reuse, left the bad batch in the memory, so
+    every later update failed too."""
+    o = EpisodicREPS(2, seed=0)
+    x = o.ask(6)
+    r = np.zeros(6)
+    r[0] = 1e155
+    o.tell(x, r)
+    assert o.last_weights[0] == pytest.approx(0.61, abs=0.01) and math.isfinite(o.info["eta"])
+    o = EpisodicREPS(2, seed=0, n_reuse=3)
+    for opt in (o, make_optimizer("power", 2, seed=0)):
+        mean, cov = opt.mean.copy(), opt.cov.copy()
+        with pytest.raises(ValueError, match="returns must differ by less than the float64 range"):
+            opt.tell(opt.ask(4), [1e308, -1e308, 0.0, 0.0])
+        assert opt.n_iterations == 0
+        np.testing.assert_array_equal(opt.mean, mean)
+        np.testing.assert_array_equal(opt.cov, cov)
+        opt.tell(opt.ask(4), [1.0, 2.0, 3.0, 4.0])
+        assert opt.n_iterations == 1
+    assert o._memory.x.shape == (4, 2)       # only the good batch was kept
+
+
+@pytest.mark.parametrize("returns, match", [([np.nan, 1.0, 2.0], "returns must be finite"),
+                                            ([[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]], "non-empty 1-D array"),
+                                            ([], "non-empty 1-D array")])
+def test_reps_dual_weights_checks_its_returns(returns, match):
+    # NaN gave uniform weights reported as converged, (3, 2) was flattened into 6 weights, [] divided by zero
+    with pytest.raises(ValueError, match=match):
+        reps_dual_weights(np.array(returns, dtype=float), 0.5)
+    with pytest.raises(ValueError, match="not all zero"):
+        kl_to_uniform([0.0, 0.0])
+
+
+def test_contextual_mean_for_refuses_a_nan_context():
+    o = ContextualREPS(2, seed=0, n_context=1)
+    with pytest.raises(ValueError, match="context must be finite"):
+        o.mean_for(np.array([np.nan]))

@@ -300,12 +300,19 @@ def test_ppo_resume_continues_the_budget_and_keeps_the_curve(imitation, tmp_path
     ({"target_success": 5}, r"target_success must be None or a success rate in \[0, 1\], got 5"),
     ({"seed": None}, "seed must be a non-negative integer, got None"),
     ({"action_scale": 0.0}, "action_scale must be a positive number, got 0.0"),
+    # raw int() errors without the argument's name, or silently run (10.0)
+    ({"episodes": None}, "episodes must be a positive integer, got None"),
+    ({"episodes": "abc"}, "episodes must be a positive integer, got 'abc'"),
+    ({"episodes": float("nan")}, "episodes must be a positive integer, got nan"),
+    ({"episodes": float("inf")}, "episodes must be a positive integer, got inf"),
+    ({"episodes": 10.0}, "episodes must be a positive integer, got 10.0"),
+    ({"n_envs": 1.0}, "n_envs must be a positive integer, got 1.0"),
 ])
 def test_loop_settings_are_checked_before_training(imitation, bad, message):
     """Every algorithm checks the loop's settings (only the contextual path did: eval_episodes=0 gave
     NaN evaluations in the curve, batch_size=0 meant the default, seed=None a bare int() error)."""
     with pytest.raises(ValueError, match=message):
-        refine(imitation, algorithm="reps", episodes=10, progress=False, **bad)
+        refine(imitation, **{"algorithm": "reps", "episodes": 10, "progress": False, **bad})
 
 
 def test_a_killed_training_run_leaves_a_loadable_checkpoint(tmp_path):

@@ -94,8 +94,10 @@ def test_blow_ups_get_the_stated_penalty_and_never_raise(policy, monkeypatch):
 
 def test_a_final_sim_unstable_flag_gets_the_penalty_even_with_a_finite_return(policy):
     """A task that reports ``info["sim_unstable"]`` on its last step (a blow-up the task caught, whose
-    return is still finite) is scored ``unstable_return``, marked unstable and never a success, even
-    when that step also claims ``is_success``."""
+    return is still finite) is scored ``min(unstable_return, its return)``, marked unstable and never
+    a success, even when that step also claims ``is_success``: the penalty when it is the lower, the
+    task's own charge when that is (a blow-up never scores better than the task charged it; with the
+    penalty alone, -1e7, a NaN action ranked above a finite ViaPoint episode of -2e11)."""
 
     class BlowsUpAtTheEnd(gym.Wrapper):
         def step(self, action):
@@ -104,11 +106,23 @@ def test_a_final_sim_unstable_flag_gets_the_penalty_even_with_a_finite_return(po
                 info = {**info, "sim_unstable": True, "is_success": True}
             return obs, r, term, trunc, info
 
-    env = EpisodicWeightSpace(BlowsUpAtTheEnd(gym.make(ENV_ID)), policy, unstable_return=-123.0)
-    env.reset(seed=0)
-    _, reward, terminated, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
-    assert terminated and np.isfinite(info["episode_return"]) and info["episode_return"] != -123.0
-    assert reward == -123.0 and info["unstable"] and info["sim_unstable"] and not info["is_success"]
+    for penalty in (-1e9, -123.0):
+        env = EpisodicWeightSpace(BlowsUpAtTheEnd(gym.make(ENV_ID)), policy, unstable_return=penalty)
+        env.reset(seed=0)
+        _, reward, terminated, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        ret = info["episode_return"]
+        assert terminated and np.isfinite(ret) and -1e9 < ret < -123.0
+        assert reward == min(penalty, ret) and info["unstable"] and info["sim_unstable"] and not info["is_success"]
+
+
+def test_mean_weights_is_a_copy(policy):
+    """It handed out the policy's own weight_mean: ``m += 1`` moved the policy and the whitening."""
+    env = _env(policy)
+    before = policy.promp.weight_mean.copy()
+    m = env.mean_weights()
+    m += 1.0
+    np.testing.assert_array_equal(policy.promp.weight_mean, before)
+    np.testing.assert_array_equal(env.mean_weights(), before)
 
 
 def test_principal_factor_has_reproducible_signs(monkeypatch):

@@ -266,6 +266,11 @@ def test_non_finite_action_ends_the_episode_without_raising():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action"):
         env.step(np.zeros(3))
+    # four entries in another shape ran as a normal step; None said "got shape ()"
+    with pytest.raises(ValueError, match=r"action must have shape \(4,\) \(joint torques in N m\), got shape \(2, 2\)"):
+        env.step(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="got None"):
+        env.step(None)
 
 
 @pytest.mark.parametrize("kwargs, name", [

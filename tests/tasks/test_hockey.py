@@ -211,6 +211,11 @@ def test_bad_step_and_reset_input(env):
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action"):
         env.step(np.zeros(6))
+    # another shape with seven entries ran as a normal step (reshape); None said "got shape ()"
+    with pytest.raises(ValueError, match=r"action must have shape \(7,\) \(joint accelerations in rad/s\^2\), got shape \(7, 1\)"):
+        env.step(np.zeros((7, 1)))
+    with pytest.raises(ValueError, match="action must be an array of shape \\(7,\\) .*got None"):
+        env.step(None)
     with pytest.raises(ValueError, match="goal"):
         env.reset(seed=0, options={"goal": (0.0,)})
     with pytest.raises(ValueError, match="options"):

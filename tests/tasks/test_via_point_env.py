@@ -157,10 +157,14 @@ def test_clipping_step_after_end_and_nan_action():
     assert r == -UNSTABLE_COST and info["cost"] == UNSTABLE_COST
     assert info["episode_cost"] == -r == info["action_cost_total"] + info["via_cost_total"]
     env.reset(seed=0)
-    with pytest.raises(ValueError, match=r"action must have shape \(1,\), got \(2,\)"):
+    with pytest.raises(ValueError, match=r"action must have shape \(1,\) \(joint accelerations\), got shape \(2,\)"):
         env.step(np.zeros(2))
-    with pytest.raises(ValueError, match=r"action must have shape \(1,\), got None"):
+    with pytest.raises(ValueError, match=r"action must be an array of shape \(1,\) .*got None"):
         env.step(None)   # a caller's mistake, not a blow-up (NaN is one)
+    # one entry in another shape, or a bool, ran as a normal step (reshape; True as 1.0)
+    for bad in ([[1.0]], True, 1.0, "1"):
+        with pytest.raises(ValueError, match=r"action must"):
+            env.step(bad)
 
 
 # ------------------------------------------------------------------ demonstrator

@@ -6,7 +6,7 @@ import mujoco
 from gymnasium import spaces
 from gymnasium.envs.mujoco import MujocoEnv
 
-from ...core.checks import count
+from ...core.checks import action_vector, count
 from ...robots import planar_arm
 
 __all__ = ["PlanarArmEnv"]
@@ -132,10 +132,7 @@ class PlanarArmEnv(MujocoEnv):
         """Validate, clip and simulate one control step; returns ``(u, unstable)``."""
         if self._t >= self.horizon or self._ended:
             raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
-        try:
-            u = np.asarray(action, dtype=float).reshape(self.n_dof)
-        except (TypeError, ValueError):
-            raise ValueError(f"action must have shape ({self.n_dof},), got {np.shape(action)}") from None
+        u = action_vector(action, self.n_dof, "joint torques in N m")
         unstable = not np.all(np.isfinite(u))
         u = np.where(np.isfinite(u), u, 0.0)
         low, high = self.action_space.low, self.action_space.high

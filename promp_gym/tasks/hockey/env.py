@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.mujoco import MujocoEnv
 
-from ...core.checks import count, positive
+from ...core.checks import action_vector, count, positive
 from ...core.dynamics import LinearDynamics
 from ...robots import panda
 from . import scene
@@ -118,6 +118,11 @@ class HockeyEnv(MujocoEnv, GoalEnv):
     (``info["final"]``), 0 on the others; Δangle is wrapped to [-180, 180) degrees.  ``info`` may
     be one dict (broadcast), a sequence or array of dicts (one per goal), or None (every entry
     is scored as final).  The step reward equals ``compute_reward`` of the returned goals and info.
+    A simulation that blows up ends the episode scored like any other end, by where the puck lies
+    then (no extra penalty: the reward stays a function of the goals, as hindsight relabelling
+    needs; within the action space's bounds no measured run blew up).  An RL loop that must not
+    prefer a blow-up to a poor shot penalises ``info["sim_unstable"]`` itself, as
+    :class:`~promp_gym.rl.EpisodicWeightSpace` does (``unstable_return``).
 
     ## Success
 
@@ -455,11 +460,7 @@ class HockeyEnv(MujocoEnv, GoalEnv):
     def step(self, action):
         if self._ended or self._t >= self.horizon:
             raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
-        try:
-            a = np.asarray(action, dtype=float).reshape(N)
-        except (TypeError, ValueError):
-            raise ValueError(f"action must have shape ({N},) (joint accelerations in rad/s^2), "
-                             f"got shape {np.shape(action)}") from None
+        a = action_vector(action, N, "joint accelerations in rad/s^2")
         unstable = not np.all(np.isfinite(a))
         a = np.clip(np.where(np.isfinite(a), a, 0.0), -self.acceleration_limit, self.acceleration_limit)
         unstable = self._simulate(a) or unstable

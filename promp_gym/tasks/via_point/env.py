@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ...core.checks import count, positive
+from ...core.checks import action_vector, count, positive
 from ...core.dynamics import LinearDynamics
 
 __all__ = ["ViaPointEnv", "DEFAULT_VIA_POINTS", "COMBINATION_VIA_POINTS", "UNSTABLE_COST"]
@@ -203,12 +203,8 @@ class ViaPointEnv(gym.Env):
     def step(self, action):
         if not self._reset_done or self._t >= self.horizon:
             raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
-        if action is None:   # (asarray would make it NaN, scored as a blow-up: it is a caller's mistake)
-            raise ValueError(f"action must have shape ({self.n_dof},), got None")
-        try:
-            u = np.asarray(action, dtype=float).reshape(self.n_dof)
-        except (TypeError, ValueError):
-            raise ValueError(f"action must have shape ({self.n_dof},), got {np.shape(action)}") from None
+        # (None would become NaN, scored as a blow-up: it is a caller's mistake, as is another shape)
+        u = action_vector(action, self.n_dof, "joint accelerations")
         if not np.all(np.isfinite(u)):
             u = np.where(np.isfinite(u), u, 0.0)
             unstable = True
