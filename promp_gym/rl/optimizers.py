@@ -59,8 +59,8 @@ from __future__ import annotations
 import abc
 import json
 import math
-import warnings
 import numbers
+import warnings
 from typing import Any
 
 import numpy as np
@@ -278,7 +278,11 @@ def reps_dual_weights(returns, epsilon: float, features=None, eta_range=(1e-8, 1
     gradient, ``log eta`` bounded to ``log(eta_range)`` (in units of the return standard
     deviation).  If all returns are equal the weights are uniform.  If ``epsilon >= log N`` the
     bound cannot bind (``log N`` is the largest possible KL to uniform) and ``eta`` hits its lower
-    bound (greedy weights).
+    bound (greedy weights).  If the minimiser fails and its weights break the KL bound or the
+    feature matching (with features nearly as many as samples the matching leaves the weights almost
+    no freedom and the dual's minimum lies at infinity), the weights are moved from uniform weights
+    (which meet both) towards them only as far as both hold, with a ``RuntimeWarning``
+    (``info["repaired_fraction"]``: how far); ``dual_converged`` stays False.
 
     :param returns: ``(N,)`` finite returns.
     :param epsilon: KL bound > 0.
