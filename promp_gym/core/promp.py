@@ -681,6 +681,13 @@ class ContextualProMP:
     ``w | s ~ N(O s + o, Sigma_w)``; ``{O, o}`` are learned by ridge regression of the
     demonstrations' weights on their contexts and ``Sigma_w`` is the MAP covariance of
     the residuals.
+
+    The constructor keeps ``weight_cov`` as given (symmetrised; it must be positive semi-definite),
+    as :class:`ProMP` does, so a saved and loaded primitive is the same bit for bit; :meth:`fit`
+    projects its estimate onto the SPD cone (Higham).  Until this release the constructor projected
+    every covariance it was given; the callers whose numbers are documented (the hockey refinement,
+    ``promp_gym.experiments.hockey_rl`` and ``promp_gym.rl.refine``) project explicitly, since a
+    round-off change there changes their outcome (README, robot hockey).
     """
 
     def __init__(self, basis: Basis, n_dof: int, gain, offset, weight_cov, duration: float):

@@ -30,6 +30,7 @@ import math
 import numpy as np
 
 from ..core.checks import count, seed as check_seed
+from ..core.learning import nearest_spd
 from ..core.promp import ContextualProMP
 from ..demonstrations import collect_demonstration_sets
 from ..policy import RBF_CENTRES, RBF_WIDTH, ProMPPolicy, n_context_features
@@ -83,7 +84,10 @@ def conditioned_policy(seed: int = 0, angle_range=TABLE_ANGLE_RANGE, distance: f
               if context_features == "rbf" else None)
     extra = n_context_features(1, context_features, params) - 1
     gain = np.hstack([fitted.gain, np.zeros((fitted.gain.shape[0], extra))])
-    promp = ContextualProMP(fitted.basis, fitted.n_dof, gain, fitted.offset, fitted.weight_cov, fitted.duration)
+    # projected as ContextualProMP's constructor did until it kept its input (the refinement's outcome
+    # follows round-off: see promp_gym.rl.refine), so the documented runs reproduce
+    promp = ContextualProMP(fitted.basis, fitted.n_dof, gain, fitted.offset, nearest_spd(fitted.weight_cov),
+                            fitted.duration)
     kwargs = rl_env_kwargs(angle_range, distance, **(env_kwargs or {}))
     policy = ProMPPolicy(promp, ENV_ID, env_kwargs=kwargs, context_dims=(0,), context_features=context_features,
                          context_feature_params=params,

@@ -64,6 +64,7 @@ import gymnasium as gym
 import numpy as np
 
 from ..core.checks import count, is_number, positive
+from ..core.learning import nearest_spd
 from ..core.promp import ProMP
 from ..files import atomic_savefig, atomic_write_json
 from .checkpoint import load_state, save_state, split_state
@@ -184,8 +185,10 @@ def _contextual_policy(spec: dict, promp_dict: dict):
     from ..core.promp import ContextualProMP
     from ..policy import ProMPPolicy
 
+    # projected onto the SPD cone, as ContextualProMP's constructor did until it kept its input: the
+    # contextual runs' outcomes follow round-off (see _refined_contextual_policy), and this keeps them
     promp = ContextualProMP(basis_from_config(promp_dict["basis"]), int(promp_dict["n_dof"]), promp_dict["gain"],
-                            promp_dict["offset"], promp_dict["weight_cov"], float(promp_dict["duration"]))
+                            promp_dict["offset"], nearest_spd(promp_dict["weight_cov"]), float(promp_dict["duration"]))
     return ProMPPolicy(promp, spec["env_id"], env_kwargs=spec["env_kwargs"], context_dims=spec["context"]["dims"],
                        context_features=spec["context"]["features"],
                        context_feature_params=spec["context"].get("params"), **spec["controller_kwargs"])
@@ -852,8 +855,11 @@ def _refined_contextual_policy(policy, env_id, factor, opt, metadata):
     from ..policy import ProMPPolicy
 
     p = policy.promp
+    # projected as the constructor did until it kept its input (its docstring): a round-off change of
+    # this covariance moved the documented hockey refinement from 65 to 70 of 100 (README), so the
+    # shipped measurements keep the old arithmetic
     promp = ContextualProMP(p.basis, p.n_dof, p.gain + factor @ opt.gain, p.offset + factor @ opt.mean,
-                            p.weight_cov, p.duration)
+                            nearest_spd(p.weight_cov), p.duration)
     return ProMPPolicy(promp, env_id, env_kwargs=policy.env_kwargs, metadata=metadata,
                        context_dims=policy.context_dims, context_features=policy.context_features,
                        context_feature_params=policy.context_feature_params,
