@@ -249,12 +249,25 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return _run(args)
+    except BrokenPipeError:
+        # the reader of stdout went away (`promp-gym evaluate | head`): stop quietly, as a pipeline
+        # expects; stdout goes to /dev/null so that Python's exit does not complain about it either
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError, AttributeError):   # (a stdout without a file descriptor)
+            pass
+        return 1
     except (ValueError, TypeError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        hint = (" (the last checkpoint is intact: the same command with --resume continues the run)"
-                if args.cmd == "train" else "")
+        run_dir = getattr(args, "run_dir", None)
+        if args.cmd == "train" and run_dir and os.path.exists(os.path.join(run_dir, "checkpoint.npz")):
+            hint = " (the last checkpoint is intact: the same command with --resume continues the run)"
+        elif args.cmd == "train":
+            hint = " (before the first checkpoint: nothing to resume)"
+        else:
+            hint = ""
         print(f"interrupted{hint}", file=sys.stderr)
         return 130
 
@@ -268,11 +281,17 @@ def _run(args) -> int:
         env_id = _task(args.task)
         _writable(args.out)
         _not_another_kind(args.out, "promp-gym-demonstrations")
+        if args.n is not None and args.n < 1:   # (the message named the Python argument n)
+            raise ValueError(f"--n must be a positive integer, got {args.n}")
         if args.set is not None:
             from .demonstrations import collect_demonstration_sets
 
             if args.n is not None:
                 raise ValueError(f"--n: a named set has its own size (TASKS[{env_id!r}]['demonstration_sets'])")
+            known = list(TASKS[env_id].get("demonstration_sets") or {})
+            if args.set not in known:
+                raise ValueError(f"--set {args.set!r}: {env_id} has the demonstration sets {known}" if known else
+                                 f"--set {args.set!r}: {env_id} has no named demonstration sets")
             demos = collect_demonstration_sets(env_id, [args.set], seed=args.seed)[args.set]
         else:
             demos = collect_demonstrations(env_id, n=200 if args.n is None else args.n, seed=args.seed)
@@ -308,6 +327,7 @@ def _run(args) -> int:
         out = args.out or _policy_path(env_id).replace(".npz", ".refined.npz")
         algo = args.algo or TASKS[env_id].get("train", {}).get("algorithm", "power")
         out_dir = args.out_dir or os.path.join("runs", f"{env_id.split('/', 1)[1]}-{algo}-{args.seed}")
+        args.run_dir = out_dir   # (for the interrupt message: is there a checkpoint to resume from?)
         check_trainable(env_id, args.algo)    # before any folder is made
         for flag, value in (("--episodes", args.episodes), ("--eval-episodes", args.eval_episodes),
                             ("--n-envs", args.n_envs)):
@@ -326,7 +346,7 @@ def _run(args) -> int:
         _not_another_kind(out, "promp-gym-policy")
         _replacing_another_policy(out, args.out is not None, train_command(
             env_id, *train_budget(TASKS[env_id].get("train", {}), algo, args.episodes), args.seed,
-            args.eval_episodes))
+            args.eval_episodes, args.n_envs))
         _writable(os.path.join(out_dir, "curve.json"), "--out-dir")
         if args.json:
             _writable(args.json, "--json")
@@ -358,6 +378,8 @@ def _run(args) -> int:
             _writable(args.json, "--json")
         unreadable: list = []
         folder = args.policies
+        if folder is not None and not os.path.isdir(folder):   # (the message named policies_dir)
+            raise ValueError(f"--policies {folder!r} is not a folder of policy files")
         if folder is None:
             folder = default_policies_dir()
             if folder != "policies" and os.path.isdir(folder):

@@ -130,8 +130,9 @@ def thesis_comparison(row: dict, env, policy=None) -> dict | None:
     The figure is the thesis's for an imitation policy on the task as registered.  For a row run
     with other env arguments (``row["env_kwargs"]``), a ``policy`` that is not a ProMPPolicy (an SB3
     model), or a ProMPPolicy refined by RL, learned from a
-    demonstrator with other arguments, or fitted with other settings than the figure's (the spec's
-    ``"fit"``, e.g. ``{"regularization": "ridge"}``, against ``metadata["training"]["fit"]``), the
+    demonstrator with other arguments, or fitted with other settings than the figure's (the task's
+    shipped fit with the spec's ``"fit"``, e.g. ``{"regularization": "ridge"}``, against
+    ``metadata["training"]["fit"]`` and its number of demonstrations: :func:`_other_fit`), the
     quantity is still measured but ``"thesis"`` is None and ``"not_comparable"`` says why.
     """
     from .tasks import TASKS
@@ -154,11 +155,29 @@ def thesis_comparison(row: dict, env, policy=None) -> dict | None:
            "not a ProMP policy" if policy is not None and not isinstance(policy, ProMPPolicy) else
            "refined by RL" if "refinement" in training or "refinement" in metadata else
            "another demonstrator" if training.get("demonstrator_kwargs") else
-           "other fit settings" if fit is not None and any(fit.get(k) != v for k, v in spec.get("fit", {}).items())
-           else None)
+           "other fit settings" if fit is not None and _other_fit(row["task"], spec, fit, training) else None)
     if why:
         out["thesis"], out["not_comparable"] = None, why
     return out
+
+
+def _other_fit(task: str, spec: dict, fit: dict, training: dict) -> bool:
+    """Whether a recorded fit differs from the one the thesis figure stands for: the task's shipped fit
+    settings (``TASKS[task]["fit"]``: basis, width, number of demonstrations; the demonstration seed may
+    differ, that is a replication) with the figure's own (``spec["fit"]``); any other setting given
+    (a jerk weight, a prior, ``alpha``) differs too.  ``n_basis=5`` or 5 demonstrations were shown
+    next to the thesis's 1.135 as if comparable."""
+    from .tasks import TASKS
+
+    shipped = TASKS.get(task, {}).get("fit", {})
+    want = {k: v for k, v in shipped.items() if k not in ("seed", "kind", "primitives", "n_demos")}
+    want.update(spec.get("fit", {}))
+    if any(fit.get(k) != v for k, v in want.items()):
+        return True
+    if any(k not in want and v is not None for k, v in fit.items()):
+        return True
+    n_demos = shipped.get("n_demos")
+    return n_demos is not None and training.get("demonstrations") not in (None, n_demos)
 
 
 def _thesis_cell(comp: dict | None) -> str:

@@ -110,7 +110,7 @@ def recorded_command(verb: str, env_id: str, options) -> str:
     ``options`` are ``(flag, value)`` pairs in the order written; a None value (the task's
     default was used) is left out, a list gives the flag once per element.  The command is
     canonical, not the line typed: the full task ID, options in one order, ``--out`` and
-    options that do not change the file (``--n-envs``, ``--no-progress``) left out, so the
+    options that do not change the file (``--no-progress``, ``--n-envs 1``) left out, so the
     same run records the same command however it was spelt.
     """
     parts = ["promp-gym", verb, env_id]
@@ -120,11 +120,14 @@ def recorded_command(verb: str, env_id: str, options) -> str:
     return shlex.join(parts)
 
 
-def train_command(env_id, algorithm, episodes, seed, eval_episodes) -> str:
-    """The ``promp-gym train`` command of a run (algorithm and budget resolved to the task's defaults)."""
+def train_command(env_id, algorithm, episodes, seed, eval_episodes, n_envs: int = 1) -> str:
+    """The ``promp-gym train`` command of a run (algorithm and budget resolved to the task's defaults).
+    ``--n-envs`` is written when it is not 1: the refinement's provenance in the file records it (and
+    PPO's rollouts depend on it), so the same file needs it."""
     return recorded_command("train", env_id, [
         ("--algo", algorithm), ("--episodes", episodes), ("--seed", seed),
-        ("--eval-episodes", None if eval_episodes == _EVAL_EPISODES else eval_episodes)])
+        ("--eval-episodes", None if eval_episodes == _EVAL_EPISODES else eval_episodes),
+        ("--n-envs", None if n_envs == 1 else n_envs)])
 
 
 def fit_command(env_id, demos, seed, n_demos, eval_episodes, overrides):
@@ -482,7 +485,8 @@ def _finish_training(env_id, algorithm, episodes, seed, training, before, result
     None when ``has_command`` is false: a Python call with ``refine_kwargs`` or another demonstrator),
     save it.  :return: ``(policy, before, after, result)``."""
     policy = result.policy
-    command = train_command(env_id, algorithm, episodes, seed, eval_episodes) if has_command else None
+    command = (train_command(env_id, algorithm, episodes, seed, eval_episodes,
+                             int(result.provenance.get("n_envs", 1))) if has_command else None)
     record = {"method": "imitation+rl", **training,
               # wall time stays out of the file so that the same command rewrites it byte for byte
               "refinement": {k: v for k, v in result.provenance.items() if k != "wall_time_s"},

@@ -93,14 +93,16 @@ def test_demos_then_fit_from_file_then_evaluate(tmp_path, capsys):
     for cell in (f"{100 * r['success_rate']:.1f}%", f"[{100 * lo:.1f}, {100 * hi:.1f}]", f"{r['mean_return']:.5g}",
                  f"{r['episodes_per_second']:.1f}"):
         assert f" {cell} " in f" {line} ", (cell, line)
-    # next to the thesis's figure for the task: Table 2.2's cost over the optimal controller's
+    # the thesis's quantity for the task, Table 2.2's cost over the optimal controller's, is measured;
+    # this fit (30 demonstrations, 20 bases) is not the shipped one, so its figure is not set beside it
     from promp_gym.tasks.via_point.demonstrator import LQRDemonstrator
     import gymnasium as gym
     optimal = LQRDemonstrator(gym.make("promp_gym/ViaPoint-v0").unwrapped).expected_cost
     comp = rows[0]["thesis"]
-    assert comp["quantity"] == "cost/optimal" and comp["thesis"] == 1.135 and comp["source"].startswith("Table 2.2")
+    assert comp["quantity"] == "cost/optimal" and comp["thesis"] is None and comp["source"].startswith("Table 2.2")
+    assert comp["not_comparable"] == "other fit settings"
     assert comp["measured"] == pytest.approx(-rows[0]["mean_return"] / optimal, rel=1e-9)
-    assert f"cost/optimal {comp['measured']:.3f} (thesis 1.135, Table 2.2" in table
+    assert f"cost/optimal {comp['measured']:.3f} (no thesis figure: other fit settings)" in table
     # a broken file beside it is named and skipped, the readable row is still printed, the status is 1
     (pol_dir / "Broken-v0.npz").write_text("not a policy")
     assert main(["evaluate", "--policies", str(pol_dir), "--episodes", "5"]) == 1
@@ -527,9 +529,15 @@ def test_mistakes_found_by_an_audit_get_clear_errors_before_any_work(tmp_path, c
     assert "has none by design" in capsys.readouterr().err
 
     def interrupted(args):
+        args.run_dir = str(tmp_path / "run_interrupted")
         raise KeyboardInterrupt
 
     monkeypatch.setattr("promp_gym.cli._run", interrupted)
+    # interrupted before the first checkpoint: it promised one that was not there (a fifth probe)
+    assert main(["train", "ViaPoint-v0"]) == 130
+    assert capsys.readouterr().err.strip() == "interrupted (before the first checkpoint: nothing to resume)"
+    (tmp_path / "run_interrupted").mkdir()
+    (tmp_path / "run_interrupted" / "checkpoint.npz").write_bytes(b"")
     assert main(["train", "ViaPoint-v0"]) == 130
     assert capsys.readouterr().err.strip() == ("interrupted (the last checkpoint is intact: the same command with "
                                                "--resume continues the run)")
@@ -718,3 +726,31 @@ def test_an_explicit_out_replaces_a_policy_and_no_out_overwrites_demonstrations(
         assert main(cmd + ["--out", str(demos)]) == 2
         assert "is a demonstrations file; writing policy over it would destroy it" in capsys.readouterr().err
     assert demos.read_bytes() == raw and not (tmp_path / "run").exists()
+
+
+def test_cli_errors_name_its_flags_and_a_closed_pipe_ends_quietly(tmp_path, capsys, monkeypatch):
+    """Errors named the Python arguments (n, policies_dir, names) rather than --n, --policies, --set;
+    `promp-gym evaluate | head` printed "error: [Errno 32] Broken pipe" (a fifth probe)."""
+    assert main(["demos", "ViaPoint-v0", "--n", "0", "--out", str(tmp_path / "d.npz")]) == 2
+    assert "--n must be a positive integer, got 0" in capsys.readouterr().err
+    assert main(["demos", "BoxPushing-v1", "--set", "nosuch", "--out", str(tmp_path / "d.npz")]) == 2
+    assert "--set 'nosuch': promp_gym/BoxPushing-v1 has the demonstration sets ['box_2m'" in capsys.readouterr().err
+    assert main(["evaluate", "--policies", str(tmp_path / "nonexist")]) == 2
+    assert "--policies '" in capsys.readouterr().err
+
+    def closed(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr("promp_gym.cli._run", closed)
+    assert main(["evaluate"]) == 1
+    assert "Broken pipe" not in capsys.readouterr().err
+
+
+def test_a_train_run_on_two_workers_records_them_in_its_command():
+    """The refinement's provenance records n_envs, so a file trained with --n-envs 2 was not rewritten
+    byte for byte by its own recorded command (which left --n-envs out)."""
+    from promp_gym.pipelines import train_command
+
+    base = train_command("promp_gym/ViaPoint-v0", "power", 30, 0, 10)
+    assert "--n-envs" not in base
+    assert train_command("promp_gym/ViaPoint-v0", "power", 30, 0, 10, 2) == base + " --n-envs 2"

@@ -821,3 +821,20 @@ def test_loading_into_an_env_object_says_what_it_runs_and_keeps_the_files_task(t
     raw.save(str(tmp_path / "again.npz"))
     again = ProMPPolicy.load(str(tmp_path / "again.npz"))
     assert again.env_id == ENV_ID and again.env_kwargs == kwargs
+
+
+def test_a_fit_with_other_settings_than_the_shipped_one_is_not_compared_with_the_thesis():
+    """``fit --n-basis 5`` (cost/optimal 2.7) and fits of 5 demonstrations were shown next to Table 2.2's
+    1.135 as comparable; only --regularization was checked (a fifth probe).  The shipped fit stays
+    comparable; another demonstration seed is a replication, also comparable."""
+    from promp_gym.evaluation import _other_fit
+    from promp_gym.tasks import TASKS
+
+    spec = TASKS[ENV_ID]["thesis"]
+    shipped = {"n_basis": 40, "width_factor": 1.5, "regularization": "ridge"}
+    assert not _other_fit(ENV_ID, spec, shipped, {"demonstrations": 200, "demo_seed": 7})
+    assert _other_fit(ENV_ID, spec, {**shipped, "n_basis": 5}, {"demonstrations": 200})
+    assert _other_fit(ENV_ID, spec, shipped, {"demonstrations": 5})
+    assert _other_fit(ENV_ID, spec, {**shipped, "alpha": 0.1}, {"demonstrations": 1})
+    assert _other_fit(ENV_ID, spec, {**shipped, "regularization": "jerk"}, {"demonstrations": 200})
+    assert not _other_fit(ENV_ID, spec, {**shipped, "alpha": None}, {"demonstrations": 200})

@@ -240,6 +240,8 @@ class PrimitiveMixture:
 
         :param y: ``(n,)`` or ``(B, n)`` observable states.
         :param t: step index (int or one per row); 0 starts a new episode for that row.
+        :param rng: generator of the control noise (default the mixture's own, ``seed``).
+        :param deterministic: the selected primitive's conditional mean action (no ``Sigma_u`` noise).
         :return: ``(m,)`` or ``(B, m)`` actions.
         """
         yb, tb, single = _batch(y, t, self.n_state, self.horizon, what="[q, qdot, s]")

@@ -334,7 +334,8 @@ class ModelBasedController:
     :param horizon: number of control steps; default ``round(duration / (speed * dt))``.
     :param speed: temporal modulation factor (Eq. 2.5): ``z_t = speed * t * dt / duration``.
     :param regularization: added to ``Sigma_t`` before inverting: a scalar, a pair
-        ``(position, velocity)`` of variances, or an ``(n, n)`` matrix.  Default ``(1e-5, 1e-3)``.
+        ``(position, velocity)`` of variances, or an ``(n, n)`` matrix (:func:`state_regularization`,
+        which also takes a triple whose sensor entry this state does not use).  Default ``(1e-5, 1e-3)``.
     :param discretization: ``"exact"`` (default) or ``"continuous"`` (thesis Eq. 2.38/2.40
         literally; needs a ProMP).
     :param seed: seed of the controller's own generator, used by :meth:`act` when no

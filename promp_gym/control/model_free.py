@@ -181,6 +181,9 @@ class ModelFreeProMP:
     :param duration: nominal duration ``T`` of the movement in seconds (phase ``z = t / T``).
     :param dt: the step of the finite-difference velocity rows and the default control step.
     :param velocity: ``"forward"`` (explicit Euler plant, default), ``"backward"`` or ``"analytic"``.
+    :param observation_noise: ``(2 d + n_s + m,)`` residual variances of the channels ``[q, qdot, s, u]``
+        about their basis fits (what :meth:`fit` estimates; default zeros), added to the likelihoods of
+        the correction switch (:class:`ModelFreeController`'s ``observation_noise=True``).
     """
 
     def __init__(self, n_dof: int, n_control: int, weight_mean, weight_cov, position_basis: Basis,

@@ -348,9 +348,9 @@ class ProMP:
                              "give a positive cov")
         rinv = np.tril(rinv)
         v = rinv @ hs                                                          # R^-1 H Sigma_w
-        mean = self.weight_mean + v.T @ (rinv @ resid)                         # Eq. 2.22: mu_w + L (y* - H mu_w)
+        mean = self.weight_mean + v.T @ (rinv @ resid)                         # Eq. 2.21: mu_w + L (y* - H mu_w)
         vtv = v.T @ v                                                          # L H Sigma_w; exactly symmetric
-        new_cov = np.subtract(sw, vtv, out=vtv)                                # Eq. 2.22: Sigma_w - L H Sigma_w
+        new_cov = np.subtract(sw, vtv, out=vtv)                                # Eq. 2.21: Sigma_w - L H Sigma_w (L: Eq. 2.22)
         return ProMP._trusted(self.basis, self.n_dof, mean, new_cov, self.duration)
 
     @classmethod

@@ -407,7 +407,7 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     :param n_envs: worker processes for the rollouts (1: in-process).
     :param seed: seed of everything random in the run.
     :param batch_size: rollouts per iteration (default 10; CMA-ES: its population, by default
-        ``cma``'s ``4 + 3 ln dim``).
+        ``cma``'s ``4 + 3 ln dim``; PPO: the episodes of one rollout, default 32).
     :param eval_every: evaluate the current mean every this many iterations (and at the end).
     :param eval_episodes: episodes of each evaluation.
     :param out_dir: where checkpoints and the curve go (None: nothing is written).
@@ -499,8 +499,8 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     has_context = getattr(task.unwrapped, "context_space", None) is not None
     task.close()
     if has_context:
-        raise ValueError("this task has a context: the loop drives context-free optimisers only so far "
-                         "(ContextualREPS exists in promp_gym.rl.optimizers; use algorithm='ppo')")
+        raise ValueError("this task has a context: refine a ContextualProMP policy with algorithm='contextual_reps' "
+                         "(or use algorithm='ppo'); the other optimisers search one weight vector for all contexts")
     dim = weight_cov.shape[0] if n_components is None else int(n_components)
     start_mean = (np.zeros(dim) if start == "imitation"
                   else np.random.default_rng(episode_seed(seed, 7_000_001)).standard_normal(dim))

@@ -28,8 +28,8 @@ parameter: a policy file stores one ``ModelFreeProMP``, so a refined policy meas
 another distribution could not be saved as what was trained.  A caveat:
 a mean moved far from the demonstrations is a linear combination of demonstrated state-action
 trajectories, which a non-linear plant need not follow; on the quad-link task refined for a moved
-via-point (README: means 12-16 whitened units away) the correction dominated 8-17 % of the steps
-instead of 2-3 %.
+via-point (README: seeds 100000-500000, means 12-25 whitened units away) the correction dominated
+11-23 % of the steps instead of 2-4 %.
 
 A mixture of model-free primitives (Sec. 3.3.7, ``controller="mixture"``, box pushing) is searched
 as one vector: the primitives' weights stacked, whitened with the block-diagonal covariance (the
