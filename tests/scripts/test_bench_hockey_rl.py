@@ -52,7 +52,9 @@ def test_full_measurement_reproduces_the_documented_numbers(tmp_path):
     with 2 workers, the README's "Slow checks" has the last measured time): before 53/100, after 65/100 (script docstring; the earlier quadratic
     row, 58/100, is ``--context-features quadratic --entropy-gamma 0``).  The run is seeded, so on
     this machine it reproduces exactly; the tolerance of 2 / 3 shots allows for floating-point
-    differences of other BLAS builds flipping marginal shots."""
+    differences of other BLAS builds flipping marginal shots, but not always: a round-off neighbour
+    of the run (commit f5ff19f, the start covariance one projection different) ended at 70, so another
+    build can fail this check while the refinement works (README, robot hockey)."""
     out = tmp_path / "rl.json"
     proc = _run(["--json", str(out), "--n-envs", "2"], timeout=3 * 3600)
     assert proc.returncode == 0, proc.stderr[-3000:]
