@@ -192,7 +192,8 @@ class DemonstrationSet:
             raise ValueError(f"demonstration file {path} has incomplete metadata (missing {missing})")
         n_dof = meta["n_dof"]
         if isinstance(n_dof, bool) or not isinstance(n_dof, int) or n_dof < 1:
-            raise ValueError(f"demonstration file {path}: n_dof {n_dof!r} is not a positive integer (the file is corrupted)")
+            raise ValueError(f"demonstration file {path}: n_dof {n_dof!r} is not a positive integer "
+                             "(the file is corrupted)")
         widths = set()
         for i, ep in enumerate(episodes):
             obs, act, rew = (np.asarray(ep[k]) for k in ("observations", "actions", "rewards"))

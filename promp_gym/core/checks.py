@@ -73,7 +73,8 @@ def action_vector(action, n: int, what: str = "") -> np.ndarray:
     try:
         a = np.asarray(action, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"action must be an array of shape ({n},){unit} of numbers, got {type(action).__name__}") from None
+        raise ValueError(f"action must be an array of shape ({n},){unit} of numbers, "
+                         f"got {type(action).__name__}") from None
     if a.shape != (n,) or np.asarray(action).dtype.kind == "b":
         raise ValueError(f"action must have shape ({n},){unit}, got shape {a.shape}")
     return a

@@ -349,8 +349,8 @@ class ProMP:
         rinv = np.tril(rinv)
         v = rinv @ hs                                                          # R^-1 H Sigma_w
         mean = self.weight_mean + v.T @ (rinv @ resid)                         # Eq. 2.21: mu_w + L (y* - H mu_w)
-        vtv = v.T @ v                                                          # L H Sigma_w; exactly symmetric
-        new_cov = np.subtract(sw, vtv, out=vtv)                                # Eq. 2.21: Sigma_w - L H Sigma_w (L: Eq. 2.22)
+        vtv = v.T @ v                                                          # L H Sigma_w (L: Eq. 2.22); symmetric
+        new_cov = np.subtract(sw, vtv, out=vtv)                                # Eq. 2.21: Sigma_w - L H Sigma_w
         return ProMP._trusted(self.basis, self.n_dof, mean, new_cov, self.duration)
 
     @classmethod

@@ -573,8 +573,8 @@ def _refine_ppo(policy, spec, fingerprint, settings, n_envs, out_dir, progress, 
     curve, episodes-to-target count one rollout more than the policy has learned from.  A last
     row, at the episode count of the last rollout, evaluates the policy after all updates (the one
     returned), so the curve has ``iterations + 1`` rows (the ask/tell optimisers' curves have one
-    row per evaluated iteration, from iteration 1; the contextual one adds iteration 0).  The budget is run in whole rollouts (``episodes_used`` records the
-    number).  ``out_dir/checkpoint.npz``
+    row per evaluated iteration, from iteration 1; the contextual one adds iteration 0).  The
+    budget is run in whole rollouts (``episodes_used`` records the number).  ``out_dir/checkpoint.npz``
     holds, in one atomically written file, the SB3 model (its own zip format, as bytes), the
     running reward statistics of ``VecNormalize``, the curve and the settings.  It is written
     every ``checkpoint_every`` rollouts and at the end, and ``resume=True`` continues the budget

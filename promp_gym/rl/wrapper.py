@@ -222,9 +222,10 @@ class EpisodicWeightSpace(gym.Env):
     controller raises or whose action is not finite gets ``min(unstable_return, its return so
     far)`` (default ``DEFAULT_UNSTABLE_RETURN = -1e7``; the minimum, so that a blow-up never scores
     better than the task charged it: ViaPoint-v0 charges a non-finite state far more), one whose
-    return is not finite gets ``unstable_return``; all get ``info["unstable"] = True``.  ``unstable_return`` should lie
-    below the task's worst finite return within the search's reach (on ViaPoint-v0 an action of 1e6
-    returns -2e11): a penalty above it ranks a blow-up better than a bad but finite rollout.
+    return is not finite gets ``unstable_return``; all get ``info["unstable"] = True``.
+    ``unstable_return`` should lie below the task's worst finite return within the search's reach
+    (on ViaPoint-v0 an action of 1e6 returns -2e11): a penalty above it ranks a blow-up better than
+    a bad but finite rollout.
 
     ## Episode End
 

@@ -251,7 +251,8 @@ class InverseDynamics:
                 or not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt must be a positive number (s), got {dt!r}")
         self.dt = float(dt)
-        if isinstance(constraint_threshold, bool) or not isinstance(constraint_threshold, (int, float, np.integer, np.floating)) \
+        if isinstance(constraint_threshold, bool) \
+                or not isinstance(constraint_threshold, (int, float, np.integer, np.floating)) \
                 or not np.isfinite(constraint_threshold) or constraint_threshold <= 0:
             raise ValueError(f"constraint_threshold must be a positive number (N m), got {constraint_threshold!r}")
         self.constraint_threshold = float(constraint_threshold)
