@@ -239,6 +239,10 @@ def fit_primitive(demos, env_id: str, **fit_kwargs):
     unknown = sorted(set(fit_kwargs) - set(_MODEL_FREE_FIT_ARGS))
     if unknown:
         raise ValueError(f"fit settings {unknown} are not arguments of ModelFreeProMP.fit {_MODEL_FREE_FIT_ARGS}")
+    recorded_for = getattr(demos, "env_id", None)
+    if recorded_for is not None and recorded_for != env_id:
+        # (quad-link demonstrations fitted as BoxPushing-v1 got an empty force channel)
+        raise ValueError(f"the demonstrations are of {recorded_for!r}, not {env_id!r}")
     base = gym.make(env_id).unwrapped
     try:
         sensors = base.sensor_from_observation if getattr(base, "sensor_dim", 0) else None

@@ -103,3 +103,18 @@ def test_fit_task_checks_its_settings_before_anything_runs(kwargs, match, monkey
     monkeypatch.setattr(demonstrations, "collect_demonstrations", no_recording)
     with pytest.raises(ValueError, match=match):
         fit_task("promp_gym/ViaPoint-v0", **kwargs)
+
+
+def test_a_model_free_fit_keeps_the_sets_own_task_and_step():
+    """Quad-link demonstrations fitted as BoxPushing-v1 got an empty force channel; a dt other than the
+    set's own silently stretched the primitive (0.02 for a 0.01-s set: a 4-s primitive of 2-s episodes)."""
+    from promp_gym.control.model_free import ModelFreeProMP
+    from promp_gym.pipelines import fit_primitive
+
+    demos = collect_demonstrations("promp_gym/QuadLinkViaPoint-v1", n=3, seed=0)
+    with pytest.raises(ValueError, match="the demonstrations are of 'promp_gym/QuadLinkViaPoint-v1', not "
+                                         "'promp_gym/BoxPushing-v1'"):
+        fit_primitive(demos, "promp_gym/BoxPushing-v1", n_basis=5)
+    with pytest.raises(ValueError, match=rf"dt=0.5: the demonstrations were recorded every {demos.dt:g} s"):
+        ModelFreeProMP.fit(demos, dt=0.5, n_basis=5)
+    assert ModelFreeProMP.fit(demos, dt=demos.dt, n_basis=5).dt == demos.dt

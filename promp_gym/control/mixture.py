@@ -84,7 +84,11 @@ def estimate_offsets(promp: ModelFreeProMP, states, candidates, sensors=None, dt
     :param sensors: ``(N, T + 1, n_s)`` sensor readings (when the primitive has sensors).
     :return: ``(N,)`` offsets; their mean and standard deviation are ``mu_b, sigma_b``.
     """
-    x = np.asarray(states, dtype=float)
+    try:
+        x = np.asarray(states, dtype=float)
+    except ValueError:   # ragged: numpy's "inhomogeneous shape"
+        raise ValueError(f"states must be one (N, T + 1, {2 * promp.n_dof}) array: trajectories of equal length "
+                         "(score ragged ones one at a time)") from None
     if x.ndim != 3 or x.shape[2] != 2 * promp.n_dof:
         raise ValueError(f"states must have shape (N, T + 1, {2 * promp.n_dof}), got {x.shape}")
     if promp.n_sensor:
@@ -105,6 +109,13 @@ def estimate_offsets(promp: ModelFreeProMP, states, candidates, sensors=None, dt
         ll = _log_likelihood(tab["state_whiten"][None], tab["state_logdet"][None], x - tab["lik_mean"][None], False)
         scores[:, i] = ll.sum(axis=1)
     return cands[np.argmax(scores, axis=1)]
+
+
+def _is_default(value, default) -> bool:
+    try:
+        return bool(np.all(np.asarray(value, dtype=float) == default))
+    except (TypeError, ValueError):
+        return False
 
 
 class PrimitiveMixture:
@@ -148,6 +159,12 @@ class PrimitiveMixture:
             stds = _per_primitive("offset_std", offset_std, n_p)
             samples = [offset_samples(m, s, n_offsets) for m, s in zip(means, stds)]
         else:
+            # (offset_std and n_offsets were ignored silently beside explicit offsets)
+            given = [k for k, v, d in (("offset_mean", offset_mean, 0.0), ("offset_std", offset_std, 0.0),
+                                       ("n_offsets", n_offsets, 11)) if not _is_default(v, d)]
+            if given:
+                raise ValueError(f"offsets are given explicitly: leave out {', '.join(given)} (they describe the "
+                                 "prior the offsets would otherwise be drawn from)")
             if not isinstance(offsets, (list, tuple)) or len(offsets) != n_p:
                 raise ValueError(f"offsets must be a list of one 1-D array per primitive ({n_p})")
             samples = []
@@ -163,6 +180,12 @@ class PrimitiveMixture:
         # pad shorter offset lists by repeating an offset; padded hypotheses are masked out
         self.offsets = np.array([np.r_[s, np.full(n_l - len(s), s[-1])] for s in samples])      # (P, L)
         self._valid = np.array([[i < len(s) for i in range(n_l)] for s in samples])
+        if dt is None:
+            # the first primitive's step for all (as documented): each controller took its own primitive's,
+            # so a primitive recorded at another step ran at another speed
+            if ref.dt is None:
+                raise ValueError("dt must be given: the first primitive has no step of its own")
+            dt = ref.dt
         self.controllers = [[ModelFreeController(p, dt=dt, horizon=horizon, time_offset=b, **controller_kwargs)
                              for b in row] for p, row in zip(prims, self.offsets)]
         first = self.controllers[0][0]

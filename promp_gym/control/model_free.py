@@ -365,6 +365,8 @@ class ModelFreeProMP:
             raise ValueError(f"z must be a single phase in [0, 1], got {z!r}") from None
         if q is None and qd is None and s is None:
             raise ValueError("condition needs q, qd and/or s: got none of them")
+        if sensors is not None and s is None:   # (it was ignored, unchecked)
+            raise ValueError("sensors selects the channels of s, but s is None: give s or leave sensors out")
 
         def _indices(name, idx, size):
             if idx is None:
@@ -462,7 +464,11 @@ class ModelFreeProMP:
             if callable(sensors):
                 sensors = [sensors(ep["observations"]) for ep in demos.episodes]
             states, actions = demos.states(), demos.actions()
-            dt = demos.dt if dt is None else dt
+            if dt is not None and not (is_number(dt) and np.isclose(float(dt), float(demos.dt), rtol=1e-9, atol=0.0)):
+                # (a dt of 0.02 for a set recorded at 0.01 s fitted a 4-s primitive to 2-s episodes)
+                raise ValueError(f"dt={dt!r}: the demonstrations were recorded every {demos.dt:g} s (their own dt); "
+                                 "leave dt out")
+            dt = demos.dt
         if actions is None:
             raise ValueError("actions must be given: the commanded actions of every demonstration")
         if dt is None:

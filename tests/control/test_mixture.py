@@ -167,6 +167,8 @@ def test_bad_input_raises_errors_that_name_the_argument(primitives):
         PrimitiveMixture(primitives, n_offsets=0)
     with pytest.raises(ValueError, match="memory"):
         PrimitiveMixture(primitives, memory=1.5)
+    with pytest.raises(ValueError, match="offsets are given explicitly: leave out offset_std, n_offsets"):
+        PrimitiveMixture(primitives, offset_std=0.2, n_offsets=5, offsets=[[0.0], [0.0, 0.1]])   # (ignored)
     with pytest.raises(ValueError, match="memory must be a number in"):    # (float("a") crashed)
         PrimitiveMixture(primitives, memory="a")
     with pytest.raises(ValueError, match="deterministic must be True or False"):   # ("no" meant yes)
@@ -189,3 +191,17 @@ def test_bad_input_raises_errors_that_name_the_argument(primitives):
         estimate_offsets(primitives[0], states, [])
     with pytest.raises(ValueError, match="states"):
         estimate_offsets(primitives[0], states[:, :, :1], GRID)
+
+
+def test_the_mixture_steps_every_primitive_with_one_dt_and_ragged_offset_input_is_named(primitives):
+    """A primitive recorded every 0.02 s beside one at 0.01 s ran at twice the speed: each controller
+    took its own primitive's dt, not the first's as documented; ragged trajectories given to
+    estimate_offsets failed in numpy (a fifth probe)."""
+    states, actions = demonstrations(30, seed=0)
+    coarse = ModelFreeProMP.fit(states[:, ::2], actions[:, ::2], dt=2 * DT, n_basis=20)
+    mix = PrimitiveMixture([primitives[0], coarse], horizon=HORIZON)
+    assert mix.dt == DT and {c.dt for row in mix.controllers for c in row} == {DT}
+    np.testing.assert_allclose(mix.controllers[1][0].phases(), mix.controllers[0][0].phases(), rtol=0, atol=1e-12)
+    ragged = [states[0], states[1][:-20]]
+    with pytest.raises(ValueError, match="states must be one .* trajectories of equal length"):
+        estimate_offsets(primitives[0], ragged, GRID)

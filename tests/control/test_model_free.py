@@ -496,6 +496,8 @@ def test_bad_input_raises_value_errors_that_name_the_argument(promp):
         ModelFreeProMP(1, 1, np.zeros(40), np.eye(40), promp.position_basis, promp.control_basis, n_sensor=1)
     with pytest.raises(ValueError, match="q, qd and/or s"):
         promp.condition(0.5)
+    with pytest.raises(ValueError, match="sensors selects the channels of s, but s is None"):   # (ignored)
+        promp.condition(0.5, q=[0.1], sensors=[5])
     with pytest.raises(ValueError, match="s given"):
         promp.condition(0.5, s=[1.0])
     with pytest.raises(ValueError, match="cov"):
