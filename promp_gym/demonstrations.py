@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 from .core.checks import seed as check_seed
-from .files import atomic_save_npz, open_npz
+from .files import atomic_save_npz, npz_problem, open_npz
 
 __all__ = ["DemonstrationSet", "collect_demonstrations", "collect_demonstration_sets", "make_demonstrator",
            "atomic_save_npz", "npz_problem"]
@@ -36,26 +36,6 @@ def _check_task(env_id) -> None:
     if isinstance(env_id, str) and f"promp_gym/{env_id}" in TASKS:
         hint = f" (did you mean 'promp_gym/{env_id}'?)"
     raise ValueError(f"env_id must be one of {sorted(TASKS)}, got {env_id!r}{hint}")
-
-
-def npz_problem(path) -> str | None:
-    """Why ``path`` cannot be an ``.npz`` archive, judged from its first bytes, or None if it may be one.
-
-    ``np.load(..., allow_pickle=False)`` reports any file that is neither a zip nor a ``.npy`` as
-    "pickled (object) data", which misleads for a text file; the loaders use this to say what the file is.
-    """
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(8)
-    except OSError:
-        return None
-    if head.startswith(b"PK"):
-        return None
-    if head[:1] == b"\x80":
-        return "it is a Python pickle, which promp-gym never loads"
-    if not head:
-        return "it is empty"
-    return f"it is not an npz archive (it begins with {head!r})"
 
 
 def make_demonstrator(env_id: str, env, **kwargs):

@@ -13,7 +13,7 @@ import tempfile
 
 import numpy as np
 
-__all__ = ["atomic_write", "atomic_save_npz", "atomic_write_json", "atomic_savefig", "atomic_imsave", "open_npz"]
+__all__ = ["atomic_write", "atomic_save_npz", "atomic_write_json", "atomic_savefig", "atomic_imsave", "open_npz", "npz_problem"]
 
 
 def atomic_write(path, write, suffix: str = "") -> None:
@@ -88,3 +88,23 @@ def open_npz(path):
     if not isinstance(data, np.lib.npyio.NpzFile):
         raise ValueError(f"{path} is not an npz archive: it holds a single numpy array (.npy format)")
     return data
+
+
+def npz_problem(path) -> str | None:
+    """Why ``path`` cannot be an ``.npz`` archive, judged from its first bytes, or None if it may be one.
+
+    ``np.load(..., allow_pickle=False)`` reports any file that is neither a zip nor a ``.npy`` as
+    "pickled (object) data", which misleads for a text file; the loaders use this to say what the file is.
+    """
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(8)
+    except OSError:
+        return None
+    if head.startswith(b"PK"):
+        return None
+    if head[:1] == b"\x80":
+        return "it is a Python pickle, which promp-gym never loads"
+    if not head:
+        return "it is empty"
+    return f"it is not an npz archive (it begins with {head!r})"

@@ -81,8 +81,7 @@ from .core.basis import basis_from_config, normalised_gaussians
 from .core.checks import seed as check_seed
 from .core.learning import check_psd
 from .core.promp import BlendedDistribution, ContextualProMP, ProMP
-from .demonstrations import npz_problem
-from .files import atomic_save_npz, open_npz
+from .files import atomic_save_npz, npz_problem, open_npz
 
 __all__ = ["ProMPPolicy", "context_feature_vector", "context_feature_params", "n_context_features", "CONTEXT_FEATURES",
            "RBF_CENTRES", "RBF_WIDTH"]
@@ -674,17 +673,16 @@ class ProMPPolicy:
         if unknown:
             raise ValueError(f"policy file {path} stores controller settings this promp-gym does not know for "
                              f"controller {name!r}: {unknown}")
-        if given_object:
-            made_with = _spec_kwargs(env)
-            if made_with is not None and _as_json(made_with) != _as_json(env_kwargs):
-                warnings.warn(f"policy file {path} was saved with env_kwargs {env_kwargs!r}; the given env was made "
-                              f"with {made_with!r}, which the policy now runs (and would save)", UserWarning,
-                              stacklevel=2)
         policy = cls(promp, env, controller=name, seed=seed, metadata=keep,
                      env_kwargs=None if given_object else env_kwargs, **context, **ctrl)
         if given_object and policy.env_id is None and meta.get("task"):
             # an env built without gym.make names no task: keep the file's, so save() does not lose it
             policy.env_id, policy.env_kwargs = meta["task"], dict(env_kwargs)
+        elif given_object and _as_json(policy.env_kwargs) != _as_json(env_kwargs):
+            # (the constructor took the env's own arguments from its spec)
+            warnings.warn(f"policy file {path} was saved with env_kwargs {env_kwargs!r}; the given env was made "
+                          f"with {policy.env_kwargs!r}, which the policy now runs (and would save)", UserWarning,
+                          stacklevel=2)
         return policy
 
 

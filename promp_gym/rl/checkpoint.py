@@ -13,7 +13,7 @@ import zipfile
 
 import numpy as np
 
-from ..files import atomic_save_npz, open_npz
+from ..files import atomic_save_npz, npz_problem, open_npz
 
 __all__ = ["save_state", "load_state", "split_state"]
 
@@ -85,6 +85,5 @@ def load_state(path: str) -> dict:
             raise
         # numpy's own: any file that is neither a zip nor .npy is "pickled (object) data ... load it
         # unsafely", which misleads (and invites allow_pickle); say what the file is instead
-        from ..demonstrations import npz_problem
         raise ValueError(f"cannot read checkpoint {path}: not a promp-gym checkpoint "
                          f"({npz_problem(path) or exc})") from None

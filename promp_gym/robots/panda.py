@@ -72,6 +72,8 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
+from ..core.checks import positive
+
 __all__ = ["panda_spec", "panda_model", "attach_tool", "InverseDynamics", "franka_assets_dir", "JOINT_NAMES",
            "TORQUE_LIMITS", "JOINT_LIMITS", "VELOCITY_LIMITS", "JOINT_DAMPING", "ARMATURE", "TIMESTEP",
            "HOME_POSTURE", "N_DOF", "FLANGE_OFFSET"]
@@ -246,16 +248,8 @@ class InverseDynamics:
                 raise ValueError(f"model: joint {jname!r} must be degree of freedom {i}")
         self.kp = _per_joint("kp", kp, positive=False)
         self.kd = _per_joint("kd", kd, positive=False)
-        dt = model.opt.timestep if dt is None else dt
-        if isinstance(dt, bool) or not isinstance(dt, (int, float, np.integer, np.floating)) \
-                or not np.isfinite(dt) or dt <= 0:
-            raise ValueError(f"dt must be a positive number (s), got {dt!r}")
-        self.dt = float(dt)
-        if isinstance(constraint_threshold, bool) \
-                or not isinstance(constraint_threshold, (int, float, np.integer, np.floating)) \
-                or not np.isfinite(constraint_threshold) or constraint_threshold <= 0:
-            raise ValueError(f"constraint_threshold must be a positive number (N m), got {constraint_threshold!r}")
-        self.constraint_threshold = float(constraint_threshold)
+        self.dt = positive("dt", model.opt.timestep if dt is None else dt)                 # s
+        self.constraint_threshold = positive("constraint_threshold", constraint_threshold)   # N m
         self.model = model
         self._scratch_model = model
         if not include_contacts:
