@@ -237,8 +237,8 @@ class ProMPPolicy:
         model-free controllers run with the environment's ``dt`` and ``horizon`` unless given; a
         ``dt`` other than the env's is an error (the controller's clock must step with the env's).
         The movement must last the whole episode: ``speed`` (Eq. 2.5) above ``duration / (horizon
-        dt)``, which ends the phase before the episode does, and a ``horizon`` shorter than the
-        env's are errors.  Past its end a stroke ProMP defines no movement: the controllers hold
+        dt)``, which ends the phase before the episode does, a model-free primitive's ``time_offset``
+        (Eq. 3.26) that does the same, and a ``horizon`` shorter than the env's are errors.  Past its end a stroke ProMP defines no movement: the controllers hold
         the phase at 1 and chase the end state's velocity with a fixed position, and the actions
         grow by orders of magnitude (the shipped ViaPoint-v0 policy at ``speed=2``; a controller
         built directly still does that).  For a faster movement make the episode shorter (ViaPoint-v0's ``duration``,
@@ -689,7 +689,8 @@ class ProMPPolicy:
 def _check_movement_spans_episode(distributions, controller_kwargs: dict, base) -> None:
     """``ValueError`` when the controller's movement would end before the env's episode does (see
     :class:`ProMPPolicy`'s ``controller_kwargs``): a ``horizon`` setting shorter than the episode, or a
-    ``speed`` whose phase reaches 1 before the last step (periodic primitives have no end)."""
+    ``speed`` (with a model-free primitive's positive ``time_offset``) whose phase reaches 1 before the
+    last step (periodic primitives have no end)."""
     step = controller_kwargs.get("dt")
     env_dt = getattr(base, "dt", None)
     if (step is not None and env_dt is not None and isinstance(step, (int, float, np.integer, np.floating))
@@ -708,13 +709,24 @@ def _check_movement_spans_episode(distributions, controller_kwargs: dict, base) 
         return   # the controller checks its own settings
     speed, dt = float(speed), float(dt)
     episode = base.horizon * dt   # seconds
+    # a model-free primitive's time offset (Eq. 3.26, seconds) starts the phase at b / duration: it ends
+    # at speed * t * dt + b = duration (a negative offset holds the start; the controller checks the type)
+    offset = controller_kwargs.get("time_offset", 0.0)
+    offset = float(offset) if isinstance(offset, (int, float, np.integer, np.floating)) and np.isfinite(offset) \
+        and not isinstance(offset, bool) else 0.0
     for dist in distributions:
         # a ProMP's basis, a ModelFreeProMP's position basis (model-free primitives are strokes)
         basis = getattr(dist, "basis", getattr(dist, "position_basis", None))
         duration = getattr(dist, "duration", None)
         if basis is None or duration is None or getattr(basis, "periodic", False):
             continue
-        if speed * episode > float(duration) * (1 + 1e-9):
+        if speed * episode + max(offset, 0.0) > float(duration) * (1 + 1e-9):
+            if offset > 0:
+                raise ValueError(f"time_offset={offset:g}: the {duration:g}-s movement started {offset:g} s in "
+                                 f"would end at step {int(np.floor((duration - offset) / (speed * dt) + 1e-9))} of "
+                                 f"the env's {base.horizon}-step episode ({episode:g} s) at speed={speed:g}, and a "
+                                 "stroke primitive defines no movement after its end; use time_offset <= "
+                                 f"{max(duration - speed * episode, 0.0):g}")
             raise ValueError(f"speed={speed}: the {duration:g}-s movement would end at step "
                              f"{int(np.floor(duration / (speed * dt) + 1e-9))} of the env's {base.horizon}-step "
                              f"episode ({episode:g} s), and a stroke primitive defines no movement after its end; "

@@ -392,6 +392,22 @@ def test_a_faster_movement_must_last_the_episode(promp, box_primitives):
     assert fast.episode_steps == 50 and len(z) == 51 and z[-1] == pytest.approx(1.0) and z[-2] < 1.0
 
 
+def test_a_time_offset_that_ends_the_movement_early_is_refused(box_primitives):
+    """Eq. 3.26's time offset b starts a model-free primitive's phase at b / duration: b = 0.5 s of the
+    box task's 2-s movement in its 2-s episode sat the phase at 1 for the last 50 steps, which the
+    speed check refused for speed but let through for the offset.  Refused now, naming the step where
+    the movement ends; an offset that fits beside a slower speed runs, its phase rising to the last step."""
+    with pytest.raises(ValueError, match=r"time_offset=0.5: the 2-s movement started 0.5 s in would end at "
+                                         r"step 150 of the env's 200-step episode"):
+        ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", time_offset=0.5)
+    with pytest.warns(UserWarning, match="re-times the states but not the controls"):
+        slow = ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", time_offset=0.5, speed=0.75)
+    z = slow.controller.phases()     # one phase per step: (0.75 * 0.01 t + 0.5) / 2, t < 200
+    assert z[0] == pytest.approx(0.25) and z[-1] == pytest.approx(0.99625) and np.all(np.diff(z) > 0)
+    # a negative offset holds the start first; the movement still spans the episode
+    assert ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", time_offset=-0.2).controller.phases()[0] == 0
+
+
 def test_save_is_atomic_and_keeps_the_old_file_on_failure(policy, tmp_path, monkeypatch):
     path = tmp_path / "p.npz"
     policy.save(str(path))
