@@ -1,5 +1,6 @@
 """Every task env, used directly (without gym.make's order-enforcing wrapper), refuses a step before
-its first reset with a clear error instead of an AttributeError from inside the step; the tasks
+its first reset with a clear error instead of an AttributeError from inside the step, and a step after
+a blow-up ended the episode; the tasks
 without reset options refuse unknown ones."""
 import gymnasium as gym
 import numpy as np
@@ -18,6 +19,22 @@ def test_step_before_reset_says_to_reset(env_id):
         env.step(np.zeros(env.action_space.shape))
     env.reset(seed=0)
     env.step(np.zeros(env.action_space.shape))   # and works once reset
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", sorted(TASKS))
+def test_a_step_after_a_blow_up_ended_the_episode_says_to_reset(env_id):
+    """A NaN action ends the episode (``sim_unstable``); the next step must not carry on.  ViaPoint-v0
+    checked only its horizon and stepped on from the blown-up state (terminated False again, its cost
+    totals growing); the MuJoCo tasks already refused."""
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=0)
+    *_, terminated, _, info = env.step(np.full(env.action_space.shape, np.nan))
+    assert terminated and info["sim_unstable"]
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(env.action_space.shape))
+    env.reset(seed=0)
+    env.step(np.zeros(env.action_space.shape))   # a new episode steps again
     env.close()
 
 

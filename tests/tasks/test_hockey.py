@@ -190,6 +190,11 @@ def test_compute_reward_is_vectorised_and_matches_the_step(env):
     assert env.compute_reward([[np.nan, 1.0]], [[0.0, 1.5]], [{"final": False}]).tolist() == [0.0]
     with pytest.raises(ValueError, match="one dict per goal"):
         env.compute_reward(ach[0], des[0], ["final"] * 5)
+    # SB3's HerReplayBuffer passes empty dicts unless copy_info_dict=True: every reward read 0 (the
+    # final step's -247.6 in a probe's SAC+HER run); an info that does not say which step it was is refused
+    for infos in ({}, [{}] * 5, flags[:4] + [{"is_success": True}]):
+        with pytest.raises(ValueError, match=r"info has no 'final' flag.*copy_info_dict=True"):
+            env.compute_reward(ach[0], des[0], infos)
 
 
 # ------------------------------------------------------------------ arguments

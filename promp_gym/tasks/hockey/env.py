@@ -117,7 +117,8 @@ class HockeyEnv(MujocoEnv, GoalEnv):
     ``-((Δangle / angle_tolerance)^2 + (Δdistance / distance_tolerance)^2)`` on the final step
     (``info["final"]``), 0 on the others; Δangle is wrapped to [-180, 180) degrees.  ``info`` may
     be one dict (broadcast), a sequence or array of dicts (one per goal), or None (every entry
-    is scored as final).  The step reward equals ``compute_reward`` of the returned goals and info.
+    is scored as final); a dict without ``"final"`` is an error (SB3's ``HerReplayBuffer`` passes
+    empty dicts unless ``copy_info_dict=True``, which would have scored every relabelled goal 0).  The step reward equals ``compute_reward`` of the returned goals and info.
     A simulation that blows up ends the episode scored like any other end, by where the puck lies
     then (no extra penalty: the reward stays a function of the goals, as hindsight relabelling
     needs; within the action space's bounds no measured run blew up).  An RL loop that must not
@@ -409,8 +410,14 @@ class HockeyEnv(MujocoEnv, GoalEnv):
         """Which goals are scored: a bool array of ``shape``."""
         if info is None:
             return np.ones(shape, dtype=bool)
+        missing = ("info has no 'final' flag: the reward scores the final step only, and an info without the "
+                   "flag does not say which step it was (read as not final, every reward was 0); pass the step's "
+                   "info (SB3's HerReplayBuffer: replay_buffer_kwargs=dict(copy_info_dict=True)) or None to score "
+                   "every goal as final")
         if isinstance(info, dict):
-            final = np.asarray(info.get("final", False))
+            if "final" not in info:
+                raise ValueError(missing)
+            final = np.asarray(info["final"])
             if final.ndim == 0:
                 return np.full(shape, bool(final))
             # a vector env's info: a dict of per-env arrays ("final" one flag per goal)
@@ -422,7 +429,9 @@ class HockeyEnv(MujocoEnv, GoalEnv):
         if not all(isinstance(i, dict) for i in items):
             raise ValueError(f"info must be a dict or one dict per goal, got {type(info).__name__} holding "
                              f"{sorted({type(i).__name__ for i in items})}")
-        flags = np.array([bool(i.get("final", False)) for i in items], dtype=bool)
+        if not all("final" in i for i in items):
+            raise ValueError(missing)
+        flags = np.array([bool(i["final"]) for i in items], dtype=bool)
         if flags.size != int(np.prod(shape)):
             raise ValueError(f"info must be a dict or one dict per goal ({int(np.prod(shape))}), got {flags.size}")
         return flags.reshape(shape)

@@ -193,6 +193,7 @@ class ViaPointEnv(gym.Env):
         self._y = np.concatenate([self.start_position, np.zeros(self.n_dof)])
         self._t = 0
         self._reset_done = True
+        self._ended = False        # set when an episode ends: at its horizon or at a blow-up
         self._cost = 0.0
         self._action_cost_total = 0.0
         self._via_cost_total = 0.0
@@ -201,7 +202,7 @@ class ViaPointEnv(gym.Env):
         return self._obs(), {"phase": 0.0}
 
     def step(self, action):
-        if not self._reset_done or self._t >= self.horizon:
+        if not self._reset_done or self._ended:
             raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
         # (None would become NaN, scored as a blow-up: it is a caller's mistake, as is another shape)
         u = action_vector(action, self.n_dof, "joint accelerations")
@@ -238,6 +239,7 @@ class ViaPointEnv(gym.Env):
         self._via_cost_total += step_via_cost
         self._cost += cost
         terminated = self._t >= self.horizon or unstable
+        self._ended = terminated
         info = {"cost": cost, "phase": self._t / self.horizon}
         if unstable:
             info["sim_unstable"] = True
