@@ -8,6 +8,7 @@ from gymnasium.envs.mujoco import MujocoEnv
 
 from ...core.checks import action_vector, count
 from ...robots import planar_arm
+from ...robots.simulation import CopyableMujocoEnv
 
 __all__ = ["PlanarArmEnv"]
 
@@ -16,7 +17,7 @@ _UNSTABLE_WARNINGS = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mu
                                             mujoco.mjtWarning.mjWARN_BADQPOS))
 
 
-class PlanarArmEnv(MujocoEnv):
+class PlanarArmEnv(CopyableMujocoEnv, MujocoEnv):
     """Base class: a torque-controlled planar arm whose MJCF is generated in Python.
 
     Subclasses pass the MJCF text and implement ``_task_obs`` / ``_task_step`` hooks.

@@ -13,6 +13,7 @@ from gymnasium.envs.mujoco import MujocoEnv
 from ...core.checks import action_vector, count, positive
 from ...core.dynamics import LinearDynamics
 from ...robots import panda
+from ...robots.simulation import CopyableMujocoEnv
 from . import scene
 
 with contextlib.redirect_stderr(io.StringIO()):     # gymnasium-robotics prints a notice on import
@@ -56,7 +57,7 @@ def wrap_degrees(a):
     return (np.asarray(a, dtype=float) + 180.0) % 360.0 - 180.0
 
 
-class HockeyEnv(MujocoEnv, GoalEnv):
+class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
     """
     ## Description
 
