@@ -461,6 +461,10 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
     env_id = env_id or policy.env_id
     if env_id is None:
         raise ValueError("env_id is needed: the policy names no task")
+    if isinstance(n_components, np.integer) and not isinstance(n_components, np.bool_):
+        # recorded in settings, checkpoints and the policy's metadata, which are JSON: a numpy integer
+        # trained and then failed at the save (the other settings are converted where they are recorded)
+        n_components = int(n_components)
     contextual_policy = bool(getattr(policy, "contextual", False))
     if algorithm == "contextual_reps":
         return _refine_contextual(policy, env_id, episodes, n_envs, seed, batch_size, eval_every, eval_episodes,

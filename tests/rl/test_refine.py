@@ -371,3 +371,19 @@ def test_acceptance_95_percent_within_1000_episodes_median_over_5_seeds(algorith
         else:
             first_hit.append(np.inf)
     assert np.median(first_hit) <= 1000, first_hit
+
+
+def test_a_numpy_integer_n_components_is_recorded_as_an_int(imitation, tmp_path):
+    """``n_components=np.int64(4)`` was accepted, trained, and then failed at the end (its provenance
+    is JSON: "Object of type int64 is not JSON serializable"), and its checkpoint could not resume."""
+    out = str(tmp_path / "run")
+    kwargs = dict(algorithm="power", episodes=20, batch_size=10, eval_every=1, eval_episodes=2, progress=False,
+                  seed=0, out_dir=out, checkpoint_every=1)
+    result = refine(imitation, n_components=np.int64(4), stop_iteration=1, **kwargs)
+    assert result.provenance["n_components"] == 4 and type(result.provenance["n_components"]) is int
+    resumed = refine(imitation, n_components=np.int64(4), resume=True, **kwargs)
+    whole = refine(imitation, n_components=4, **{**kwargs, "out_dir": str(tmp_path / "whole")})
+    assert _curve_numbers(resumed.curve) == _curve_numbers(whole.curve)
+    path = str(tmp_path / "refined.npz")
+    resumed.policy.save(path)
+    assert ProMPPolicy.load(path).metadata["training"]["refinement"]["n_components"] == 4
