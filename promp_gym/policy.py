@@ -10,8 +10,10 @@ the environment's ``state_from_observation`` and ``sensor_from_observation``.
 ``predict(observation, state=None, episode_start=None, deterministic=False)`` follows
 Stable-Baselines3's ``PolicyPredictor`` protocol, so ``evaluate_policy(policy, env)``
 works unchanged: observations may be batched ``(n_envs, obs_dim)``, the per-environment
-time index is the recurrent ``state`` (a 1-tuple holding an ``(n_envs,)`` int array), and
-it is reset to 0 where ``episode_start`` is true.  ``deterministic=True`` switches the
+time index is the recurrent ``state`` (a 1-tuple holding an ``(n_envs,)`` int array; a
+mixture's state adds each episode's history scores, ``(t, scores)``), and it is reset to 0
+where ``episode_start`` is true.  The actions depend on the observation and the state only, so
+one policy can serve several independent rollouts, each with its own state.  ``deterministic=True`` switches the
 controller's injected noise off (the plant's own noise is, of course, still there).
 
 Episode boundaries.  ``episode_start`` marks the *first observation of an episode*, as SB3's
@@ -31,12 +33,13 @@ past the episode's ``horizon`` steps (a new episode without ``episode_start``) r
 
 Contextual primitives (Eq. 2.23).  A :class:`~promp_gym.core.promp.ContextualProMP` with the
 model-based controller makes a *contextual* policy for goal-conditioned tasks (gymnasium-robotics
-``GoalEnv`` dict observations): at the first step of every episode the context ``s`` is read
-from the observation's ``desired_goal`` (the components ``context_dims``), the primitive is
-conditioned on the context features ``phi(s)`` (``context_features``: ``"linear"``,
+``GoalEnv`` dict observations): the context ``s`` is read from the observation's
+``desired_goal`` (the components ``context_dims``; constant within a hockey episode), the
+primitive is conditioned on the context features ``phi(s)`` (``context_features``: ``"linear"``,
 ``phi(s) = s``, ``"quadratic"``, ``phi(s) = [s, s_j s_k (j <= k)]``, or ``"rbf"``,
-``phi(s) = [s, b(s)]``, below) and that episode's controller is built from
-``N(O phi(s) + o, Sigma_w)``.  The controller closes its loop on the state in the observation, the
+``phi(s) = [s, b(s)]``, below) and the controller for that context is built from
+``N(O phi(s) + o, Sigma_w)`` (cached per context, so the actions depend on the observation and the
+time index in ``state`` only).  The controller closes its loop on the state in the observation, the
 measured arm state: that is all an SB3 predictor sees.  The hockey experiments of Fig. 2.12
 (:func:`promp_gym.experiments.hockey.execute`, default ``feedback="reference"``) close it on the
 reference the arm's inverse-dynamics loop tracks, started at a sample of the ProMP's start
@@ -70,6 +73,7 @@ from __future__ import annotations
 import json
 import warnings
 import zipfile
+from collections import OrderedDict
 
 import gymnasium as gym
 import numpy as np
@@ -333,7 +337,8 @@ class ProMPPolicy:
             self._init_context(base, context_dims, context_features, context_feature_params)
             self._dynamics, self._horizon = base.dynamics_model(), base.horizon
             self.controller = None
-            self._controllers: list = []
+            # one controller per context, the most recently used ones kept (see _contextual_act)
+            self._controllers: OrderedDict = OrderedDict()
             # the controllers are built per episode: their settings are checked now, not at the first predict
             accepted = _controller_settings("model_based")
             unknown = sorted(set(self.controller_kwargs) - accepted)
@@ -345,7 +350,7 @@ class ProMPPolicy:
                              "only; promp is a "
                              f"{type(promp).__name__}")
         if self.contextual:
-            pass  # per-episode controllers, built in predict from the episode's context
+            pass  # per-context controllers, built in predict from the observation's context
         elif primitives is None:
             self.controller = make_controller("model_based", promp, controller_kwargs, horizon=base.horizon,
                                               dynamics=base.dynamics_model())
@@ -493,12 +498,42 @@ class ProMPPolicy:
         if np.any(bad):
             raise ValueError(f"observation holds non-finite values in the state the controller reads "
                              f"(environment(s) {np.flatnonzero(bad).tolist()}): {y[bad][0].tolist()}")
+        mixture = self.controller_name == "mixture"
+        if mixture:
+            self._restore_mixture_history(state, t)
         if self.contextual:
             actions = self._contextual_act(obs, y, t, deterministic)
         else:
             actions = self.controller.act(y, t, self.rng, deterministic=deterministic)
         actions = np.asarray(actions, dtype=self.action_space.dtype)
+        if mixture:
+            return (actions[0] if single else actions), (t + 1, self.controller._scores.copy())
         return (actions[0] if single else actions), (t + 1,)
+
+    def _restore_mixture_history(self, state, t) -> None:
+        """Put the history scores a mixture policy's ``state`` carries back into its controller.
+
+        The mixture picks its primitive from the accumulated likelihood of each episode's observed
+        states (Eq. 3.29, :class:`~promp_gym.control.mixture.PrimitiveMixture`), so that history is
+        part of the recurrent state: ``(t, scores)``, ``scores`` ``(n_envs, primitives, offsets)``.
+        Kept inside the controller, two rollouts that shared the policy, each with its own
+        ``state``, mixed their histories (a probe's two interleaved BoxPushing-v1 episodes: actions
+        up to 31.7 off a solo run).  Rows at ``t == 0`` start a new history.
+        """
+        ctrl = self.controller
+        scores = state[1] if isinstance(state, tuple) and len(state) > 1 else None
+        if scores is None:
+            if np.any(t > 0):
+                raise ValueError("state holds time indices but not the mixture's history scores: pass back the "
+                                 "whole state predict returned, (t, scores), or state=None for new episodes")
+            ctrl._scores = None
+            return
+        want = (t.shape[0], ctrl.n_primitives, ctrl.offsets.shape[1])
+        scores = np.array(scores, dtype=float)
+        if scores.shape != want or np.isnan(scores).any():
+            raise ValueError(f"state[1] must be the mixture's history scores of shape {want} (the state predict "
+                             f"returned), got shape {scores.shape}")
+        ctrl._scores = scores
 
     def _dict_observation(self, observation):
         space = self.observation_space
@@ -526,18 +561,29 @@ class ProMPPolicy:
         return out, single
 
     def _contextual_act(self, obs, y, t, deterministic):
-        """Per-environment controllers, rebuilt from the episode's context where ``t == 0``."""
+        """Each row acts with the controller of its observation's context.
+
+        A controller is built from ``N(O phi(s) + o, Sigma_w)`` the first time its context is seen
+        and kept while it is among the ``max(4, 2 n_envs)`` most recently used (a hockey controller
+        holds about 8 MB of gains).  So the actions depend on the observation and the time index
+        only: a controller cached per environment index let two rollouts that share the policy,
+        each with its own ``state``, run each other's conditioned primitive (a probe's two
+        interleaved Hockey-v0 episodes: actions up to 31.6 off a solo run).
+        """
         n = y.shape[0]
-        if len(self._controllers) != n:
-            self._controllers = [None] * n
         ctx = self.context_from_observation(obs)
         out = []
         for i in range(n):
-            if t[i] == 0 or self._controllers[i] is None:
-                self._controllers[i] = make_controller("model_based", self.promp_for_context(ctx[i]),
-                                                       self.controller_kwargs, horizon=self._horizon,
-                                                       dynamics=self._dynamics)
-            out.append(np.asarray(self._controllers[i].act(y[i], int(t[i]), self.rng, deterministic=deterministic)))
+            key = tuple(float(v) for v in np.ravel(ctx[i]))
+            ctrl = self._controllers.get(key)
+            if ctrl is None:
+                ctrl = self._controllers[key] = make_controller("model_based", self.promp_for_context(ctx[i]),
+                                                                self.controller_kwargs, horizon=self._horizon,
+                                                                dynamics=self._dynamics)
+            self._controllers.move_to_end(key)
+            out.append(np.asarray(ctrl.act(y[i], int(t[i]), self.rng, deterministic=deterministic)))
+        while len(self._controllers) > max(4, 2 * n):
+            self._controllers.popitem(last=False)      # the least recently used; this call's n stay
         return np.stack(out)
 
     # --------------------------------------------------------------- save/load

@@ -854,3 +854,41 @@ def test_a_fit_with_other_settings_than_the_shipped_one_is_not_compared_with_the
     assert _other_fit(ENV_ID, spec, {**shipped, "alpha": 0.1}, {"demonstrations": 1})
     assert _other_fit(ENV_ID, spec, {**shipped, "regularization": "jerk"}, {"demonstrations": 200})
     assert not _other_fit(ENV_ID, spec, {**shipped, "alpha": None}, {"demonstrations": 200})
+
+
+def test_two_rollouts_sharing_a_mixture_policy_keep_their_own_histories():
+    """The mixture's history scores (Eq. 3.29, accumulated over the episode) lived in its controller: a
+    second rollout through the same policy mixed its states into the first one's history (actions up to
+    31.7 off the solo run on the shipped BoxPushing-v1 policy).  They travel in ``state`` now, ``(t,
+    scores)``; a state without them past the first step is refused."""
+    import copy
+
+    policy = ProMPPolicy.load(os.path.join(os.path.dirname(SHIPPED), "BoxPushing-v1.npz"))
+    steps, seeds = 80, (1, 2)
+
+    def solo(seed):
+        p, env = copy.deepcopy(policy), gym.make(BOX_ID)
+        obs, _ = env.reset(seed=seed, options={"box_position": 2.0 + 0.8 * (seed - 1)})
+        state, acts = None, []
+        for _ in range(steps):
+            a, state = p.predict(obs, state, deterministic=True)
+            acts.append(a)
+            obs, *_ = env.step(a)
+        return np.array(acts), state
+
+    envs = [gym.make(BOX_ID) for _ in seeds]
+    obs = [e.reset(seed=s, options={"box_position": 2.0 + 0.8 * (s - 1)})[0] for e, s in zip(envs, seeds)]
+    states, acts = [None, None], [[], []]
+    for _ in range(steps):
+        for k, e in enumerate(envs):
+            a, states[k] = policy.predict(obs[k], states[k], deterministic=True)
+            acts[k].append(a)
+            obs[k], *_ = e.step(a)
+    for k, seed in enumerate(seeds):
+        alone, state = solo(seed)
+        np.testing.assert_array_equal(np.array(acts[k]), alone)
+        assert state[1].shape == (1, policy.controller.n_primitives, policy.controller.offsets.shape[1])
+    with pytest.raises(ValueError, match=r"not the mixture's history scores"):
+        policy.predict(obs[0], (states[0][0],), deterministic=True)
+    with pytest.raises(ValueError, match=r"state\[1\] must be the mixture's history scores of shape"):
+        policy.predict(obs[0], (states[0][0], states[0][1][:, :-1]), deterministic=True)

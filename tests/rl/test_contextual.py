@@ -146,7 +146,7 @@ def test_contextual_policy_takes_its_controller_settings_as_the_other_policies_d
     stated = ProMPPolicy(policy.promp, ENV_ID, horizon=longer, seed=0, **kw)
     obs, _ = env.reset(seed=3)
     stated.predict(obs, episode_start=np.array([True]), deterministic=True)
-    assert stated._controllers[0].horizon == longer
+    assert next(iter(stated._controllers.values())).horizon == longer
     with pytest.raises(TypeError, match=r"controller settings \['regularisation'\] are not arguments"):
         ProMPPolicy(policy.promp, ENV_ID, regularisation=(1e-5, 1e-3), **kw)
 
@@ -387,3 +387,40 @@ def test_contextual_rollouts_and_evaluations_use_their_own_contexts(contextual, 
         refined.reset(seed=int(sd))
         returns.append(refined.step(np.zeros(8))[1])
     np.testing.assert_allclose(res.curve[-1]["eval_returns"], returns, rtol=1e-6)
+
+
+def _interleaved_and_solo(policy, make_env, seeds, steps):
+    """Actions of two rollouts run step by step side by side through one policy (each with its own
+    ``state``), and of each rollout run alone through a fresh copy of the policy."""
+    import copy
+
+    def solo(seed):
+        p, env = copy.deepcopy(policy), make_env()
+        obs, _ = env.reset(seed=seed)
+        state, acts = None, []
+        for _ in range(steps):
+            a, state = p.predict(obs, state, deterministic=True)
+            acts.append(a)
+            obs, *_ = env.step(a)
+        return np.array(acts)
+
+    envs = [make_env() for _ in seeds]
+    obs = [e.reset(seed=s)[0] for e, s in zip(envs, seeds)]
+    states, acts = [None] * len(seeds), [[] for _ in seeds]
+    for _ in range(steps):
+        for k, e in enumerate(envs):
+            a, states[k] = policy.predict(obs[k], states[k], deterministic=True)
+            acts[k].append(a)
+            obs[k], *_ = e.step(a)
+    return [np.array(a) for a in acts], [solo(s) for s in seeds]
+
+
+def test_two_rollouts_sharing_a_contextual_policy_each_run_their_own_context(contextual):
+    """The controllers were cached per environment index: the second rollout's predict rebuilt index 0's
+    controller for its own goal, and the first rollout then ran the primitive conditioned on the other
+    goal (actions up to 31.6 off its solo run).  Cached per context now: both match their solo runs."""
+    policy, _ = contextual
+    together, alone = _interleaved_and_solo(policy, lambda: gym.make(ENV_ID, **FAST), seeds=(1, 2), steps=60)
+    assert not np.allclose(alone[0], alone[1])             # two goals, two primitives
+    for a, b in zip(together, alone):
+        np.testing.assert_array_equal(a, b)
