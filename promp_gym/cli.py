@@ -186,7 +186,7 @@ def main(argv=None) -> int:
 
     p = sub.add_parser("demos", help="record demonstrations of a task")
     p.add_argument("task")
-    p.add_argument("--n", type=int, help="episodes (default 200; with --set: the set's size)")
+    p.add_argument("--n", type=int, help="episodes (default 200; not with --set, whose sets have their own size)")
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--set", help="one of the task's named demonstration sets (TASKS[task]['demonstration_sets']): "
                                  "its env and demonstrator arguments, and with --seed S the seeds fit uses for it "
