@@ -64,6 +64,11 @@ Actuation.  The gains and the feed-forward act through ``B^+`` (Eq. 2.38, 2.40, 
 underactuated plant (``B`` of rank below the DoF count, e.g. one motor driving two joints)
 reproduces only the part of the distribution its actuators reach: the rest is dropped without
 an error (``unmatched`` does not flag it).  The distribution should be one the plant can follow.
+A per-step blend (Eq. 2.26) is not one, exactly: its velocities are not the differences of its
+positions.  Usually the controller then reproduces it approximately (ViaPoint-v0's blend test:
+within two standard deviations on 83-89 % of the steps), but with a small regularisation the gains
+can make the loop diverge; :attr:`ModelBasedController.divergent` and a ``RuntimeWarning`` say so
+(``_check_divergence``).
 
 What the gains map (``covariance_target``, ``"exact"`` only).  ``"regularized"`` (default, as
 above): ``F (Sigma_t + R) F^T + noise = Sigma_{t+1}``.  The closed loop, though, carries
@@ -387,12 +392,59 @@ class ModelBasedController:
             ad, bd, cd = dynamics.discrete()
             self.gains = self._gains(ad, bd, cd, slice(None))
         self._noise_chol = None
+        #: whether the closed loop on the controller's own model leaves the distribution by orders of
+        #: magnitude (checked for distributions the plant cannot follow exactly; see :meth:`_check_divergence`)
+        self.divergent = False
         if self.gains is not None:
             self._noise_chol = self._chol(self.gains["noise"])
             self._k_gain = np.ascontiguousarray(self.gains["K"])
             self._k_ff = np.ascontiguousarray(self.gains["k"])
             self._has_noise = np.any(self._noise_chol != 0, axis=(1, 2))
             self._inv_sqrt_dt = 1.0 / np.sqrt(self.dt)
+            self._check_divergence(ad, bd)
+
+    def _check_divergence(self, ad, bd) -> None:
+        """Warn when the gains make the closed loop diverge from a distribution the plant cannot follow.
+
+        A ProMP's consecutive states are consistent with the plant: the part of ``y_{t+1} - A_d y_t``
+        outside ``B_d``'s range (what no control changes) has zero variance, to round-off.  A
+        per-step blend (Eq. 2.26) is not: its velocities are not the differences of its positions.
+        The gains that try to match it anyway can grow without bound; with a small regularisation on
+        a noise-free plant (a probe: a 2-DoF double integrator, a primitive blended into its own
+        via-point conditioning, ``regularization=(1e-9, 1e-8)``) they reached 1e5 and the closed
+        loop's covariance grew to 1e160 times the distribution's, with nothing flagged.  For such
+        distributions (that residual above 1e-9 of the fixed directions' variance at some step) the
+        closed-loop covariance (:meth:`closed_loop_covariance`) is computed once; a variance more
+        than 1e3 times the distribution's (plus the regularisation), or not finite, sets
+        :attr:`divergent` and warns.  ProMPs, their conditionings and products skip the check.
+        """
+        mo = self._moments
+        u, sv, _ = np.linalg.svd(bd)
+        rank = int(np.sum(sv > sv[0] * 1e-12)) if sv.size and sv[0] > 0 else 0
+        fixed = u[:, rank:]
+        if fixed.shape[1] == 0:
+            return
+        resid = mo["cov_n"] - _t(mo["cross"]) @ ad.T - ad @ mo["cross"] + ad @ mo["cov_t"] @ ad.T
+        num = np.einsum("ji,tjk,kl->til", fixed, resid, fixed).trace(axis1=1, axis2=2)
+        den = np.einsum("ji,tjk,kl->til", fixed, mo["cov_n"], fixed).trace(axis1=1, axis2=2)
+        if not np.any(num > 1e-9 * np.maximum(den, np.finfo(float).tiny)):
+            return
+        with np.errstate(over="ignore", invalid="ignore"):
+            p = self.closed_loop_covariance()
+            got = np.einsum("tii->ti", p)
+            want = np.concatenate([np.einsum("tii->ti", mo["cov_t"]), np.einsum("tii->ti", mo["cov_n"][-1:])])
+            bad = ~np.isfinite(got) | (got > 1e3 * (want + np.diag(self.regularization)))
+        steps = np.flatnonzero(bad.any(axis=1))
+        if steps.size:
+            import warnings
+
+            self.divergent = True
+            warnings.warn(f"the closed loop diverges from the distribution from step {int(steps[0])} on (its state "
+                          f"variance exceeds the distribution's by more than 1e3 at {steps.size} of "
+                          f"{self.horizon + 1} steps): the distribution's consecutive states are not ones the plant "
+                          "can follow (a per-step blend, Eq. 2.26) and the gains that try grow without bound; use a "
+                          "larger regularization or a distribution the plant can follow "
+                          "(see closed_loop_covariance())", RuntimeWarning, stacklevel=3)
 
     def phases(self):
         """Phases ``z_t`` of the steps ``t = 0..horizon`` (clipped to the basis' domain)."""

@@ -45,8 +45,8 @@ Decisions the thesis leaves open, with their reasons:
   observable state, sensor readings included (default).  In demonstrations the measured force
   is mostly a *consequence* of the commanded torques (statics), so its regression on them is
   not a control law; ``sensor_feedback=False`` conditions the action on ``[q, qdot]`` only
-  (the sensor columns of ``K`` are zero), while the likelihoods of the correction and of the
-  mixture still use the sensors.  On box pushing the two differed by less than the noise of
+  (the sensor columns of ``K`` are zero), while the mixture's likelihood still uses the
+  sensors (the correction's is that of ``[q, qdot]`` in either case, Eq. 3.25).  On box pushing the two differed by less than the noise of
   the pilot (``scripts/bench_box_pushing.py``), so the tasks keep the default.
 * **Control noise** (Eq. 3.21).  The printed ``+`` is a sign typo (it doubles the
   variance); the conditional covariance is ``Psi Sigma_w Psi^T - K_t Phi Sigma_w Psi^T``.
@@ -64,7 +64,9 @@ Decisions the thesis leaves open, with their reasons:
 * **Residual noise** ``Sigma_y`` (Eq. 3.7).  :meth:`ModelFreeProMP.fit` estimates it per
   channel as the mean squared residual of the regressions (for velocities: measured
   minus the velocity rows).  A smooth basis does not represent the step-to-step plant
-  noise, so rollouts are wider than ``Phi Sigma_w Phi^T``; the likelihoods (correction,
+  noise, so rollouts are wider than ``Phi Sigma_w Phi^T`` (and, with few basis functions for
+  a fast-varying spread, somewhat wider than the demonstrations too: the basis smooths the
+  state covariance the gains reproduce; more functions close the gap); the likelihoods (correction,
   mixture) add ``Sigma_y`` so that this expected part of the deviation does not count as
   "outside the distribution".  The gains do not use it (Eq. 3.22).
 * **Correction** (Eq. 3.23-3.25).  ``u = sigma u_ProMP + (1 - sigma) u^C`` with
@@ -604,7 +606,8 @@ def controller_tables(promp: ModelFreeProMP, z, speed: float, dt: float, regular
     :param likelihood_noise: ``Sigma_y`` (``(n, n)``) added on top for the likelihoods, or None.
     :param reference: the distribution the likelihoods are evaluated under (default ``promp``).
     :param sensor_feedback: condition the action on ``[q, qdot, s]`` (Eq. 3.18, default) or on
-        ``[q, qdot]`` only (the sensor columns of ``K`` are zero; the likelihoods still use ``s``).
+        ``[q, qdot]`` only (the sensor columns of ``K`` are zero; the mixture's likelihood
+        tables, ``lik_mean`` and ``state_whiten``, still cover ``s``).
     :return: dict of per-phase arrays: ``K (T, m, n)``, ``k (T, m)``, ``noise (T, m, m)``
         (``Sigma_u``, Eq. 3.21 with the sign corrected), ``noise_root`` (``R R^T = Sigma_u``),
         ``mean_y (T, n)``, ``mean_u (T, m)`` (the feed-forward of Eq. 3.24); for the

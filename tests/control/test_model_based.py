@@ -1,4 +1,6 @@
 """The model-based stochastic feedback controller (thesis Sec. 2.4.4, Eq. 2.27-2.45)."""
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -408,3 +410,30 @@ def test_closed_loop_target_hands_back_the_variance_the_regularisation_swallows(
     print(medians)
     assert medians["regularized"] < 0.88, medians
     assert abs(medians["closed_loop"] - 1) < 0.04, medians
+
+
+def test_a_blend_whose_gains_make_the_loop_diverge_is_flagged():
+    """A per-step blend (Eq. 2.26) of a 2-DoF primitive and its own via-point conditioning on a noise-free
+    double integrator: with ``regularization=(1e-9, 1e-8)`` the gains that chase the blend's inconsistent
+    consecutive states reached 1e5 and the closed loop's covariance 1e160 times the blend's, silently (a
+    probe's rollouts blew up to 1e80).  Now ``divergent`` is set and a RuntimeWarning says so; the default
+    regularisation keeps that loop bounded, and a ProMP (consistent with its plant) skips the check."""
+    rng = np.random.default_rng(1)
+    t = np.linspace(0, 1, 101)
+    demos = []
+    for _ in range(30):
+        a, b, c = rng.standard_normal(3)
+        demos.append(np.c_[np.sin(2 * t) * (1 + .3 * a) + .2 * b * t ** 2, np.cos(3 * t) * (1 + .2 * c) - .3 * a * t])
+    promp = promp_gym.ProMP.fit(demos, n_basis=10, dt=0.01, prior_scale=1e-6)
+    dyn = LinearDynamics.double_integrator(2, 0.01, noise_std=0.0)
+    mix = promp_gym.blend([promp, promp.condition(0.5, q=[1.0, 0.2], cov=1e-4)],
+                          activations=lambda z: np.stack([1 - np.asarray(z), np.asarray(z)], -1))
+    with pytest.warns(RuntimeWarning, match="the closed loop diverges from the distribution"):
+        tight = ModelBasedController(mix, dyn, regularization=(1e-9, 1e-8))
+    assert tight.divergent
+    assert not np.all(np.isfinite(tight.closed_loop_covariance())) or \
+        np.max(np.einsum("tii->ti", tight.closed_loop_covariance())) > 1e10
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert not ModelBasedController(mix, dyn).divergent
+        assert not ModelBasedController(promp, dyn, regularization=(1e-9, 1e-8)).divergent
