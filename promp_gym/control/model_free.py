@@ -64,9 +64,8 @@ Decisions the thesis leaves open, with their reasons:
 * **Residual noise** ``Sigma_y`` (Eq. 3.7).  :meth:`ModelFreeProMP.fit` estimates it per
   channel as the mean squared residual of the regressions (for velocities: measured
   minus the velocity rows).  A smooth basis does not represent the step-to-step plant
-  noise, so rollouts are wider than ``Phi Sigma_w Phi^T`` (and, with few basis functions for
-  a fast-varying spread, somewhat wider than the demonstrations too: the basis smooths the
-  state covariance the gains reproduce; more functions close the gap); the likelihoods (correction,
+  noise, so rollouts are wider than ``Phi Sigma_w Phi^T`` (and, with few basis functions,
+  they can come out somewhat wider than the demonstrations too; more functions close the gap); the likelihoods (correction,
   mixture) add ``Sigma_y`` so that this expected part of the deviation does not count as
   "outside the distribution".  The gains do not use it (Eq. 3.22).
 * **Correction** (Eq. 3.23-3.25).  ``u = sigma u_ProMP + (1 - sigma) u^C`` with
