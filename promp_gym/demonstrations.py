@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import importlib
 import json
-import zipfile
 from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
 
 from .core.checks import seed as check_seed
-from .files import atomic_save_npz, npz_problem, open_npz
+from .files import ARCHIVE_ERRORS, atomic_save_npz, npz_problem, open_npz
 
 __all__ = ["DemonstrationSet", "collect_demonstrations", "collect_demonstration_sets", "make_demonstrator",
            "atomic_save_npz", "npz_problem"]
@@ -158,7 +157,7 @@ class DemonstrationSet:
                     episodes[-1]["infos"] = infos
         except FileNotFoundError:
             raise
-        except (zipfile.BadZipFile, EOFError, KeyError, OSError, json.JSONDecodeError) as exc:
+        except ARCHIVE_ERRORS as exc:
             raise ValueError(f"cannot read demonstrations from {path}: truncated or not a promp-gym "
                              f"demonstration file ({type(exc).__name__}: {exc})") from None
         except ValueError as exc:

@@ -10,10 +10,21 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import tokenize
+import zipfile
 
 import numpy as np
 
-__all__ = ["atomic_write", "atomic_save_npz", "atomic_write_json", "atomic_savefig", "atomic_imsave", "open_npz", "npz_problem"]
+__all__ = ["atomic_write", "atomic_save_npz", "atomic_write_json", "atomic_savefig", "atomic_imsave", "open_npz", "npz_problem",
+           "ARCHIVE_ERRORS"]
+
+#: what reading a damaged ``.npz`` raises besides numpy's ``ValueError``s: zipfile's errors, a member cut
+#: short (``EOFError``, ``OSError``), a missing member (``KeyError``), unreadable JSON, and two that a
+#: probe found by flipping bytes: a ``.npy`` header whose dict no longer parses (``tokenize.TokenError``,
+#: or ``SyntaxError``) and an unknown compression method in the zip directory (``NotImplementedError``).
+#: The loaders turn them into a ``ValueError`` that names the file.
+ARCHIVE_ERRORS = (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, KeyError, json.JSONDecodeError,
+                  tokenize.TokenError, SyntaxError, NotImplementedError)
 
 
 def atomic_write(path, write, suffix: str = "") -> None:

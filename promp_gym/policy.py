@@ -72,7 +72,6 @@ from __future__ import annotations
 
 import json
 import warnings
-import zipfile
 from collections import OrderedDict
 
 import gymnasium as gym
@@ -85,7 +84,7 @@ from .core.basis import basis_from_config, normalised_gaussians
 from .core.checks import seed as check_seed
 from .core.learning import check_psd
 from .core.promp import BlendedDistribution, ContextualProMP, ProMP
-from .files import atomic_save_npz, npz_problem, open_npz
+from .files import ARCHIVE_ERRORS, atomic_save_npz, npz_problem, open_npz
 
 __all__ = ["ProMPPolicy", "context_feature_vector", "context_feature_params", "n_context_features", "CONTEXT_FEATURES",
            "RBF_CENTRES", "RBF_WIDTH"]
@@ -912,7 +911,7 @@ def _read(path):
             arrays = {k: np.array(a, dtype=float) for k, a in raw.items()}
     except FileNotFoundError:
         raise
-    except (zipfile.BadZipFile, EOFError, OSError, json.JSONDecodeError, KeyError, zipfile.LargeZipFile) as exc:
+    except ARCHIVE_ERRORS as exc:
         raise ValueError(f"cannot read policy file {path}: truncated or not a promp-gym policy "
                          f"({type(exc).__name__}: {exc})") from None
     except ValueError as exc:

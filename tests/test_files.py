@@ -52,3 +52,47 @@ def test_the_writers_make_their_folder_and_the_formats_of_their_extensions(tmp_p
     umask = os.umask(0)
     os.umask(umask)
     assert os.stat(tmp_path / "f.png").st_mode & 0o777 == 0o666 & ~umask
+
+
+def _break_npy_header(src, dst):
+    """Remove the ``)`` that closes ``'shape': (`` in the ``.npy`` header of the archive's largest member."""
+    import zipfile
+
+    raw = bytearray(open(src, "rb").read())
+    with zipfile.ZipFile(src) as z:
+        info = max(z.infolist(), key=lambda i: i.file_size)
+    i = raw.index(b"'shape': (", info.header_offset) + 10
+    raw[raw.index(b")", i)] = ord(" ")
+    open(dst, "wb").write(raw)
+
+
+def _unknown_compression(src, dst):
+    """Set the compression method of the first central-directory entry to 99."""
+    import struct
+
+    raw = bytearray(open(src, "rb").read())
+    i = raw.index(b"PK\x01\x02")
+    raw[i + 10:i + 12] = struct.pack("<H", 99)
+    open(dst, "wb").write(raw)
+
+
+@pytest.mark.parametrize("damage", [_break_npy_header, _unknown_compression])
+def test_the_loaders_name_a_damaged_archive_whatever_numpy_or_zipfile_raise(tmp_path, damage):
+    """A byte flip in a member's ``.npy`` header (one flip in BoxPushing-v1.npz did it) raised numpy's
+    ``tokenize.TokenError``, an unknown compression method zipfile's ``NotImplementedError``, from all
+    three loaders; each gives its ``ValueError`` naming the file now."""
+    import promp_gym
+    from promp_gym.demonstrations import DemonstrationSet
+    from promp_gym.policy import ProMPPolicy
+    from promp_gym.rl.checkpoint import load_state, save_state
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    demos, ckpt = str(tmp_path / "d.npz"), str(tmp_path / "c.npz")
+    promp_gym.collect_demonstrations("promp_gym/ViaPoint-v0", n=1, seed=0).save(demos)
+    save_state(ckpt, {"x": np.zeros((50, 50))})      # a member larger than the header's CRC-checked first bytes
+    for src, load, word in ((os.path.join(root, "policies", "ViaPoint-v0.npz"), ProMPPolicy.load, "policy file"),
+                            (demos, DemonstrationSet.load, "demonstrations"), (ckpt, load_state, "checkpoint")):
+        bad = str(tmp_path / "bad.npz")
+        damage(src, bad)
+        with pytest.raises(ValueError, match=rf"cannot read {word} .*bad\.npz"):
+            load(bad)

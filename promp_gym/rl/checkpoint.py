@@ -9,11 +9,10 @@ previous checkpoint intact and loadable.
 from __future__ import annotations
 
 import json
-import zipfile
 
 import numpy as np
 
-from ..files import atomic_save_npz, npz_problem, open_npz
+from ..files import ARCHIVE_ERRORS, atomic_save_npz, npz_problem, open_npz
 
 __all__ = ["save_state", "load_state", "split_state"]
 
@@ -77,7 +76,7 @@ def load_state(path: str) -> dict:
             return _join(head["tree"], data)
     except FileNotFoundError:
         raise
-    except (zipfile.BadZipFile, EOFError, OSError, KeyError, json.JSONDecodeError) as exc:
+    except ARCHIVE_ERRORS as exc:
         raise ValueError(f"cannot read checkpoint {path}: truncated or not a promp-gym checkpoint "
                          f"({type(exc).__name__}: {exc})") from None
     except ValueError as exc:
