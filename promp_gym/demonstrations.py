@@ -147,6 +147,11 @@ class DemonstrationSet:
                 if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 0:
                     raise ValueError(f"{path} is not a valid promp-gym demonstration file (n_episodes "
                                      f"{n_episodes!r}; the file is corrupted)")
+                stored = sum(1 for k in data.files if k.startswith("ep") and k.endswith("_observations"))
+                if stored != n_episodes:
+                    # (a header saying 3 of 4 stored episodes loaded 3, silently)
+                    raise ValueError(f"{path} is not a valid promp-gym demonstration file (its header counts "
+                                     f"{n_episodes} episodes, it stores {stored}; the file is corrupted)")
                 episodes = []
                 for i in range(n_episodes):
                     episodes.append({k: data[f"ep{i:05d}_{k}"] for k in ("observations", "actions", "rewards")})
@@ -169,6 +174,21 @@ class DemonstrationSet:
         missing = [k for k in ("env_id", "dt", "n_dof") if k not in meta]
         if missing:
             raise ValueError(f"demonstration file {path} has incomplete metadata (missing {missing})")
+        # the header fields are checked like a policy file's (a version 99, an env_id 3 or a dt of -0.01,
+        # 0 or NaN loaded; dt "x" failed without naming the file)
+        version = meta.get("version")
+        if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+            raise ValueError(f"demonstration file {path} has an unreadable format version {version!r} (the file is "
+                             "corrupted)")
+        if version > 1:
+            raise ValueError(f"demonstration file {path} has format version {version}, this promp-gym reads 1; "
+                             "upgrade promp-gym")
+        if not isinstance(meta["env_id"], str):
+            raise ValueError(f"demonstration file {path} names its task as {meta['env_id']!r}, not an env ID string")
+        dt = meta["dt"]
+        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not np.isfinite(dt) or dt <= 0:
+            raise ValueError(f"demonstration file {path} stores dt = {dt!r}, not a positive number of seconds (the "
+                             "file is corrupted)")
         n_dof = meta["n_dof"]
         if isinstance(n_dof, bool) or not isinstance(n_dof, int) or n_dof < 1:
             raise ValueError(f"demonstration file {path}: n_dof {n_dof!r} is not a positive integer "
@@ -176,6 +196,11 @@ class DemonstrationSet:
         widths = set()
         for i, ep in enumerate(episodes):
             obs, act, rew = (np.asarray(ep[k]) for k in ("observations", "actions", "rewards"))
+            for name, a in (("observations", obs), ("actions", act), ("rewards", rew)):
+                if a.dtype.kind not in "fiu" or not np.all(np.isfinite(a)):
+                    what = f"{a.dtype} values" if a.dtype.kind not in "fiu" else "non-finite values"
+                    raise ValueError(f"demonstration file {path}: episode {i} holds {name} as {what}, not finite "
+                                     "real numbers (the file is corrupted)")
             if obs.ndim != 2 or act.ndim != 2 or obs.shape[0] != act.shape[0] + 1 or rew.shape != (act.shape[0],):
                 raise ValueError(f"demonstration file {path}: episode {i} has observations {obs.shape}, actions "
                                  f"{act.shape} and rewards {rew.shape}; an episode of T steps has T + 1 observation "

@@ -30,8 +30,14 @@ ARCHIVE_ERRORS = (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, K
 def atomic_write(path, write, suffix: str = "") -> None:
     """Call ``write(fh)`` on a binary file handle of a temporary file beside ``path``, then rename
     it to ``path``.  The folder is created if missing; a folder that cannot hold a new file gives
-    an ``OSError`` naming it."""
-    path = os.fspath(path)
+    an ``OSError`` naming it.  A symbolic link is written through (its target gets the new file)."""
+    path = os.fsdecode(os.fspath(path))          # (a bytes path met str prefixes in mkstemp)
+    if os.path.islink(path):
+        # write through the link, as open() does: the rename replaced the link by a regular file and
+        # left its target as it was
+        path = os.path.realpath(path)
+    if os.path.isdir(path):
+        raise IsADirectoryError(21, f"cannot write {path!r}: it is a folder")
     folder = os.path.dirname(os.path.abspath(path))
     try:
         os.makedirs(folder, exist_ok=True)

@@ -810,6 +810,18 @@ def _check_covariance(path, name: str, cov: np.ndarray) -> None:
         raise ValueError(f"policy file {path}: {exc}; the file is corrupted or was not written by promp-gym") from None
 
 
+def _meta_number(path, meta, key: str, integer: bool):
+    """``meta[key]`` as a positive int (``integer``) or a positive finite float, else a ``ValueError``
+    naming the file and the field (``int()`` turned an ``n_dof`` of 1.5 into 1, ``"1"`` and True into 1)."""
+    value = meta[key]
+    ok = not isinstance(value, bool) and (isinstance(value, int) if integer else
+                                          isinstance(value, (int, float)) and np.isfinite(value))
+    if not ok or value <= 0:
+        raise ValueError(f"policy file {path} stores {key} = {value!r}, not a positive "
+                         f"{'integer' if integer else 'number'}; the file is corrupted or was not written by promp-gym")
+    return int(value) if integer else float(value)
+
+
 def _model_based_promp(path, meta, arrays) -> ProMP:
     missing = sorted({"weight_mean", "weight_cov"} - set(arrays))
     if missing:
@@ -817,12 +829,13 @@ def _model_based_promp(path, meta, arrays) -> ProMP:
     mean, cov = arrays["weight_mean"], arrays["weight_cov"]
     try:
         basis = basis_from_config(meta["basis"])
-        dim = int(meta["n_dof"]) * basis.n_basis
+        n_dof, duration = _meta_number(path, meta, "n_dof", True), _meta_number(path, meta, "duration", False)
+        dim = n_dof * basis.n_basis
         if mean.shape != (dim,) or cov.shape != (dim, dim):
             raise ValueError(f"policy file {path} has weights of shape {mean.shape} / {cov.shape}, expected "
                              f"({dim},) / ({dim}, {dim}) for {meta['n_dof']} DoFs x {basis.n_basis} basis functions")
         _check_covariance(path, "weight_cov", cov)
-        return ProMP(basis, int(meta["n_dof"]), mean, cov, float(meta["duration"]))
+        return ProMP(basis, n_dof, mean, cov, duration)
     except (KeyError, TypeError) as exc:
         raise ValueError(f"policy file {path} has incomplete metadata ({exc!r})") from None
 
@@ -834,16 +847,24 @@ def _contextual_promp(path, meta, arrays):
     gain, offset, cov = (arrays[k] for k in _CONTEXT_ARRAYS)
     try:
         basis = basis_from_config(meta["basis"])
-        dim = int(meta["n_dof"]) * basis.n_basis
+        n_dof, duration = _meta_number(path, meta, "n_dof", True), _meta_number(path, meta, "duration", False)
+        dim = n_dof * basis.n_basis
         ctx = meta["context"]
-        context = {"context_dims": tuple(int(d) for d in ctx["dims"]), "context_features": str(ctx["features"]),
+        dims = ctx["dims"]
+        if not isinstance(dims, list) or not all(isinstance(d, int) and not isinstance(d, bool) for d in dims):
+            # (int() turned a dims entry of 0.5 into 0, which the constructor would have refused)
+            raise ValueError(f"policy file {path} stores context dims {dims!r}, not a list of integer indices; the "
+                             "file is corrupted or was not written by promp-gym")
+        if not isinstance(ctx["features"], str):
+            raise ValueError(f"policy file {path} stores context features {ctx['features']!r}, not a name")
+        context = {"context_dims": tuple(dims), "context_features": ctx["features"],
                    "context_feature_params": ctx.get("params")}
         if gain.ndim != 2 or gain.shape[0] != dim or offset.shape != (dim,) or cov.shape != (dim, dim):
             raise ValueError(f"policy file {path} has context map / covariance of shapes {gain.shape}, {offset.shape}, "
                              f"{cov.shape}, expected ({dim}, n), ({dim},), ({dim}, {dim}) for {meta['n_dof']} DoFs x "
                              f"{basis.n_basis} basis functions")
         _check_covariance(path, "the conditioned weight covariance", cov)
-        return ContextualProMP(basis, int(meta["n_dof"]), gain, offset, cov, float(meta["duration"])), context
+        return ContextualProMP(basis, n_dof, gain, offset, cov, duration), context
     except (KeyError, TypeError) as exc:
         raise ValueError(f"policy file {path} has incomplete metadata ({exc!r})") from None
 
@@ -922,10 +943,17 @@ def _read(path):
         raise ValueError(f"{path} is not a promp-gym policy file (format {meta.get('format') if isinstance(meta, dict) else None!r})")
     if meta.get("task") is not None and not isinstance(meta.get("task"), str):
         raise ValueError(f"policy file {path} names its task as {meta.get('task')!r}, not an env ID string")
-    try:
-        version = int(meta.get("format_version", -1))
-    except (TypeError, ValueError):
-        raise ValueError(f"{path} has an unreadable policy format version {meta.get('format_version')!r}") from None
+    env_version = (meta.get("task") or "-v?").rsplit("-", 1)[-1]
+    if meta.get("env_version") != env_version:
+        # (written from the task ID by every release; a file whose two disagree was edited or damaged)
+        raise ValueError(f"policy file {path} stores env_version {meta.get('env_version')!r} for task "
+                         f"{meta.get('task')!r}, whose version is {env_version!r}; the file is corrupted or was not "
+                         "written by promp-gym")
+    version = meta.get("format_version")
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        # (a missing version read as -1 and passed, 2.5 as 2, True as 1)
+        raise ValueError(f"{path} has an unreadable policy format version {version!r} (the files hold an integer: "
+                         f"1 model-based, 2 model-free or mixture, 3 contextual)")
     contextual_file = version == _CONTEXT_FORMAT_VERSION and "context" in meta
     if version > _FORMAT_VERSION and not contextual_file:
         raise ValueError(f"{path} has policy format version {meta.get('format_version')}, this promp-gym reads "
@@ -934,6 +962,12 @@ def _read(path):
     if not isinstance(ctrl, dict):
         raise ValueError(f"policy file {path} has incomplete metadata (controller is {ctrl!r}, not a dict of "
                          f"settings)")
+    expected = (_CONTEXT_FORMAT_VERSION if "context" in meta
+                else 1 if ctrl.get("name", "model_based") == "model_based" else _FORMAT_VERSION)
+    if version != expected:
+        raise ValueError(f"{path} has policy format version {version}, but a "
+                         f"{'contextual' if 'context' in meta else ctrl.get('name', 'model_based')!s} policy is written "
+                         f"as version {expected}: the file is corrupted or was not written by promp-gym")
     if ctrl.get("name", "model_based") == "model_based" and "context" not in meta:
         missing = sorted({"weight_mean", "weight_cov"} - set(arrays))
         if missing:

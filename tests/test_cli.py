@@ -647,7 +647,7 @@ def test_evaluate_names_a_file_that_does_not_fit_its_task_and_goes_on(tmp_path, 
     with np.load(SHIPPED, allow_pickle=False) as f:
         arrays = {k: f[k] for k in f.files}
     meta = json.loads(str(arrays["metadata"]))
-    meta["task"] = "promp_gym/QuadLinkViaPoint-v1"
+    meta["task"], meta["env_version"] = "promp_gym/QuadLinkViaPoint-v1", "v1"
     arrays["metadata"] = np.array(json.dumps(meta))
     np.savez(folder / "Odd.npz", **arrays)
     (folder / "ViaPoint-v0.npz").write_bytes(open(SHIPPED, "rb").read())

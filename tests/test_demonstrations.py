@@ -149,7 +149,20 @@ def test_a_corrupted_demonstration_file_is_named(demos, tmp_path):
             ("negative", {"metadata": np.array(json.dumps({**meta, "n_episodes": -1}))}, "n_episodes -1"),
             ("nodof", {"metadata": np.array(json.dumps({**meta, "n_dof": 0}))}, "n_dof 0 is not a positive integer"),
             ("sevendof", {"metadata": np.array(json.dumps({**meta, "n_dof": 7}))},
-             "episode 0 has 3 observation columns, fewer than the 2 x 7 of its state")):
+             "episode 0 has 3 observation columns, fewer than the 2 x 7 of its state"),
+            # a fifth probe: these loaded (the first one dropping a stored episode), dt "x" named no file
+            ("fewer", {"metadata": np.array(json.dumps({**meta, "n_episodes": len(demos) - 1}))},
+             rf"header counts {len(demos) - 1} episodes, it stores {len(demos)}"),
+            ("version", {"metadata": np.array(json.dumps({**meta, "version": 99}))}, "format version 99, this"),
+            ("noversion", {"metadata": np.array(json.dumps({k: v for k, v in meta.items() if k != "version"}))},
+             "unreadable format version None"),
+            ("envid", {"metadata": np.array(json.dumps({**meta, "env_id": 3}))}, "names its task as 3"),
+            ("dt", {"metadata": np.array(json.dumps({**meta, "dt": -0.01}))}, r"dt = -0.01, not a positive"),
+            ("dtx", {"metadata": np.array(json.dumps({**meta, "dt": "x"}))}, r"dtx.npz stores dt = 'x'"),
+            ("nanobs", {"ep00001_observations": np.full_like(arrays["ep00001_observations"], np.nan)},
+             "episode 1 holds observations as non-finite values"),
+            ("textrew", {"ep00000_rewards": arrays["ep00000_rewards"].astype(str)},
+             "episode 0 holds rewards as <U")):
         np.savez(tmp_path / f"{name}.npz", **{**arrays, **change})
         with pytest.raises(ValueError, match=match):
             DemonstrationSet.load(str(tmp_path / f"{name}.npz"))

@@ -96,3 +96,20 @@ def test_the_loaders_name_a_damaged_archive_whatever_numpy_or_zipfile_raise(tmp_
         damage(src, bad)
         with pytest.raises(ValueError, match=rf"cannot read {word} .*bad\.npz"):
             load(bad)
+
+
+def test_a_write_through_a_symbolic_link_replaces_its_target(tmp_path):
+    """The rename replaced the link itself by a regular file and left the target with the old content
+    (open() writes through); a bytes path failed inside mkstemp; a folder as the target named the
+    temporary file instead of the folder."""
+    target, link = tmp_path / "target.json", tmp_path / "link.json"
+    atomic_write_json(target, {"v": 1})
+    os.symlink(target.name, link)
+    atomic_write_json(link, {"v": 2})
+    assert os.path.islink(link) and json.loads(target.read_text()) == {"v": 2}
+    atomic_write_json(os.fsencode(str(tmp_path / "bytes.json")), {"v": 3})
+    assert json.loads((tmp_path / "bytes.json").read_text()) == {"v": 3}
+    (tmp_path / "folder.json").mkdir()
+    with pytest.raises(IsADirectoryError, match=r"folder\.json.*it is a folder"):
+        atomic_write_json(tmp_path / "folder.json", {"v": 4})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bytes.json", "folder.json", "link.json", "target.json"]

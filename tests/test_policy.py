@@ -207,6 +207,23 @@ def test_wrong_shapes_and_other_task_are_clear_errors(policy, tmp_path):
     _rewrite(path, tmp_path / "future.npz", format_version=99)
     with pytest.raises(ValueError, match="format version"):
         ProMPPolicy.load(str(tmp_path / "future.npz"))
+    # a missing version read as -1 and loaded, 2.5 as 2, True as 1; a model-free version on this file too
+    for bogus in (None, 0, -7, 2.5, True, "1"):
+        _rewrite(path, tmp_path / "bogus_version.npz", format_version=bogus)
+        with pytest.raises(ValueError, match=r"unreadable policy format version"):
+            ProMPPolicy.load(str(tmp_path / "bogus_version.npz"))
+    # int() cut an n_dof of 1.5 to 1 and read "1" and True as 1; a float duration string failed without the field
+    for key, bogus in (("n_dof", 1.5), ("n_dof", "1"), ("n_dof", True), ("duration", "x"), ("duration", -1.0)):
+        _rewrite(path, tmp_path / "field.npz", **{key: bogus})
+        with pytest.raises(ValueError, match=rf"stores {key} = .*not a positive"):
+            ProMPPolicy.load(str(tmp_path / "field.npz"))
+    for bogus in ("v7", None):
+        _rewrite(path, tmp_path / "env_version.npz", env_version=bogus)
+        with pytest.raises(ValueError, match=r"env_version .* whose version is 'v0'"):
+            ProMPPolicy.load(str(tmp_path / "env_version.npz"))
+    _rewrite(path, tmp_path / "v2.npz", format_version=2)
+    with pytest.raises(ValueError, match=r"format version 2, but a model_based policy is written as version 1"):
+        ProMPPolicy.load(str(tmp_path / "v2.npz"))
     _rewrite(path, tmp_path / "bogus.npz", env_kwargs={"bogus": 1})   # (a TypeError of gym.make escaped)
     with pytest.raises(ValueError, match=r"bogus.npz stores env arguments \{'bogus': 1\} that promp_gym/ViaPoint-v0 "
                                          r"does not take"):
@@ -730,7 +747,7 @@ def test_a_policy_of_a_task_version_no_longer_registered_says_so(tmp_path):
     """BoxPushing-v0 became v1 (the end-effector reading); a v0 file names its task and what to do."""
     shipped = os.path.join(os.path.dirname(SHIPPED), "BoxPushing-v1.npz")
     old = tmp_path / "old.npz"
-    _rewrite(shipped, old, task="promp_gym/BoxPushing-v0")
+    _rewrite(shipped, old, task="promp_gym/BoxPushing-v0", env_version="v0")
     with pytest.raises(ValueError, match=r"is for task 'promp_gym/BoxPushing-v0', which this promp-gym does not "
                                          r"register .*promp_gym/BoxPushing-v1.*refit"):
         ProMPPolicy.load(str(old))

@@ -73,7 +73,12 @@ def load_state(path: str) -> dict:
             head = json.loads(str(data["state"]))
             if not isinstance(head, dict) or head.get("format") != _FORMAT:
                 raise ValueError(f"{path} is not a promp-gym checkpoint")
-            return _join(head["tree"], data)
+            state = _join(head["tree"], data)
+            if not isinstance(state, dict):
+                # (a list tree resumed into an AttributeError inside refine)
+                raise ValueError(f"{path} is not a promp-gym checkpoint: it holds a {type(state).__name__}, not "
+                                 "a state dict (the file is corrupted)")
+            return state
     except FileNotFoundError:
         raise
     except ARCHIVE_ERRORS as exc:

@@ -55,3 +55,9 @@ def test_a_file_of_another_format_is_refused_by_name(tmp_path):
     np.savez(listed, state=np.array('[1, 2]'))
     with pytest.raises(ValueError, match=r"a_list\.npz is not a promp-gym checkpoint"):
         load_state(str(listed))
+    # the right format, but a tree that is not a state dict: refine's resume met an AttributeError
+    tree = tmp_path / "tree_list.npz"
+    np.savez(tree, state=np.array('{"format": "promp-gym-checkpoint", "tree": [1, 2]}'))
+    with pytest.raises(ValueError, match=r"tree_list\.npz is not a promp-gym checkpoint: it holds a list, not a "
+                                         r"state dict"):
+        load_state(str(tree))

@@ -1,5 +1,7 @@
 """Contextual refinement (issue 5, point 5): ContextualREPS with context features, the contextual
 ProMPPolicy on GoalEnv dict observations, EpisodicWeightSpace's context, refine's contextual path."""
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -180,6 +182,15 @@ def test_contextual_policy_file_round_trip(contextual, tmp_path):
         np.savez(tmp_path / "broken.npz", metadata=data["metadata"], weight_cov=data["weight_cov"])
     with pytest.raises(ValueError, match="context_gain"):
         ProMPPolicy.load(str(tmp_path / "broken.npz"))
+    # int() read dims [0.5] as (0,) (the constructor refuses 0.5) and "ab" with a message naming no field
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    for dims in ([0.5], "ab", [True]):
+        edited = json.loads(str(arrays["metadata"]))
+        edited["context"]["dims"] = dims
+        np.savez(tmp_path / "dims.npz", **{**arrays, "metadata": np.array(json.dumps(edited))})
+        with pytest.raises(ValueError, match=r"stores context dims .* not a list of integer indices"):
+            ProMPPolicy.load(str(tmp_path / "dims.npz"))
 
 
 def test_refine_rejects_bad_contextual_arguments(contextual):
