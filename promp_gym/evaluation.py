@@ -35,7 +35,10 @@ def wilson_interval(successes: int, n: int, z: float = 1.959963984540054):
     den = 1 + z ** 2 / n
     centre = (p + z ** 2 / (2 * n)) / den
     half = z * np.sqrt(p * (1 - p) / n + z ** 2 / (4 * n ** 2)) / den
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # the closed form's bound at 0 or n successes is exactly 0 or 1 (rounding left 3.5e-18 for 0 of 100)
+    low = 0.0 if successes == 0 else max(0.0, centre - half)
+    high = 1.0 if successes == n else min(1.0, centre + half)
+    return low, high
 
 
 def _task_name(env_id) -> str:

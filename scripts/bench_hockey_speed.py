@@ -11,6 +11,10 @@ strike          the demonstrator's strikes (``act`` + ``step``): ``steps_per_s``
                 agent's steps, ``physics_steps_per_s`` also the physics steps the final step
                 simulates while the puck slides to rest (``settle_time / dt``).
 raw_mj_step     ``mujoco.mj_step`` on the env's model alone, no control: MuJoCo's ceiling.
+arm_control_step, arm_raw_mj_step
+                the bare arm of ``promp_gym.robots.panda`` (no stick, no puck): one
+                ``InverseDynamics.torques`` + ``mj_step`` holding the home posture, and
+                ``mj_step`` alone (the speeds its module docstring quotes).
 
 The issue's target is >= 2,000 steps/s on this machine with the arm and the puck.
 
@@ -33,6 +37,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from promp_gym.files import atomic_write_json  # noqa: E402
+from promp_gym.robots import panda  # noqa: E402
 from promp_gym.tasks.hockey.demonstrator import HockeyDemonstrator  # noqa: E402
 from promp_gym.tasks.hockey.env import HockeyEnv  # noqa: E402
 
@@ -72,7 +77,25 @@ def bench(episodes: int) -> dict:
         mujoco.mj_step(env.model, env.data)
     raw = {"steps": n, "steps_per_s": n / (time.perf_counter() - t0)}
     env.close()
-    return {"zero_action": zero_action, "strike": strike, "raw_mj_step": raw}
+
+    arm = panda.panda_model()
+    data = mujoco.MjData(arm)
+    data.qpos[:] = panda.HOME_POSTURE
+    mujoco.mj_forward(arm, data)
+    ctrl = panda.InverseDynamics(arm)
+    ctrl.reset(data)
+    zero = np.zeros(panda.N_DOF)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        data.ctrl[:] = ctrl.torques(data, zero)
+        mujoco.mj_step(arm, data)
+    arm_control = {"steps": n, "steps_per_s": n / (time.perf_counter() - t0)}
+    t0 = time.perf_counter()
+    for _ in range(n):
+        mujoco.mj_step(arm, data)
+    arm_raw = {"steps": n, "steps_per_s": n / (time.perf_counter() - t0)}
+    return {"zero_action": zero_action, "strike": strike, "raw_mj_step": raw, "arm_control_step": arm_control,
+            "arm_raw_mj_step": arm_raw}
 
 
 def main(argv=None) -> dict:
@@ -90,7 +113,8 @@ def main(argv=None) -> dict:
     result["meets_target"] = bool(result["zero_action"]["steps_per_s"] >= 2000
                                   and result["strike"]["steps_per_s"] >= 2000)
     atomic_write_json(args.json, result, indent=2)
-    print(json.dumps({k: result[k] for k in ("zero_action", "strike", "raw_mj_step", "meets_target")}, indent=2))
+    print(json.dumps({k: result[k] for k in ("zero_action", "strike", "raw_mj_step", "arm_control_step",
+                                             "arm_raw_mj_step", "meets_target")}, indent=2))
     return result
 
 

@@ -34,8 +34,11 @@ the Riccati recursion is reported next to it and must agree within 3 standard er
 the model-based stochastic feedback controller of Sec. 2.4.4), ``model_free_gaussian``,
 ``dmp`` and ``inv_cov`` (:mod:`promp_gym.control.baselines`).  ``combination``: the two
 primitives co-activated with equal weights by ``ProMP.product`` (Eq. 2.24) and run on
-the task whose cost is the sum of both tasks' costs (all four via-points);
-``optimal`` is the LQR of that summed cost; ``dmp`` averages the two DMPs in weight
+the task whose cost adds both tasks' via-point terms (all four via-points) to one action
+term ``sum u^T R u`` (a decision: the thesis "adds the cost functions of the two tasks";
+read literally, with the action term twice, its combination optimum could not lie below
+twice the single task's, 2 x 2.07e4, yet Table 2.2 gives 3.36e4, which one action term
+fits); ``optimal`` is the LQR of that cost; ``dmp`` averages the two DMPs in weight
 space (Fig. 2.5(b): the combination interpolates the two mean trajectories);
 ``inv_cov`` tracks the product distribution with the inverse-covariance gains (the
 thesis does not say how it combined that controller; the product is the

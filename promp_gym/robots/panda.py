@@ -56,11 +56,14 @@ floor when contacts are included).
 Measured on this machine (mujoco 4.0.1, ``tests/robots/test_panda.py``; reproduce with
 ``python -m pytest -q tests/robots/test_panda.py -s``): tracking 0.3-0.5 rad, 0.5-1 Hz sines on
 all joints for 2 s at dt = 1 ms with the default gains (Kp = 400 s^-2, Kd = 40 s^-1) gives an RMS
-joint error of 3.3e-4 rad (worst 8.3e-4; at dt = 2 ms: 6.6e-4); feed-forward alone drifts
-(RMS 1.0e-2 rad, worst 3.1e-2 rad after 2 s).  Commanding accelerations only, the measured state
-stays within 7.5e-5 rad RMS of the integrated reference.  Speed: one control step (inverse
-dynamics + ``mj_step``, in Python) about 14 k steps/s; raw ``mj_step`` of the bare arm about
-90 k steps/s.
+joint error of 3.3e-4 rad (worst 8.3e-4; at dt = 2 ms: 6.6e-4) about :data:`HOME_POSTURE`;
+feed-forward alone drifts (RMS 1.0e-2 rad, worst 3.0e-2 rad after 2 s).  Commanding accelerations
+only, the measured state stays within 7.7e-5 rad RMS of the integrated reference (2e-17 with
+``discrete_inverse=True``).  Speed (``OMP_NUM_THREADS=1 python scripts/bench_hockey_speed.py --json
+OUT``, rows ``arm_control_step`` and ``arm_raw_mj_step``; three runs, the machine otherwise idle):
+one control step (inverse dynamics + ``mj_step``, in Python) 37,600-38,500 steps/s; raw
+``mj_step`` of the bare arm 187,000-191,000 steps/s.  (The figures quoted before, 14 k and 90 k,
+had no command behind them and were 2-3 times too low.)
 """
 from __future__ import annotations
 
@@ -72,7 +75,7 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
-from ..core.checks import positive
+from ..core.checks import flag, positive
 
 __all__ = ["panda_spec", "panda_model", "attach_tool", "InverseDynamics", "franka_assets_dir", "JOINT_NAMES",
            "TORQUE_LIMITS", "JOINT_LIMITS", "VELOCITY_LIMITS", "JOINT_DAMPING", "ARMATURE", "TIMESTEP",
@@ -96,8 +99,11 @@ ARMATURE = 0.1
 TIMESTEP = 0.001
 #: distance of the flange from link 7's origin along its z axis (the shipped hand's mount).
 FLANGE_OFFSET = 0.107
-#: a comfortable posture inside all limits (Franka's "ready" pose: flange pointing down).
-HOME_POSTURE = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
+#: a comfortable posture inside all limits: Franka's "ready" pose (0, -pi/4, 0, -3pi/4, 0, pi/2, pi/4)
+#: in this model's joint-6 convention, whose zero is Franka's pi/2 (``chain.xml`` builds link 6
+#: turned by ``euler="1.57 0 1.57"``), so q6 = 0: the flange points straight down.  (Until a probe
+#: checked the flange, this was Franka's q6 = pi/2 read in this model, which points it horizontally.)
+HOME_POSTURE = (0.0, -0.785, 0.0, -2.356, 0.0, 0.0, 0.785)
 
 _WRAPPER = """<mujoco model="{name}">
   <include file="assets.xml"/>
@@ -232,11 +238,18 @@ class InverseDynamics:
     :param include_contacts: evaluate the inverse with the world's contacts (default False: the
         controller's model is the arm alone; joint limits are always included).
     :param constraint_threshold: constraint torque (N m, any joint) above which a step is flagged.
+    :param discrete_inverse: evaluate the inverse of MuJoCo's discrete step (``mjENBL_INVDISCRETE``
+        on the controller's copy of the model) instead of the continuous-time inverse (default
+        False, which the hockey task's documented numbers were measured with).  ``mj_step``
+        integrates the joint damping implicitly (``implicitfast``), which the continuous inverse
+        does not know: commanding accelerations only, the arm then stays within about 1e-4 rad of
+        the integrated reference (module docstring); with True, to round-off
+        (``tests/robots/test_panda.py``).
     """
 
     def __init__(self, model: mujoco.MjModel, kp: Sequence[float] | float = 400.0,
                  kd: Sequence[float] | float = 40.0, dt: float | None = None, include_contacts: bool = False,
-                 constraint_threshold: float = 50.0):
+                 constraint_threshold: float = 50.0, discrete_inverse: bool = False):
         if not isinstance(model, mujoco.MjModel):
             raise TypeError(f"model must be a mujoco.MjModel, got {type(model).__name__}")
         if model.nv < N_DOF or model.nu < N_DOF:
@@ -251,10 +264,14 @@ class InverseDynamics:
         self.dt = positive("dt", model.opt.timestep if dt is None else dt)                 # s
         self.constraint_threshold = positive("constraint_threshold", constraint_threshold)   # N m
         self.model = model
+        self.discrete_inverse = flag("discrete_inverse", discrete_inverse)
         self._scratch_model = model
+        if not include_contacts or self.discrete_inverse:
+            self._scratch_model = copy.deepcopy(model)      # (the caller's model is left as it is)
         if not include_contacts:
-            self._scratch_model = copy.deepcopy(model)
             self._scratch_model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        if self.discrete_inverse:
+            self._scratch_model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_INVDISCRETE)
         self.scratch = mujoco.MjData(self._scratch_model)
         self.limits = model.actuator_ctrlrange[:N_DOF].copy()
         self.q_ref = np.zeros(N_DOF)
@@ -313,7 +330,9 @@ class InverseDynamics:
         clipped = np.where(np.isfinite(clipped), clipped, 0.0)
         self.last_torque = clipped
         # Euler step of the second-order reference (Sec. 2.5.5), velocity first as MuJoCo's
-        # integrators step the plant: with an exact model the measured state follows it exactly
+        # integrators step the plant.  The measured state follows it to ~1e-4 rad, not exactly:
+        # mj_inverse is continuous-time, the plant's joint damping is integrated implicitly
+        # (discrete_inverse=True inverts the discrete step and closes that gap to round-off)
         self.qd_ref = self.qd_ref + qdd * self.dt
         self.q_ref = self.q_ref + self.qd_ref * self.dt
         return clipped

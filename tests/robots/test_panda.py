@@ -48,36 +48,42 @@ def test_model_has_seven_torque_driven_hinges(model):
 
 
 def test_computed_torque_tracks_a_sine_reference(model):
-    """Measured (mujoco 4.0.1, dt = 1 ms, Kp 400, Kd 40, 2 s): RMS 3.3e-4 rad, worst 8.3e-4 rad.
+    """Measured (mujoco 4.0.1, dt = 1 ms, Kp 400, Kd 40, 2 s): RMS 3.3e-4 rad, worst 8.3e-4 rad (at 2 ms
+    RMS 6.6e-4).
 
-    Feed-forward alone (Kp = Kd = 0) drifts (RMS 1.0e-2 rad, worst 3.1e-2 rad in 2 s): the bound
+    Feed-forward alone (Kp = Kd = 0) drifts (RMS 1.0e-2 rad, worst 3.0e-2 rad in 2 s): the bound
     1e-3 rad fails without the feedback.
     """
-    def run(kp, kd):
-        d = mujoco.MjData(model)
-        ctrl = InverseDynamics(model, kp=kp, kd=kd)
+    def run(kp, kd, m=model):
+        dt = m.opt.timestep
+        d = mujoco.MjData(m)
+        ctrl = InverseDynamics(m, kp=kp, kd=kd)
         d.qpos[:], d.qvel[:] = _sine(0.0)[:2]
-        mujoco.mj_forward(model, d)
+        mujoco.mj_forward(m, d)
         ctrl.reset(d)
         err = []
-        for k in range(2000):
-            q, qd, qdd = _sine(k * 0.001)
+        for k in range(int(round(2.0 / dt))):
+            q, qd, qdd = _sine(k * dt)
             d.ctrl[:] = ctrl.torques(d, qdd, q, qd)
             assert not ctrl.last_clipped and not ctrl.last_constraint
-            mujoco.mj_step(model, d)
-            err.append(d.qpos - _sine((k + 1) * 0.001)[0])
-        return np.sqrt(np.mean(np.square(err)))
+            mujoco.mj_step(m, d)
+            err.append(d.qpos - _sine((k + 1) * dt)[0])
+        return np.sqrt(np.mean(np.square(err))), np.max(np.abs(err))
 
-    rms = run(400.0, 40.0)
-    print(f"sine tracking RMS {rms:.3g} rad")
-    assert rms < 1e-3
-    assert run(0.0, 0.0) > 5e-3
+    rms, worst = run(400.0, 40.0)
+    coarse = panda_model()
+    coarse.opt.timestep = 0.002
+    rms2, _ = run(400.0, 40.0, coarse)
+    ff, ff_worst = run(0.0, 0.0)
+    print(f"sine tracking RMS {rms:.3g} rad (worst {worst:.3g}; at 2 ms {rms2:.3g}); feed-forward alone RMS "
+          f"{ff:.3g} (worst {ff_worst:.3g})")
+    assert rms < 1e-3 and rms2 < 2e-3
+    assert ff > 5e-3
 
 
-def test_acceleration_interface_follows_its_integrated_reference(model):
-    """Only accelerations are commanded; the measured state stays within 2e-4 rad (measured 7.5e-5)."""
+def _acceleration_only_error(model, **kwargs):
     d = mujoco.MjData(model)
-    ctrl = InverseDynamics(model)
+    ctrl = InverseDynamics(model, **kwargs)
     d.qpos[:], d.qvel[:] = _sine(0.0)[:2]
     mujoco.mj_forward(model, d)
     ctrl.reset(d)
@@ -86,7 +92,30 @@ def test_acceleration_interface_follows_its_integrated_reference(model):
         d.ctrl[:] = ctrl.torques(d, _sine((k + 0.5) * 0.001)[2])
         mujoco.mj_step(model, d)
         err.append(d.qpos - ctrl.q_ref)
-    assert np.sqrt(np.mean(np.square(err))) < 2e-4
+    return float(np.sqrt(np.mean(np.square(err))))
+
+
+def test_acceleration_interface_follows_its_integrated_reference(model):
+    """Only accelerations are commanded; the measured state stays within 2e-4 rad of the reference.
+    Not exactly: mj_inverse is continuous-time while mj_step integrates the joint damping implicitly;
+    ``discrete_inverse=True`` inverts the discrete step, and the gap closes to round-off."""
+    rms = _acceleration_only_error(model)
+    exact = _acceleration_only_error(model, discrete_inverse=True)
+    print(f"acceleration-only RMS {rms:.3g} rad, with discrete_inverse {exact:.3g} rad")
+    assert 1e-6 < rms < 2e-4 and exact < 1e-12
+    # the caller's model is not changed by the controller's own copy
+    assert not model.opt.enableflags & int(mujoco.mjtEnableBit.mjENBL_INVDISCRETE)
+
+
+def test_the_home_posture_points_the_flange_down(model):
+    """Franka's ready pose in this model's joint-6 convention: the flange's z axis straight down (the
+    earlier constant, Franka's q6 = pi/2 read in this model, pointed it along +x)."""
+    d = mujoco.MjData(model)
+    d.qpos[:] = HOME_POSTURE
+    mujoco.mj_forward(model, d)
+    z_axis = d.site("attachment").xmat.reshape(3, 3)[:, 2]
+    np.testing.assert_allclose(z_axis, [0.0, 0.0, -1.0], atol=2e-3)
+    assert all(lo < q < hi for q, (lo, hi) in zip(HOME_POSTURE, JOINT_LIMITS))
 
 
 @pytest.mark.parametrize("kp, kd, q_off, qd_off", [(0.0, 40.0, 0.0, 0.1), (400.0, 0.0, 0.01, 0.0),

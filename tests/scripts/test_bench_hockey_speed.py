@@ -15,7 +15,7 @@ def test_writes_steps_per_second(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = json.loads(out.read_text())
     assert data["zero_action"]["steps"] == 1000 and data["strike"]["steps"] == 1000
-    for part in ("zero_action", "strike", "raw_mj_step"):
+    for part in ("zero_action", "strike", "raw_mj_step", "arm_control_step", "arm_raw_mj_step"):
         assert data[part]["steps_per_s"] > 0
     # the strike's final step simulates the puck's slide: more physics steps than agent steps
     assert data["strike"]["physics_steps"] > data["strike"]["steps"]

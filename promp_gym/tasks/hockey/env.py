@@ -182,11 +182,12 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
     ## Speed
 
     Measured with ``OMP_NUM_THREADS=1 python scripts/bench_hockey_speed.py --json OUT`` (2-core
-    machine, mujoco 4.0.1; three runs of this release, ``scripts/results/bench_hockey_speed.json``
-    one of them): 8,900-14,300 steps/s with zero actions, 3,800-4,300 agent steps/s for the
-    demonstrator's strikes counting the puck's slide inside the final step (7,100-8,100 physics
-    steps/s), about 4 episodes per second; raw ``mj_step`` of the scene 77,000-81,000 steps/s.
-    The machine is shared, so single runs vary by tens of percent.
+    machine, mujoco 4.0.1; three runs of this release with the machine otherwise idle,
+    ``scripts/results/bench_hockey_speed.json`` one of them): 13,900-14,200 steps/s with zero
+    actions, 4,480-4,720 agent steps/s for the demonstrator's strikes counting the puck's slide
+    inside the final step (8,400-8,900 physics steps/s), about 4.5 episodes per second; raw
+    ``mj_step`` of the scene 86,600-88,600 steps/s.  The machine is shared: runs beside other jobs
+    measured 3,800-4,300 strike and 8,900-14,300 zero-action steps/s.
 
     ## Version History
 

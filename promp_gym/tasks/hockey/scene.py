@@ -20,7 +20,8 @@ An ice-hockey puck: cylinder of radius 3.8 cm and height 2.54 cm (``PUCK_RADIUS`
 about z; it cannot tip, which a puck sliding flat hardly does).  The floor carries the sliding
 friction, ``puck_friction`` (default 0.13, the floor's geom has contact priority so this is the
 coefficient used) with an elliptic friction cone (the default pyramidal cone lets a puck slide
-about sqrt(2) farther at 45 degrees than along an axis), plus viscous damping ``puck_damping``
+farther at 45 degrees than along an axis: sqrt(2) times with friction alone, less with the
+damping below), plus viscous damping ``puck_damping``
 (default 0.095 N s/m) on the x/y slides, a stand-in for air drag and rolling losses.  Measured
 (``tests/tasks/test_hockey.py``): a puck sliding at 2 m/s stops after 1.01 m, at 4 m/s after
 3.02 m, in every direction.
