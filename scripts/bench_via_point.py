@@ -44,7 +44,11 @@ space (Fig. 2.5(b): the combination interpolates the two mean trajectories);
 thesis does not say how it combined that controller; the product is the
 distribution the ProMP row uses, so both rows see the same information).
 Extra rows under ``extra`` (not part of Table 2.2): the inverse-covariance controller
-without acceleration feed-forward, closer to a plain impedance tracker.
+without acceleration feed-forward, closer to a plain impedance tracker.  (The Table row has the
+feed-forward, a decision: the thesis does not say whether its controller had one; without it the
+controller lags behind the via-points, as its Fig. 2.2(c) describes.)  Not built: the thesis's
+rows "Opt. Ctl. - Gaus. Dist.", "GMM/GMR - Min Int." and "DMP with Low Gains" (``THESIS`` lists
+the rows that are).
 
 ProMP settings (chosen once, before the benchmark seeds were run, and the same for
 every trial): ``n_basis = 40``, ``width_factor = 1.5`` for both ProMP rows and the

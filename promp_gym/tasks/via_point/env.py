@@ -69,7 +69,7 @@ class ViaPointEnv(gym.Env):
     ``info["is_success"]`` (final step) is True when every via-point is met within
     ``tolerance`` in every DoF: ``max |q(t_via) - q*| <= tolerance``.  Under the default
     noise the optimal controller's via-point errors have a standard deviation of about
-    0.032 m and a deliberate bias of up to 0.017 m (it trades accuracy for effort), so
+    0.032 m and a deliberate bias of up to 0.018 m (it trades accuracy for effort), so
     the default tolerance 0.1 m is met by the optimal controller in about 99% of
     episodes (``scripts/bench_via_point.py`` reports the measured rate).
 
