@@ -17,7 +17,8 @@ the arm stretched out horizontally along +x.  This is the choice that makes box 
 along a table physically sensible and keeps one robot for both tasks:
 
 * a box resting on a table under gravity has a normal force ``m g`` and hence a Coulomb
-  friction ``mu m g`` that the push has to overcome; a heavy box (Sec. 3.4.3) is then
+  friction ``mu m g`` that the push has to overcome (the box task models it as that constant
+  dry friction on the box's slide joint); a heavy box (Sec. 3.4.3) is then
   immovable because its friction exceeds what the motors can push, which is the
   physical meaning of "heavy";
 * the robot pushes the box side-on, like the side view of Fig. 3.2, along the table's
@@ -42,8 +43,10 @@ Default physical parameters (all arguments of :func:`planar_arm_xml`)
   via-point movement) without making the arm arbitrarily strong: against an immovable box
   it pushes with about 180 N;
 * fingertip: a sphere of radius 0.05 m at the end of the last link, 1 g (the last link's
-  capsule stops at the sphere, so only the fingertip touches what the arm pushes and the
-  force sensor sees every push);
+  capsule stops at the sphere, so in the tasks' pushes only the fingertip touches the box and
+  the force sensor sees the push; the capsule's rounded end still reaches past the sphere's
+  side, and a push in an odd posture can bring it onto the box or the table unseen by the
+  sensor: a probe's stiff demonstrator (gain 2) on the 1000-kg box at 3 m did);
 * integration: ``timestep`` 2 ms with MuJoCo's ``implicitfast`` integrator.
 """
 from __future__ import annotations
@@ -137,8 +140,8 @@ def planar_arm_xml(n_links: int = 4, link_length: float = LINK_LENGTH, link_mass
     for i in range(n_links):
         pad = indent * (i + 2)
         pos = _fmt(base) if i == 0 else f"{length:.10g} 0 0"
-        # the last capsule stops where the fingertip sphere begins, so that only the fingertip
-        # (whose forces the sensor measures) touches what the end-effector pushes
+        # the last capsule stops where the fingertip sphere begins, so that the fingertip (whose
+        # forces the sensor measures) touches what the end-effector pushes (module docstring)
         end = length - tip_radius if i == n_links - 1 else length
         bodies.append(
             f'{pad}<body name="link{i}" pos="{pos}">\n'

@@ -104,14 +104,15 @@ class BoxPushingEnv(PlanarArmEnv):
     1 kg links, joint-torque control, :mod:`promp_gym.robots.planar_arm`) pushes a box along
     a table with its end-effector into a final configuration.  The arm moves in the vertical
     x-z plane with gravity in the plane of motion; the table is horizontal, 1.5 m below the
-    base joint, so the box rests on it under gravity and its Coulomb friction ``mu m g``
-    (``mu = box_friction``) is what the push overcomes.  The box slides along the table's
-    x axis (one slide joint whose dry friction is ``mu m g``; it does not tip).  The
+    base joint, and the box's Coulomb friction ``mu m g`` (``mu = box_friction``) is what the
+    push overcomes.  The box slides along the table's x axis on one slide joint whose dry
+    friction is that constant ``mu m g`` (it does not tip; box and table do not collide: the
+    joint carries the box, so a downward push does not raise its friction).  The
     end-effector-box contact is compliant (a soft, over-damped spring-damper: ``solref``
     (0.02 s, damping ratio 2), i.e. MuJoCo's default damping with a quarter of its default
     stiffness, so the fingertip does not bounce off the box): the fingertip penetrates the box,
-    as in the thesis, by up to about 1.5 cm at the impact and a few millimetres while it
-    pushes steadily.
+    as in the thesis, by up to about 1.5 cm at the impact and mostly under a millimetre, at
+    times about a centimetre, while it pushes steadily.
 
     The box's initial position is **not** in the observation; the end-effector's force
     reading is.  The reference push (the path the demonstrator follows and the success test
@@ -137,7 +138,7 @@ class BoxPushingEnv(PlanarArmEnv):
 
     | Num  | Observation                                                  | Unit  |
     |------|--------------------------------------------------------------|-------|
-    | 0-3  | joint angles q (base first; 0 = link along +x, counter-clockwise) | rad |
+    | 0-3  | joint angles q (base first, each relative to the previous link; all 0: stretched along +x; counter-clockwise) | rad |
     | 4-7  | joint velocities qdot                                         | rad/s |
     | 8    | phase t / duration in [0, 1]                                  | -     |
     | 9    | force on the end-effector along the table, F_x (pushing: < 0) | N     |
