@@ -438,8 +438,11 @@ class ProMP:
             (20 bases) it lowers the fits' RMS jerk by about 1 % (1e-8: by two thirds, with a
             five times larger fit residual).  Table 2.2's pilot (``scripts/bench_via_point.py``)
             found the cost lowest at 1e-13 to 1e-12 and rising above, so the default stays small.
-        :param prior_scale, prior_dof: inverse-Wishart prior of Eq. 2.14.
-        :param alpha: prior variance ``alpha I`` used when there is a single demonstration.
+        :param prior_scale, prior_dof: inverse-Wishart prior of Eq. 2.14 (``prior_scale`` is
+            absolute, in the weights' squared units: scale it with data in small units,
+            :func:`~promp_gym.core.learning.weight_distribution`).
+        :param alpha: prior variance ``alpha I`` used when there is a single demonstration (with
+            two or more it is not used: the sample covariance exists).
         :param dt: sample period of plain arrays in seconds; the duration of the ProMP is
             the mean demonstration duration (1 s when ``dt`` is unknown).
         """
@@ -508,10 +511,16 @@ class ProMP:
           periodic basis fits the whole trajectory with the least squared residual (bounded
           scalar search): an error of 5e-5 of the period drifts the phase by 2 % over 400 periods,
           which moved the learned mean by 0.45 of its standard deviation in the test; ``period``
-          (s) skips the estimate;
+          (s) skips the estimate.  Limits: a base frequency much weaker than a harmonic and not
+          well above the noise is taken for noise (a probe: amplitude 0.06 beside a unit second
+          harmonic, noise std 0.02, gave half the period), and one below the peak over
+          ``max_harmonic`` is out of reach; check ``fit_info["period"]`` and pass ``period``;
         * the segments: ``n_segments`` (default: two per period in the trajectory, at least 10)
           of uniformly random length between ``segment_length`` = (0.3, 0.7) periods, starting
-          uniformly at random, from ``default_rng(seed)``;
+          uniformly at random, from ``default_rng(seed)``; a segment may straddle two periods, so
+          the trajectory is taken to be continuous across them (independent weights per period
+          that jump at the boundaries, the thesis's generative model read literally, widen
+          ``Sigma_w`` there);
         * the initial guess: the mean is the ridge fit of the whole trajectory (well posed: it
           covers the period many times), the covariance Eq. 2.14 over ridge fits of the single
           segments with ``ridge`` = 1e-2 (a segment covers only part of the period, so a smaller
