@@ -33,7 +33,10 @@ combination cost is their sum.  Both are normalised by the env's success toleran
 blade missed the puck rests at angle 0, distance 0 and would score the best distance-set cost: it
 is left out of the costs (and of the bootstrap intervals and the teacher pools below) and counted
 in its row's ``unscored`` (``unstable`` + ``missed``; :func:`promp_gym.experiments.hockey.stats`),
-which the printed table shows next to the costs.  Every row of the shipped JSON has 0.
+which the printed table shows next to the costs.  Every row of the shipped JSON has 0.  (The
+per-seed JSONs under ``scripts/results/hockey_seeds/`` predate these fields and score every
+shot; none of their shots was unstable and the shortest rested 0.69 m out, far above the 1-cm
+hit threshold, so none would have been unscored.)
 
 Decision: ``--n-basis`` 15 per joint, not the thesis' 10, chosen on a pilot with the sets of
 demonstration seed 1 (this script measures seed 0): the conditioned primitive (f) on 12 target

@@ -58,7 +58,7 @@ the same way (Eq. 2.23 with that ``s``; the joint-Gaussian reading of Eq. 2.23 n
 applies, the ridge regression does).  Its means' impact speeds vary by 0.01-0.08 m/s
 (``OMP_NUM_THREADS=1 python scripts/diagnose_hockey_context_map.py --json
 scripts/results/hockey_context/impact_speeds.json --seeds 0 100000 200000 300000 400000
-500000``, 20 s).  Chosen on a pilot with the angle set of demonstration seed 500000 (which
+500000``, 23 s).  Chosen on a pilot with the angle set of demonstration seed 500000 (which
 shares no episode with the measured seeds), 60 target angles: the conditioned shots' distances
 spread 0.063 m with the linear map (88 % success) and 0.044 m with the quadratic one (93 %; the
 teacher's fresh shots spread 0.047 m), the conditioned means' 0.046 m and 0.025 m
@@ -429,8 +429,10 @@ def plot_resting_positions(result: dict, path: str) -> None:
         ax.set_aspect("equal")
         ax.set_xlabel("sideways displacement (m; left < 0)")
     axes[0].set_ylabel("forward displacement (m)")
-    axes[0].legend(loc="lower left", fontsize=7)
-    fig.tight_layout()
+    # below the panels: inside (b) the legend hid its shortest shots (a probe: 12 of 50 executions)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
 
