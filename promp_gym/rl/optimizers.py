@@ -276,7 +276,8 @@ def reps_dual_weights(returns, epsilon: float, features=None, eta_range=(1e-8, 1
     weights are invariant to this; ``eta`` and ``v`` scale with it), the log-sum-exp is shifted by
     its maximum, and ``g`` is minimised over ``(log eta, v)`` by L-BFGS-B with the analytic
     gradient, ``log eta`` bounded to ``log(eta_range)`` (in units of the return standard
-    deviation).  If all returns are equal the weights are uniform.  If ``epsilon >= log N`` the
+    deviation); where that stops short with context features, BFGS continues from its end point
+    (kept if it meets the optimality conditions within the bounds).  If all returns are equal the weights are uniform.  If ``epsilon >= log N`` the
     bound cannot bind (``log N`` is the largest possible KL to uniform) and ``eta`` hits its lower
     bound (greedy weights).  If the minimiser fails and its weights break the KL bound or the
     feature matching (with features nearly as many as samples the matching leaves the weights almost
@@ -339,23 +340,45 @@ def reps_dual_weights(returns, epsilon: float, features=None, eta_range=(1e-8, 1
         return g, grad
 
     lo, hi = math.log(eta_range[0]), math.log(eta_range[1])
+    feature_tol = 1e-6 * (1.0 + float(np.max(np.abs(phi)))) if m else 0.0
+
+    def weights_of(x):
+        """The weights, their KL and whether the dual's optimality conditions hold at ``x``."""
+        a = (rn - phi @ x[1:]) / math.exp(x[0])
+        w = _exp_shifted(a - a.max())
+        w /= w.sum()
+        kl_w = kl_to_uniform(w)
+        # L-BFGS-B can end on a line-search failure at the optimum (ftol 1e-15): the dual's own
+        # optimality conditions decide too -- the bound binds (or eta sits at its lower bound with KL
+        # below it) and the weighted features match their mean
+        feat = m == 0 or float(np.max(np.abs(phi_hat - w @ phi))) <= feature_tol
+        kl_good = abs(kl_w - epsilon) <= 1e-6 * max(1.0, epsilon) or (x[0] <= lo + 1e-9 and kl_w <= epsilon)
+        return w, kl_w, feat, kl_good
+
     x0 = np.zeros(1 + m)
     res = optimize.minimize(dual, x0, jac=True, method="L-BFGS-B",
                             bounds=[(lo, hi)] + [(None, None)] * m,
                             options={"maxiter": 2000, "ftol": 1e-15, "gtol": 1e-10})
     x = res.x
-    eta = math.exp(x[0])
-    a = (rn - phi @ x[1:]) / eta
-    p = _exp_shifted(a - a.max())
-    p /= p.sum()
-    kl = kl_to_uniform(p)
-    # L-BFGS-B can end on a line-search failure at the optimum (ftol 1e-15): the dual's own optimality
-    # conditions decide too -- the bound binds (or eta sits at its lower bound with KL below it) and
-    # the weighted features match their mean
-    feature_tol = 1e-6 * (1.0 + float(np.max(np.abs(phi)))) if m else 0.0
-    features_ok = m == 0 or float(np.max(np.abs(phi_hat - p @ phi))) <= feature_tol
-    kl_ok = abs(kl - epsilon) <= 1e-6 * max(1.0, epsilon) or (x[0] <= lo + 1e-9 and kl <= epsilon)
+    p, kl, features_ok, kl_ok = weights_of(x)
     converged = bool(res.success or (features_ok and kl_ok))
+    if not converged and m:
+        # with many context features (rbf: 14 on 2 context dimensions) L-BFGS-B can run out of
+        # iterations short of an optimum that exists (a probe: 9 of 30 updates on 60-120 samples,
+        # where BFGS and a primal SLSQP found it); BFGS from where it stopped gets there, and a run
+        # L-BFGS-B solves never comes here
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):
+                alt = optimize.minimize(dual, x, jac=True, method="BFGS", options={"maxiter": 20000, "gtol": 1e-10})
+            if (np.all(np.isfinite(alt.x)) and lo - 1e-9 <= alt.x[0] <= hi + 1e-9
+                    and alt.fun <= getattr(res, "fun", np.inf)):
+                q, kl_q, feat_q, kl_good_q = weights_of(alt.x)
+                if feat_q and kl_good_q:
+                    x, res = alt.x, alt
+                    p, kl, features_ok, kl_ok, converged = q, kl_q, feat_q, kl_good_q, True
+        except (OverflowError, FloatingPointError, ValueError):
+            pass   # the retry left the bounds' range of eta: keep L-BFGS-B's result (repaired below)
+    eta = math.exp(x[0])
     repaired = None
     if not converged and (kl > epsilon * (1 + 1e-6) or not features_ok):
         # no finite optimum was found (e.g. context features nearly as many as samples: matching their
@@ -621,7 +644,9 @@ class PoWER(_GaussianSearch):
       selected rollouts: positive, invariant to the scale and offset of the returns; the best
       rollout has weight 1 and the worst selected one ``exp(-beta)``.
     * ``"rank"``: ``w_i = log(n + 1) - log(rank_i)`` (rank 1 = best) over the ``n`` selected
-      rollouts, the recombination weights of CMA-ES; robust to outliers.
+      rollouts, log-rank weights like CMA-ES's recombination weights (CMA-ES uses
+      ``log(n + 1/2) - log(rank_i)``, which gives the worst selected rollout half this weight);
+      robust to outliers.
     * ``"raw"``: ``w_i = R_i`` as in the paper; every selected return must be > 0.
 
     Equal returns give equal weights.
@@ -629,8 +654,9 @@ class PoWER(_GaussianSearch):
     :param n_best: number of rollouts entering each update.
     :param reuse: keep the best rollouts seen so far and reuse them (importance sampling).
     :param transform: ``"exp"``, ``"rank"`` or ``"raw"`` (see above).
-    :param beta: sharpness of the ``"exp"`` transform (5: on 10-dimensional quadratics with
-        ``n_best = 10`` it converged faster than 2 and than the rank transform).
+    :param beta: sharpness of the ``"exp"`` transform (default 5, the setting the shipped runs
+        use; an audit on 10-dimensional quadratics, 20 seeds, found 5, 2 and the rank transform
+        about equally fast, so it is a choice, not an optimum).
     :param adapt_cov: adapt the exploration covariance; ``False`` keeps ``sigma^2 I`` fixed.
     :param cov_learning_rate: ``c`` in ``(0, 1]`` above.  The default 0.5 instead of the paper's
         full replacement (``c = 1``) because with ``n_best < dim`` the weighted second moment has
@@ -1145,7 +1171,26 @@ class ContextualREPS(Optimizer):
         if self._memory.count_with(x.shape[0]) < 2:
             raise ValueError("samples must hold at least 2 rows for a REPS update "
                              f"(with the reused batches), got {x.shape[0]}")
+        before = self._memory.to_state()
         self._memory.add(x, r, c)
+        try:   # an update that fails leaves the optimiser as it was (the batch is not kept for reuse)
+            new_cov, coef, c_std, c_mean, p, info = self._update_from_memory()
+        except BaseException:
+            self._memory.load(before)
+            raise
+        n_ctx = self.n_context
+        self._cov = new_cov
+        gain = (coef[1:].T / c_std) if n_ctx else np.zeros((self.dim, 0))
+        self._A = gain
+        self._a = coef[0] - gain @ c_mean
+        self.last_weights = p
+        info.pop("v")  # in standardised-feature coordinates: not meaningful outside this update
+        self.info = info
+        self.n_iterations += 1
+        self.n_evaluations += x.shape[0]
+
+    def _update_from_memory(self):
+        """The weighted fit of the samples in memory: ``(cov, coef, c_std, c_mean, p, info)``."""
         xs, rs, cs = self._memory.x, self._memory.r, self._memory.c
         c_mean = cs.mean(axis=0)
         c_std = cs.std(axis=0)
@@ -1183,15 +1228,7 @@ class ContextualREPS(Optimizer):
                              self.min_std, self.cov_shrink_target)
         if self.entropy_gamma is not None:
             new_cov = _entropy_bounded(new_cov, self._cov, self.entropy_gamma, self.min_std)
-        self._cov = new_cov
-        gain = (coef[1:].T / c_std) if n_ctx else np.zeros((self.dim, 0))
-        self._A = gain
-        self._a = coef[0] - gain @ c_mean
-        self.last_weights = p
-        info.pop("v")  # in standardised-feature coordinates: not meaningful outside this update
-        self.info = info
-        self.n_iterations += 1
-        self.n_evaluations += x.shape[0]
+        return new_cov, coef, c_std, c_mean, p, info
 
     def _state_arrays(self) -> dict:
         out = {"mean": self._a.copy(), "gain": self._A.copy(), "cov": self._cov.copy(),

@@ -437,3 +437,28 @@ def test_a_blend_whose_gains_make_the_loop_diverge_is_flagged():
         warnings.simplefilter("error")
         assert not ModelBasedController(mix, dyn).divergent
         assert not ModelBasedController(promp, dyn, regularization=(1e-9, 1e-8)).divergent
+
+
+def test_each_closed_loop_iteration_moves_the_gains_towards_the_fixed_point():
+    """``closed_loop_iterations`` counts fixed-point steps from the regularised gains: one step already
+    changes them, and the analytic closed-loop spread comes closer to the ProMP's with each of 1, 2, 3
+    steps (a mutation test: one iteration fewer passed the 4000-rollout test above).  ViaPoint-v0's
+    ProMP on 10 demonstrations (seed 0), regularisation (1e-3, 1e-1), median |std ratio - 1| over the
+    steps after 0.05 s."""
+    cfg = dict(TASKS[ENV_ID]["fit"])
+    cfg.pop("n_demos")
+    promp = promp_gym.ProMP.fit(promp_gym.collect_demonstrations(ENV_ID, n=10, seed=cfg.pop("seed")), **cfg)
+    env = gym.make(ENV_ID).unwrapped
+    dyn = env.dynamics_model()
+    z = np.arange(env.horizon + 1) / env.horizon
+    sd = np.sqrt(np.einsum("tii->ti", promp.state_distribution(z, dt=env.dt, velocity=dyn.velocity)[1]))
+    kw = dict(horizon=env.horizon, regularization=(1e-3, 1e-1))
+    regularized = ModelBasedController(promp, dyn, **kw)
+    misses = []
+    for iterations in (1, 2, 3):
+        ctl = ModelBasedController(promp, dyn, covariance_target="closed_loop", closed_loop_iterations=iterations, **kw)
+        if iterations == 1:
+            assert not np.allclose(ctl.gains["K"], regularized.gains["K"], rtol=1e-6)
+        ratio = np.sqrt(np.einsum("tii->ti", ctl.closed_loop_covariance())) / sd
+        misses.append(float(np.median(np.abs(ratio[5:-1] - 1))))
+    assert misses[0] > misses[1] > misses[2], misses

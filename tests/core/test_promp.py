@@ -97,6 +97,14 @@ def test_finite_difference_velocity_rows():
     np.testing.assert_allclose(bwd, (p.basis(z) - p.basis(z - dt)) / dt, rtol=1e-12, atol=1e-12)
     # both approach the analytic derivative at O(dt): |phi''| * dt / 2 ~ 30 * 0.005
     np.testing.assert_allclose(fwd, p.basis_matrix(z)[:, 2, :8], atol=0.3)
+    # the step in phase is zdot dt, not dt: at duration 2 s and speed 1.5, zdot = 0.75 (a mutation test
+    # found that duration 1, speed 1 cannot tell them apart)
+    slow = make_promp(duration=2.0)
+    zd = 1.5 / 2.0
+    fwd = slow.basis_matrix(z, speed=1.5, dt=dt, velocity="forward")[:, 2, :8]
+    bwd = slow.basis_matrix(z, speed=1.5, dt=dt, velocity="backward")[:, 2, :8]
+    np.testing.assert_allclose(fwd, (slow.basis(z + zd * dt) - slow.basis(z)) / dt, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(bwd, (slow.basis(z) - slow.basis(z - zd * dt)) / dt, rtol=1e-12, atol=1e-12)
     with pytest.raises(ValueError, match="dt must be a positive step"):
         p.basis_matrix(z, velocity="forward")
     with pytest.raises(ValueError, match="velocity must be one of"):
@@ -449,6 +457,14 @@ def test_blend_pair_moments_have_the_eq_2_26_marginals_at_both_phases(step):
         assert vals.min() >= -1e-10 * vals.max()
     # the cross-covariance keeps the primitives' coupling of consecutive states (not independent)
     assert np.abs(jc[:, :n, n:]).max() > 0.1 * np.abs(jc[:, :n, :n]).max()
+    # ... and it is the one the docstring defines: whitened, it is K = S11^-1/2 S12 S22^-1/2 of the
+    # product of the pair distributions (a mutation test: K transposed passed every check above)
+    from promp_gym.core.promp import _psd_root
+
+    _, s = b._combine([p.joint_moments(z, z_next) for p in (p1, p2)], acts(z))
+    k = _psd_root(s[:, :n, :n], inverse=True) @ s[:, :n, n:] @ _psd_root(s[:, n:, n:], inverse=True)
+    whitened = _psd_root(jc[:, :n, :n], inverse=True) @ jc[:, :n, n:] @ _psd_root(jc[:, n:, n:], inverse=True)
+    np.testing.assert_allclose(whitened, k, rtol=0, atol=1e-8)
 
 
 def test_blend_time_varying_activations():

@@ -249,6 +249,7 @@ def test_wilson_interval_matches_known_values():
     np.testing.assert_allclose(wilson_interval(0, 10), (0.0, 0.2775), atol=5e-4)
     np.testing.assert_allclose(wilson_interval(5, 10), (0.2366, 0.7634), atol=5e-4)
     np.testing.assert_allclose(wilson_interval(95, 100), (0.8883, 0.9785), atol=5e-4)
+    np.testing.assert_allclose(wilson_interval(5, 20), (0.1119, 0.4687), atol=1e-4)
     # at 0 or n successes the bound is exactly 0 or 1 (rounding left 3.5e-18 for 0 of 100)
     assert wilson_interval(0, 100)[0] == 0.0 and wilson_interval(100, 100)[1] == 1.0
     with pytest.raises(ValueError, match="successes"):

@@ -689,3 +689,66 @@ def test_contextual_mean_for_refuses_a_nan_context():
     o = ContextualREPS(2, seed=0, n_context=1)
     with pytest.raises(ValueError, match="context must be finite"):
         o.mean_for(np.array([np.nan]))
+
+
+def test_power_rank_weights_are_the_documented_log_ranks():
+    """``transform="rank"``: ``w_i = log(n + 1) - log(rank_i)`` over the selected rollouts, rank 1 the best;
+    the update is the weighted average of their offsets (a mutation test: ``log(rank + 1)`` kept the
+    rescaling-invariance test passing)."""
+    opt = PoWER(2, seed=0, transform="rank", n_best=8)
+    m0 = opt.mean.copy()
+    xs = opt.ask(8)
+    returns = np.arange(8.0)                      # the last sample is the best
+    opt.tell(xs, returns)
+    ranks = 8 - np.arange(8)
+    w = np.log(9.0) - np.log(ranks)
+    np.testing.assert_allclose(opt.mean, m0 + w @ (xs - m0) / w.sum(), rtol=0, atol=1e-12)
+
+
+def test_the_entropy_bound_holds_with_equality_where_it_binds():
+    """MORE's bound (``entropy_gamma``): where the weighted fit would lose more entropy than allowed, the
+    new covariance has exactly ``H = gamma (H_old - H0) + H0`` (a mutation test: a wrong scale was caught
+    only by a stochastic bandit test)."""
+    from promp_gym.rl.optimizers import _entropy_bounded
+
+    rng = np.random.default_rng(3)
+    old = np.cov(rng.standard_normal((40, 5)), rowvar=False)
+    new = 0.01 * old                               # a collapse the bound does not allow
+    gamma, min_std = 0.8, 1e-3
+    out = _entropy_bounded(new, old, gamma, min_std)
+    h = lambda c: 0.5 * np.linalg.slogdet(c)[1]   # noqa: E731
+    h0 = 5 * np.log(min_std)
+    assert h(out) == pytest.approx(gamma * (h(old) - h0) + h0, abs=1e-10)
+    np.testing.assert_allclose(out / out[0, 0], new / new[0, 0], rtol=1e-12)      # shape kept
+    np.testing.assert_array_equal(_entropy_bounded(old, old, gamma, min_std), old)  # not binding: unchanged
+
+
+def test_contextual_reps_with_rbf_features_solves_its_dual():
+    """14 rbf features on 2 context dimensions, 60-120 samples per update: L-BFGS-B stopped at its
+    iteration limit in 9 of these 30 updates, short of an optimum that exists, and the update was then
+    repaired nearly to uniform weights (KL 0.0001-0.5, RuntimeWarning).  BFGS continues from where it
+    stopped: every update meets the KL bound and converges, without a warning (seeds 7, 0, 1)."""
+    rng = np.random.default_rng(7)
+    dim, nc = 5, 2
+    a, gain = rng.standard_normal(dim), rng.standard_normal((dim, nc))
+    opt = ContextualREPS(dim, seed=0, n_context=nc, features="rbf", n_reuse=2)
+    crng = np.random.default_rng(1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        for _ in range(30):
+            s = crng.uniform(-1, 1, (60, nc))
+            th = opt.ask(60, s)
+            opt.tell(th, -np.sum((th - (a + s @ gain.T)) ** 2, axis=1) - 50, s)
+            assert opt.info["dual_converged"] and opt.info["kl"] == pytest.approx(0.5, abs=1e-5)
+
+
+def test_a_failed_contextual_update_leaves_its_memory_as_it_was():
+    """Like EpisodicREPS: returns spanning the float range fail the update, and the batch is not kept for
+    reuse (it stayed in ContextualREPS's memory, so a retry counted it twice)."""
+    opt = ContextualREPS(3, seed=0, n_context=1, n_reuse=3)
+    s = np.array([[0.0], [1.0]])
+    with pytest.raises(ValueError, match="returns must differ by less than the float64 range"):
+        opt.tell(opt.ask(2, s), [1e308, -1e308], s)
+    assert opt.n_iterations == 0 and opt._memory.x.shape == (0, 3)
+    opt.tell(opt.ask(2, s), [1.0, 2.0], s)
+    assert opt.n_iterations == 1 and opt._memory.x.shape == (2, 3)
