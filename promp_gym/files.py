@@ -15,8 +15,8 @@ import zipfile
 
 import numpy as np
 
-__all__ = ["atomic_write", "atomic_save_npz", "atomic_write_json", "atomic_savefig", "atomic_imsave", "open_npz", "npz_problem",
-           "ARCHIVE_ERRORS"]
+__all__ = ["atomic_write", "atomic_save_npz", "atomic_write_json", "atomic_savefig", "atomic_imsave", "open_npz",
+           "npz_problem", "ARCHIVE_ERRORS"]
 
 #: what reading a damaged ``.npz`` raises besides numpy's ``ValueError``s: zipfile's errors, a member cut
 #: short (``EOFError``, ``OSError``), a missing member (``KeyError``), unreadable JSON, and two that a

@@ -241,8 +241,9 @@ class ProMPPolicy:
         ``dt`` other than the env's is an error (the controller's clock must step with the env's).
         The movement must last the whole episode: ``speed`` (Eq. 2.5) above ``duration / (horizon
         dt)``, which ends the phase before the episode does, a model-free primitive's ``time_offset``
-        (Eq. 3.26) that does the same, and a ``horizon`` shorter than the env's are errors.  Past its end a stroke ProMP defines no movement: the controllers hold
-        the phase at 1 and chase the end state's velocity with a fixed position, and the actions
+        (Eq. 3.26) that does the same, and a ``horizon`` shorter than the env's are errors.  Past
+        its end a stroke ProMP defines no movement: the controllers hold the phase at 1 and chase
+        the end state's velocity with a fixed position, and the actions
         grow by orders of magnitude (the shipped ViaPoint-v0 policy at ``speed=2``; a controller
         built directly still does that).  For a faster movement make the episode shorter (ViaPoint-v0's ``duration``,
         with via-points inside it).

@@ -46,8 +46,9 @@ Decisions the thesis leaves open, with their reasons:
   is mostly a *consequence* of the commanded torques (statics), so its regression on them is
   not a control law; ``sensor_feedback=False`` conditions the action on ``[q, qdot]`` only
   (the sensor columns of ``K`` are zero), while the mixture's likelihood still uses the
-  sensors (the correction's is that of ``[q, qdot]`` in either case, Eq. 3.25).  On box pushing the two differed by less than the noise of
-  the pilot (``scripts/bench_box_pushing.py``), so the tasks keep the default.
+  sensors (the correction's is that of ``[q, qdot]`` in either case, Eq. 3.25).  On box
+  pushing the two differed by less than the noise of the pilot
+  (``scripts/bench_box_pushing.py``), so the tasks keep the default.
 * **Control noise** (Eq. 3.21).  The printed ``+`` is a sign typo (it doubles the
   variance); the conditional covariance is ``Psi Sigma_w Psi^T - K_t Phi Sigma_w Psi^T``.
   The noise is a per-step draw (the demonstrations' commanded actions are per-step
@@ -65,8 +66,9 @@ Decisions the thesis leaves open, with their reasons:
   channel as the mean squared residual of the regressions (for velocities: measured
   minus the velocity rows).  A smooth basis does not represent the step-to-step plant
   noise, so rollouts are wider than ``Phi Sigma_w Phi^T`` (and, with few basis functions,
-  they can come out somewhat wider than the demonstrations too; more functions close the gap); the likelihoods (correction,
-  mixture) add ``Sigma_y`` so that this expected part of the deviation does not count as
+  they can come out somewhat wider than the demonstrations too; more functions close the
+  gap); the likelihoods (correction, mixture) add ``Sigma_y`` so that this expected part of
+  the deviation does not count as
   "outside the distribution".  The gains do not use it (Eq. 3.22).
 * **Correction** (Eq. 3.23-3.25).  ``u = sigma u_ProMP + (1 - sigma) u^C`` with
   ``sigma = 1 / (1 + exp(-l / beta - alpha))`` and ``l`` the log-likelihood of

@@ -132,8 +132,9 @@ def weight_distribution(weights: np.ndarray, prior_scale: float = 1e-6, prior_do
     definite with fewer demonstrations than weights.  It is absolute, in the weights' squared
     units: the default 1e-6 suits weights of order 0.1-1 (positions in m or rad); for data in
     much smaller units scale it down with them (weights of order 1e-3, spread 1e-3, came out with
-    variances 1.06-1.56 times the sample's in a probe, and 1e-4 times smaller data far more).  For one demonstration the sample
-    covariance does not exist: ``alpha`` (``Sigma_w = alpha I``, footnote 2) is required.
+    variances 1.06-1.56 times the sample's in a probe, and 1e-4 times smaller data far more).
+    For one demonstration the sample covariance does not exist: ``alpha`` (``Sigma_w = alpha I``,
+    footnote 2) is required.
     The result is projected with :func:`nearest_spd`.
 
     :param weights: ``(N, D)`` weight vectors (or regression residuals).

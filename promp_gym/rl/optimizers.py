@@ -277,8 +277,9 @@ def reps_dual_weights(returns, epsilon: float, features=None, eta_range=(1e-8, 1
     its maximum, and ``g`` is minimised over ``(log eta, v)`` by L-BFGS-B with the analytic
     gradient, ``log eta`` bounded to ``log(eta_range)`` (in units of the return standard
     deviation); where that stops short with context features, BFGS continues from its end point
-    (kept if it meets the optimality conditions within the bounds).  If all returns are equal the weights are uniform.  If ``epsilon >= log N`` the
-    bound cannot bind (``log N`` is the largest possible KL to uniform) and ``eta`` hits its lower
+    (kept if it meets the optimality conditions within the bounds).  If all returns are equal
+    the weights are uniform.  If ``epsilon >= log N`` the bound cannot bind (``log N`` is the
+    largest possible KL to uniform) and ``eta`` hits its lower
     bound (greedy weights).  If the minimiser fails and its weights break the KL bound or the
     feature matching (with features nearly as many as samples the matching leaves the weights almost
     no freedom and the dual's minimum lies at infinity), the weights are moved from uniform weights

@@ -138,7 +138,7 @@ class BoxPushingEnv(PlanarArmEnv):
 
     | Num  | Observation                                                  | Unit  |
     |------|--------------------------------------------------------------|-------|
-    | 0-3  | joint angles q (base first, each relative to the previous link; all 0: stretched along +x; counter-clockwise) | rad |
+    | 0-3  | joint angles q (base first, relative to the previous link; all 0: along +x) | rad |
     | 4-7  | joint velocities qdot                                         | rad/s |
     | 8    | phase t / duration in [0, 1]                                  | -     |
     | 9    | force on the end-effector along the table, F_x (pushing: < 0) | N     |

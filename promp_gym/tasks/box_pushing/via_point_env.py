@@ -45,7 +45,7 @@ class QuadLinkViaPointEnv(PlanarArmEnv):
 
     | Num | Observation                                                   | Unit  |
     |-----|---------------------------------------------------------------|-------|
-    | 0-3 | joint angles q (base first, each relative to the previous link; all 0: stretched along +x; counter-clockwise) | rad |
+    | 0-3 | joint angles q (base first, relative to the previous link; all 0: along +x) | rad |
     | 4-7 | joint velocities qdot                                          | rad/s |
     | 8   | phase t / duration in [0, 1]                                   | -     |
 

@@ -122,7 +122,8 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
     empty dicts unless ``copy_info_dict=True``, which would have scored every relabelled goal 0).
     SB3's ``check_env`` calls ``compute_reward`` on the object it is given, and gymnasium 1.x
     wrappers do not forward it: check ``env.unwrapped`` (as the tests do; HER reaches it through
-    the vector env's ``env_method`` and needs nothing).  The step reward equals ``compute_reward`` of the returned goals and info.
+    the vector env's ``env_method`` and needs nothing).  The step reward equals
+    ``compute_reward`` of the returned goals and info.
     A simulation that blows up ends the episode scored like any other end, by where the puck lies
     then (no extra penalty: the reward stays a function of the goals, as hindsight relabelling
     needs; within the action space's bounds no measured run blew up).  An RL loop that must not
