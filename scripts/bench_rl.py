@@ -28,8 +28,8 @@ over seeds 1-5 (demonstration seed 0 was the pilot on which the per-algorithm se
                       their deterministic policy is evaluated every 5000 steps (50 episodes).
 
 Per method: episodes to 95% success (the first in-training evaluation with 100 episodes on
-fixed evaluation seeds that reaches 0.95; resolution <= 20 training episodes, stated per
-method) or "not reached", the final success rate and mean return (100 episodes on a seed
+fixed evaluation seeds that reaches 0.95; resolution: the ask/tell optimisers' batch, <= 20
+training episodes, PPO on weights 32, the step-based SB3 methods 50; stated per method) or "not reached", the final success rate and mean return (100 episodes on a seed
 stream disjoint from training and from the in-training evaluations), median and per seed;
 the imitation policy's own success on the same final-evaluation seeds; the check
 "imitation-initialised refinement needs >= 10x fewer episodes than the best from-scratch
@@ -38,7 +38,7 @@ the ``*-random`` rows counted as from scratch); and the wall-clock of 1000 refin
 episodes with ``n_envs=1`` and ``n_envs=N`` (and whether both give the same numbers).
 
 SAC is slow on this 2-core machine (about 60-75 environment steps per second with one torch
-thread, ~25 min per 100k-step run), so the full run trains it on ``--sac-seeds`` (default 1 2)
+thread, ~27 min per 100k-step run), so the full run trains it on ``--sac-seeds`` (default 1 2)
 at the full budget; the JSON and the table say which seeds were run.  Seeds 3-5 were run
 separately (``--methods sb3-sac --sac-seeds 3 4 5 --n-envs 3``,
 ``scripts/results/bench_rl_sac_seeds345.json``, 36 min): none reaches 95 % and all end at 0 %,
@@ -466,7 +466,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--n-envs", type=int, default=2,
                     help="worker processes (CPU cores) for the jobs, and the n_envs compared with 1 (2)")
     ap.add_argument("--sac-seeds", type=int, nargs="+", default=None,
-                    help="seeds of SB3 SAC (default 1 2: ~25 min per run here; quick: the seeds)")
+                    help="seeds of SB3 SAC (default 1 2: ~27 min per run here; quick: the seeds)")
     ap.add_argument("--eval-episodes", type=int, default=100, help="episodes of each in-training evaluation")
     ap.add_argument("--quick", action="store_true", help="1 seed, 100 episodes, tiny step-based budgets (< 60 s)")
     args = ap.parse_args(argv)

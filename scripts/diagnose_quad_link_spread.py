@@ -33,7 +33,7 @@ Usage::
 
     python scripts/diagnose_quad_link_spread.py --json OUT [--episodes 200] [--seed 1000]
 
-Measured (200 episodes, seed 1000; 25 s): see the README's quad-link paragraph.  In short, the
+Measured (200 episodes, seed 1000; 23 s): see the README's quad-link paragraph.  In short, the
 contraction is the correction's doing, not the learned feedback's: without the correction the
 spread is 0.86-1.16 of the demonstrated, with it 0.55-0.71; the correction dominates only 2.8 %
 of the steps but pulls exactly the outer rollouts to the mean.  Raising ``alpha`` trades

@@ -13,11 +13,11 @@ moved (``mean_offset_whitened``).
 * ``QuadLinkViaPoint-v1`` (the second via-point moved 6 cm up, via-point weight 1e5; 29 principal
   directions, the rank of 30 demonstrations, against all 160):
   ``python scripts/pilot_train.py QuadLinkViaPoint-v1 --json scripts/results/train_quad_link/pilot.json``
-  (about 3 min with 2 workers).
+  (about 2.5 min with 2 workers).
 * ``BoxPushing-v1`` (the mixture of three primitives, a 4 kg box instead of the demonstrated 1 kg,
   box and path weights 1e5; 57 principal directions, three primitives of rank 19, against all 900):
   ``python scripts/pilot_train.py BoxPushing-v1 --json scripts/results/train_box_pushing/pilot.json``
-  (about 12 min).  The two earlier pilots (``TASKS``' comment), with the env's weights (box 10,
+  (about 11 min).  The two earlier pilots (``TASKS``' comment), with the env's weights (box 10,
   path 0) and with the box weight alone raised: ``--env-kwargs '{"box_mass": 4.0}' --json
   scripts/results/train_box_pushing/pilot_box_weight10.json`` and ``--env-kwargs '{"box_mass": 4.0,
   "box_weight": 1e5}' --json scripts/results/train_box_pushing/pilot_box_weight1e5.json``.
