@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from .core.checks import seed as check_seed
-from .files import ARCHIVE_ERRORS, atomic_save_npz, npz_problem, open_npz
+from .files import ARCHIVE_ERRORS, atomic_save_npz, header_number, npz_problem, open_npz
 
 __all__ = ["DemonstrationSet", "collect_demonstrations", "collect_demonstration_sets", "make_demonstrator",
            "atomic_save_npz", "npz_problem"]
@@ -185,10 +185,7 @@ class DemonstrationSet:
                              "upgrade promp-gym")
         if not isinstance(meta["env_id"], str):
             raise ValueError(f"demonstration file {path} names its task as {meta['env_id']!r}, not an env ID string")
-        dt = meta["dt"]
-        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not np.isfinite(dt) or dt <= 0:
-            raise ValueError(f"demonstration file {path} stores dt = {dt!r}, not a positive number of seconds (the "
-                             "file is corrupted)")
+        header_number(path, "demonstration file", meta, "dt", integer=False)
         n_dof = meta["n_dof"]
         if isinstance(n_dof, bool) or not isinstance(n_dof, int) or n_dof < 1:
             raise ValueError(f"demonstration file {path}: n_dof {n_dof!r} is not a positive integer "

@@ -16,7 +16,7 @@ import zipfile
 import numpy as np
 
 __all__ = ["atomic_write", "atomic_save_npz", "atomic_write_json", "atomic_savefig", "atomic_imsave", "open_npz",
-           "npz_problem", "ARCHIVE_ERRORS"]
+           "npz_problem", "header_number", "ARCHIVE_ERRORS"]
 
 #: what reading a damaged ``.npz`` raises besides numpy's ``ValueError``s: zipfile's errors, a member cut
 #: short (``EOFError``, ``OSError``), a missing member (``KeyError``), unreadable JSON, and two that a
@@ -125,3 +125,16 @@ def npz_problem(path) -> str | None:
     if not head:
         return "it is empty"
     return f"it is not an npz archive (it begins with {head!r})"
+
+
+def header_number(path, what: str, meta: dict, key: str, integer: bool):
+    """``meta[key]`` of a file's JSON header as a positive int (``integer``) or a positive finite
+    float, else a ``ValueError`` naming the file (``what``: "policy file", ...) and the field
+    (``int()`` turned an ``n_dof`` of 1.5 into 1, ``"1"`` and True into 1; a dt of -0.01 loaded)."""
+    value = meta[key]
+    ok = not isinstance(value, bool) and (isinstance(value, int) if integer else
+                                          isinstance(value, (int, float)) and np.isfinite(value))
+    if not ok or value <= 0:
+        raise ValueError(f"{what} {path} stores {key} = {value!r}, not a positive "
+                         f"{'integer' if integer else 'number'}; the file is corrupted or was not written by promp-gym")
+    return int(value) if integer else float(value)

@@ -84,7 +84,7 @@ from .core.basis import basis_from_config, normalised_gaussians
 from .core.checks import seed as check_seed
 from .core.learning import check_psd
 from .core.promp import BlendedDistribution, ContextualProMP, ProMP
-from .files import ARCHIVE_ERRORS, atomic_save_npz, npz_problem, open_npz
+from .files import ARCHIVE_ERRORS, atomic_save_npz, header_number, npz_problem, open_npz
 
 __all__ = ["ProMPPolicy", "context_feature_vector", "context_feature_params", "n_context_features", "CONTEXT_FEATURES",
            "RBF_CENTRES", "RBF_WIDTH"]
@@ -811,18 +811,6 @@ def _check_covariance(path, name: str, cov: np.ndarray) -> None:
         raise ValueError(f"policy file {path}: {exc}; the file is corrupted or was not written by promp-gym") from None
 
 
-def _meta_number(path, meta, key: str, integer: bool):
-    """``meta[key]`` as a positive int (``integer``) or a positive finite float, else a ``ValueError``
-    naming the file and the field (``int()`` turned an ``n_dof`` of 1.5 into 1, ``"1"`` and True into 1)."""
-    value = meta[key]
-    ok = not isinstance(value, bool) and (isinstance(value, int) if integer else
-                                          isinstance(value, (int, float)) and np.isfinite(value))
-    if not ok or value <= 0:
-        raise ValueError(f"policy file {path} stores {key} = {value!r}, not a positive "
-                         f"{'integer' if integer else 'number'}; the file is corrupted or was not written by promp-gym")
-    return int(value) if integer else float(value)
-
-
 def _model_based_promp(path, meta, arrays) -> ProMP:
     missing = sorted({"weight_mean", "weight_cov"} - set(arrays))
     if missing:
@@ -830,7 +818,8 @@ def _model_based_promp(path, meta, arrays) -> ProMP:
     mean, cov = arrays["weight_mean"], arrays["weight_cov"]
     try:
         basis = basis_from_config(meta["basis"])
-        n_dof, duration = _meta_number(path, meta, "n_dof", True), _meta_number(path, meta, "duration", False)
+        n_dof = header_number(path, "policy file", meta, "n_dof", integer=True)
+        duration = header_number(path, "policy file", meta, "duration", integer=False)
         dim = n_dof * basis.n_basis
         if mean.shape != (dim,) or cov.shape != (dim, dim):
             raise ValueError(f"policy file {path} has weights of shape {mean.shape} / {cov.shape}, expected "
@@ -848,7 +837,8 @@ def _contextual_promp(path, meta, arrays):
     gain, offset, cov = (arrays[k] for k in _CONTEXT_ARRAYS)
     try:
         basis = basis_from_config(meta["basis"])
-        n_dof, duration = _meta_number(path, meta, "n_dof", True), _meta_number(path, meta, "duration", False)
+        n_dof = header_number(path, "policy file", meta, "n_dof", integer=True)
+        duration = header_number(path, "policy file", meta, "duration", integer=False)
         dim = n_dof * basis.n_basis
         ctx = meta["context"]
         dims = ctx["dims"]

@@ -94,6 +94,8 @@ state every step and the same formulas are evaluated online.
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from ..core.checks import count, flag, generator, positive
@@ -436,8 +438,6 @@ class ModelBasedController:
             bad = ~np.isfinite(got) | (got > 1e3 * (want + np.diag(self.regularization)))
         steps = np.flatnonzero(bad.any(axis=1))
         if steps.size:
-            import warnings
-
             self.divergent = True
             warnings.warn(f"the closed loop diverges from the distribution from step {int(steps[0])} on (its state "
                           f"variance exceeds the distribution's by more than 1e3 at {steps.size} of "

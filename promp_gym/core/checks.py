@@ -71,10 +71,11 @@ def action_vector(action, n: int, what: str = "") -> np.ndarray:
     if action is None or isinstance(action, (bool, np.bool_, str, bytes)):
         raise ValueError(f"action must be an array of shape ({n},){unit}, got {action!r}")
     try:
-        a = np.asarray(action, dtype=float)
+        raw = np.asarray(action)
+        a = np.asarray(raw, dtype=float)
     except (TypeError, ValueError):
         raise ValueError(f"action must be an array of shape ({n},){unit} of numbers, "
                          f"got {type(action).__name__}") from None
-    if a.shape != (n,) or np.asarray(action).dtype.kind == "b":
+    if a.shape != (n,) or raw.dtype.kind == "b":
         raise ValueError(f"action must have shape ({n},){unit}, got shape {a.shape}")
     return a

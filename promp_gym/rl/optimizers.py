@@ -227,6 +227,12 @@ def _state_array(state: dict, key: str, shape: tuple) -> np.ndarray:
     return a.copy()
 
 
+def _unrepresentable_spread(r: np.ndarray) -> ValueError:
+    """The error for returns whose spread passes the float64 range (REPS and PoWER refuse them)."""
+    return ValueError(f"returns must differ by less than the float64 range (from {float(r.min()):.3g} to "
+                      f"{float(r.max()):.3g}); rescale them")
+
+
 def kl_to_uniform(weights) -> float:
     """``KL(p || uniform) = sum_i p_i log(N p_i)`` of sample weights ``p`` (normalised here; they must
     not all be zero).
@@ -315,8 +321,7 @@ def reps_dual_weights(returns, epsilon: float, features=None, eta_range=(1e-8, 1
             spread = float(np.max(np.abs(dev)))
             scale = spread * float(np.std(dev / spread))
     if not math.isfinite(scale):
-        raise ValueError(f"returns must differ by less than the float64 range (from {float(r.min()):.3g} to "
-                         f"{float(r.max()):.3g}); rescale them")
+        raise _unrepresentable_spread(r)
     if n < 2 or not scale > 1e-300 * max(1.0, float(np.max(np.abs(r)))):
         p = np.full(n, 1.0 / n)
         return p, {"eta": None, "kl": 0.0, "n_eff": float(n), "dual_converged": True,
@@ -700,8 +705,7 @@ class PoWER(_GaussianSearch):
         with np.errstate(over="ignore"):
             spread = float(r.max() - r.min())
         if not math.isfinite(spread):
-            raise ValueError(f"returns must differ by less than the float64 range (from {float(r.min()):.3g} to "
-                             f"{float(r.max()):.3g}); rescale them")
+            raise _unrepresentable_spread(r)
         if spread <= 1e-300 * max(1.0, float(np.abs(r).max())):
             return np.ones_like(r)
         if self.transform == "exp":

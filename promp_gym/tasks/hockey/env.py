@@ -57,6 +57,13 @@ def wrap_degrees(a):
     return (np.asarray(a, dtype=float) + 180.0) % 360.0 - 180.0
 
 
+#: why ``compute_reward`` refuses an info without ``"final"`` (class docstring, Rewards)
+_NO_FINAL_FLAG = ("info has no 'final' flag: the reward scores the final step only, and an info without the flag "
+                  "does not say which step it was (read as not final, every reward was 0); pass the step's info "
+                  "(SB3's HerReplayBuffer: replay_buffer_kwargs=dict(copy_info_dict=True)) or None to score every "
+                  "goal as final")
+
+
 class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
     """
     ## Description
@@ -416,13 +423,9 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
         """Which goals are scored: a bool array of ``shape``."""
         if info is None:
             return np.ones(shape, dtype=bool)
-        missing = ("info has no 'final' flag: the reward scores the final step only, and an info without the "
-                   "flag does not say which step it was (read as not final, every reward was 0); pass the step's "
-                   "info (SB3's HerReplayBuffer: replay_buffer_kwargs=dict(copy_info_dict=True)) or None to score "
-                   "every goal as final")
         if isinstance(info, dict):
             if "final" not in info:
-                raise ValueError(missing)
+                raise ValueError(_NO_FINAL_FLAG)
             final = np.asarray(info["final"])
             if final.ndim == 0:
                 return np.full(shape, bool(final))
@@ -436,7 +439,7 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
             raise ValueError(f"info must be a dict or one dict per goal, got {type(info).__name__} holding "
                              f"{sorted({type(i).__name__ for i in items})}")
         if not all("final" in i for i in items):
-            raise ValueError(missing)
+            raise ValueError(_NO_FINAL_FLAG)
         flags = np.array([bool(i["final"]) for i in items], dtype=bool)
         if flags.size != int(np.prod(shape)):
             raise ValueError(f"info must be a dict or one dict per goal ({int(np.prod(shape))}), got {flags.size}")

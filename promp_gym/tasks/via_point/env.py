@@ -146,7 +146,7 @@ class ViaPointEnv(gym.Env):
         self.observation_space = spaces.Box(-np.inf, np.inf, (2 * self.n_dof + 1,), np.float64)
         self._y = np.zeros(2 * self.n_dof)
         self._t = 0
-        self._reset_done = False   # no episode before reset()
+        self._ended = True         # no episode before reset(); set again when one ends (horizon, blow-up)
         self._trajectory: list[np.ndarray] = []
 
     def _parse_via_points(self, via_points):
@@ -192,8 +192,7 @@ class ViaPointEnv(gym.Env):
         super().reset(seed=seed)
         self._y = np.concatenate([self.start_position, np.zeros(self.n_dof)])
         self._t = 0
-        self._reset_done = True
-        self._ended = False        # set when an episode ends: at its horizon or at a blow-up
+        self._ended = False
         self._cost = 0.0
         self._action_cost_total = 0.0
         self._via_cost_total = 0.0
@@ -202,7 +201,7 @@ class ViaPointEnv(gym.Env):
         return self._obs(), {"phase": 0.0}
 
     def step(self, action):
-        if not self._reset_done or self._ended:
+        if self._ended:
             raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
         # (None would become NaN, scored as a blow-up: it is a caller's mistake, as is another shape)
         u = action_vector(action, self.n_dof, "joint accelerations")
