@@ -241,7 +241,10 @@ class ProMPPolicy:
         ``dt`` other than the env's is an error (the controller's clock must step with the env's).
         The movement must last the whole episode: ``speed`` (Eq. 2.5) above ``duration / (horizon
         dt)``, which ends the phase before the episode does, a model-free primitive's ``time_offset``
-        (Eq. 3.26) that does the same, and a ``horizon`` shorter than the env's are errors.  Past
+        (Eq. 3.26) that does the same, and a ``horizon`` shorter than the env's are errors; the
+        opposite, a movement the episode ends inside of (a primitive longer than the episode, ``speed``
+        below ``duration / (horizon dt)``, a negative ``time_offset``), runs with a ``UserWarning`` naming the
+        phase reached: its last part does not run.  Past
         its end a stroke ProMP defines no movement: the controllers hold the phase at 1 and chase
         the end state's velocity with a fixed position, and the actions
         grow by orders of magnitude (the shipped ViaPoint-v0 policy at ``speed=2``; a controller
@@ -329,7 +332,9 @@ class ProMPPolicy:
         self.controller_kwargs = dict(controller_kwargs)
         #: steps of an episode of the env (every task's episode has ``horizon`` steps, fewer if it blows up)
         self.episode_steps = int(base.horizon)
-        _check_movement_spans_episode([promp] if primitives is None else primitives, self.controller_kwargs, base)
+        # a movement cut by the episode's end is said once the policy is built (after the errors below)
+        cut = _check_movement_spans_episode([promp] if primitives is None else primitives, self.controller_kwargs,
+                                            base)
         self.context_dims = None
         self.context_features = None
         self.context_feature_params = None
@@ -371,6 +376,8 @@ class ProMPPolicy:
             self.controller = make_controller(controller, promp, controller_kwargs, horizon=base.horizon, dt=base.dt)
         self.metadata = dict(metadata or {})
         self.rng = np.random.default_rng(check_seed(seed, allow_none=True))
+        if cut:
+            warnings.warn(cut, UserWarning, stacklevel=2)
 
     def _init_context(self, base, context_dims, context_features, params) -> None:
         space = self.observation_space
@@ -732,11 +739,12 @@ class ProMPPolicy:
         return policy
 
 
-def _check_movement_spans_episode(distributions, controller_kwargs: dict, base) -> None:
+def _check_movement_spans_episode(distributions, controller_kwargs: dict, base) -> str | None:
     """``ValueError`` when the controller's movement would end before the env's episode does (see
     :class:`ProMPPolicy`'s ``controller_kwargs``): a ``horizon`` setting shorter than the episode, or a
     ``speed`` (with a model-free primitive's positive ``time_offset``) whose phase reaches 1 before the
-    last step (periodic primitives have no end)."""
+    last step (periodic primitives have no end).  Returns the warning (None: none) for the opposite
+    case, a movement the episode ends inside of (a longer primitive, ``speed`` < 1, a negative offset)."""
     step = controller_kwargs.get("dt")
     env_dt = getattr(base, "dt", None)
     if (step is not None and env_dt is not None and isinstance(step, (int, float, np.integer, np.floating))
@@ -752,7 +760,7 @@ def _check_movement_spans_episode(distributions, controller_kwargs: dict, base) 
                          f"{base.horizon}-step episode and run the rest on its last step's gains; leave horizon out")
     speed, dt = controller_kwargs.get("speed", 1.0), getattr(base, "dt", None)
     if dt is None or not isinstance(speed, (int, float, np.integer, np.floating)) or not speed > 0:
-        return   # the controller checks its own settings
+        return None   # the controller checks its own settings
     speed, dt = float(speed), float(dt)
     episode = base.horizon * dt   # seconds
     # a model-free primitive's time offset (Eq. 3.26, seconds) starts the phase at b / duration: it ends
@@ -760,12 +768,23 @@ def _check_movement_spans_episode(distributions, controller_kwargs: dict, base) 
     offset = controller_kwargs.get("time_offset", 0.0)
     offset = float(offset) if isinstance(offset, (int, float, np.integer, np.floating)) and np.isfinite(offset) \
         and not isinstance(offset, bool) else 0.0
+    cut = None
     for dist in distributions:
         # a ProMP's basis, a ModelFreeProMP's position basis (model-free primitives are strokes)
         basis = getattr(dist, "basis", getattr(dist, "position_basis", None))
         duration = getattr(dist, "duration", None)
         if basis is None or duration is None or getattr(basis, "periodic", False):
             continue
+        end = speed * episode + offset   # seconds of the movement reached at the episode's end
+        if end < float(duration) * (1 - 1e-9) and cut is None:
+            # the episode ends inside the movement: its last part (via-points, the end state) never runs.  A
+            # warning, not an error: a slowed or delayed movement cut by the episode can be what is wanted
+            cut = (f"the {duration:g}-s movement at speed={speed:g}" + (f" with time_offset={offset:g}" if offset else "")
+                   + f" is at phase {max(end, 0.0) / float(duration):.3g} when the env's {base.horizon}-step episode "
+                   f"({episode:g} s) ends: the rest of it does not run.  For the whole movement use "
+                   f"speed={(float(duration) - offset) / episode:g}"
+                   + ("" if offset else f", a primitive of {episode:g} s (fitted on this episode length)")
+                   + " or an episode as long as the movement")
         if speed * episode + max(offset, 0.0) > float(duration) * (1 + 1e-9):
             if offset > 0:
                 raise ValueError(f"time_offset={offset:g}: the {duration:g}-s movement started {offset:g} s in "
@@ -777,6 +796,7 @@ def _check_movement_spans_episode(distributions, controller_kwargs: dict, base) 
                              f"{int(np.floor(duration / (speed * dt) + 1e-9))} of the env's {base.horizon}-step "
                              f"episode ({episode:g} s), and a stroke primitive defines no movement after its end; "
                              f"use speed <= {duration / episode:g} or an episode of {duration / speed:g} s")
+    return cut
 
 
 def make_controller(kind: str, promp, controller_kwargs: dict, *, horizon: int, dt: float | None = None,

@@ -402,7 +402,9 @@ def test_a_faster_movement_must_last_the_episode(promp, box_primitives):
         ProMPPolicy(promp, ENV_ID, speed=1.2)
     with pytest.raises(ValueError, match=r"speed=1.5: the 2-s movement would end at step 133 of the env's 200-step"):
         ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", speed=1.5)
-    assert ProMPPolicy(promp, ENV_ID, speed=0.5).controller.phases()[-1] == pytest.approx(0.5)
+    with pytest.warns(UserWarning, match=r"at phase 0.5 when the env's 100-step episode \(1 s\) ends: the rest of "
+                                         r"it does not run.  For the whole movement use speed=1, a primitive of 1 s"):
+        assert ProMPPolicy(promp, ENV_ID, speed=0.5).controller.phases()[-1] == pytest.approx(0.5)
     fast = ProMPPolicy(promp, ENV_ID, env_kwargs={"duration": 0.5, "via_points": [(0.15, -0.2), (0.35, 0.3)]},
                        speed=2.0)
     z = fast.controller.phases()
@@ -421,8 +423,24 @@ def test_a_time_offset_that_ends_the_movement_early_is_refused(box_primitives):
         slow = ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", time_offset=0.5, speed=0.75)
     z = slow.controller.phases()     # one phase per step: (0.75 * 0.01 t + 0.5) / 2, t < 200
     assert z[0] == pytest.approx(0.25) and z[-1] == pytest.approx(0.99625) and np.all(np.diff(z) > 0)
-    # a negative offset holds the start first; the movement still spans the episode
-    assert ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", time_offset=-0.2).controller.phases()[0] == 0
+    # a negative offset holds the start first; its last 0.2 s then fall after the episode's end: said
+    with pytest.warns(UserWarning, match=r"with time_offset=-0.2 is at phase 0.9 when .* speed=1.1 or an episode"):
+        late = ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", time_offset=-0.2)
+    assert late.controller.phases()[0] == 0
+
+
+def test_a_movement_longer_than_the_episode_is_said_to_be_cut(promp, recwarn):
+    """A 2-s primitive on ViaPoint-v0's 1-s episode ran only its first half (phase 0.5 at the end, the
+    end state and any later via-point never reached) without a word; now a warning names the phase the
+    episode ends at and the speed that runs all of it.  A primitive as long as the episode says nothing."""
+    long = promp_gym.ProMP(promp.basis, promp.n_dof, promp.weight_mean, promp.weight_cov, duration=2.0)
+    with pytest.warns(UserWarning, match=r"the 2-s movement at speed=1 is at phase 0.5 when the env's 100-step "
+                                         r"episode \(1 s\) ends: .* use speed=2, a primitive of 1 s"):
+        cut = ProMPPolicy(long, ENV_ID)
+    assert cut.controller.phases()[-1] == pytest.approx(0.5)
+    recwarn.clear()
+    ProMPPolicy(promp, ENV_ID)
+    assert not [w for w in recwarn if "does not run" in str(w.message)]
 
 
 def test_save_is_atomic_and_keeps_the_old_file_on_failure(policy, tmp_path, monkeypatch):
