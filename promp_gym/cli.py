@@ -23,6 +23,7 @@ import argparse
 import json
 import os
 import sys
+import warnings
 
 import numpy as np
 
@@ -30,6 +31,7 @@ import promp_gym  # noqa: F401  (registers the environments)
 from .files import atomic_imsave, atomic_write_json, open_npz
 from .pipelines import (check_demonstration_files, check_trainable, demonstrator_kwargs_of, fit_command, fit_task,
                         train_budget, train_command, train_task)
+from .rl.refine import CheckpointWarning
 from .tasks import TASKS
 
 __all__ = ["main"]
@@ -356,9 +358,12 @@ def _run(args) -> int:
         elif has_checkpoint and not args.resume:
             print(f"starting a new run in {out_dir}: its checkpoint and learning curve are replaced "
                   "(--resume continues that run)", file=sys.stderr)
-        refined, before, after, result = train_task(
-            env_id, algorithm=algo, episodes=args.episodes, seed=args.seed, n_envs=args.n_envs, out=out,
-            out_dir=out_dir, resume=args.resume, eval_episodes=args.eval_episodes, progress=not args.no_progress)
+        with warnings.catch_warnings():   # the two lines above say it; refine's warnings would repeat them
+            warnings.simplefilter("ignore", CheckpointWarning)
+            refined, before, after, result = train_task(
+                env_id, algorithm=algo, episodes=args.episodes, seed=args.seed, n_envs=args.n_envs, out=out,
+                out_dir=out_dir, resume=args.resume, eval_episodes=args.eval_episodes,
+                progress=not args.no_progress)
         before["policy"], after["policy"] = "imitation", f"imitation + {algo}"
         print(format_table([before, after]))
         used, asked = result.provenance["episodes_used"], result.provenance["episodes"]

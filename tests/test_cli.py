@@ -71,6 +71,11 @@ def test_demos_then_fit_from_file_then_evaluate(tmp_path, capsys):
     assert main(["demos", "ViaPoint-v0", "--n", "30", "--seed", "4", "--out", str(demos)]) == 0
     loaded = DemonstrationSet.load(str(demos))
     assert len(loaded) == 30 and loaded.env_id == "promp_gym/ViaPoint-v0"
+    # --seed reaches the demonstrator: the episodes are collect_demonstrations' of seed 4 (not of seed 0)
+    same = collect_demonstrations("promp_gym/ViaPoint-v0", n=30, seed=4)
+    np.testing.assert_array_equal(np.asarray(loaded.positions()), np.asarray(same.positions()))
+    assert not np.array_equal(np.asarray(loaded.positions()),
+                              np.asarray(collect_demonstrations("promp_gym/ViaPoint-v0", n=30, seed=0).positions()))
     pol_dir = tmp_path / "policies"
     out = pol_dir / "ViaPoint-v0.npz"
     assert main(["fit", "ViaPoint-v0", "--demos", str(demos), "--out", str(out), "--n-basis", "20",
@@ -112,6 +117,15 @@ def test_demos_then_fit_from_file_then_evaluate(tmp_path, capsys):
     from promp_gym.evaluation import evaluate_shipped
     with pytest.raises(ValueError, match="Broken-v0.npz"):
         evaluate_shipped(str(pol_dir), n_episodes=5)
+    # --seed reaches the evaluation: the row is evaluate_shipped's with that seed, another seed's differs
+    os.remove(pol_dir / "Broken-v0.npz")
+    for seed in ("7", "0"):
+        assert main(["evaluate", "--policies", str(pol_dir), "--episodes", "3", "--seed", seed,
+                     "--json", str(rows_json)]) == 0
+        assert json.loads(rows_json.read_text())[0]["mean_return"] == \
+            evaluate_shipped(str(pol_dir), n_episodes=3, seed=int(seed))[0]["mean_return"]
+    assert json.loads(rows_json.read_text())[0]["mean_return"] != \
+        evaluate_shipped(str(pol_dir), n_episodes=3, seed=7)[0]["mean_return"]
 
 
 def test_fit_records_the_command_that_makes_the_same_file(tmp_path):
@@ -744,6 +758,17 @@ def test_cli_errors_name_its_flags_and_a_closed_pipe_ends_quietly(tmp_path, caps
     monkeypatch.setattr("promp_gym.cli._run", closed)
     assert main(["evaluate"]) == 1
     assert "Broken pipe" not in capsys.readouterr().err
+
+
+def test_train_runs_on_the_workers_it_is_given(tmp_path, capsys):
+    """``--n-envs 2`` reaches the loop (it was not checked that it did): the refinement records two
+    workers and the file's command names them."""
+    j = tmp_path / "train.json"
+    assert main(["train", "ViaPoint-v0", "--algo", "power", "--episodes", "20", "--eval-episodes", "2",
+                 "--n-envs", "2", "--out", str(tmp_path / "p.npz"), "--out-dir", str(tmp_path / "run"),
+                 "--no-progress", "--json", str(j)]) == 0
+    out = json.loads(j.read_text())
+    assert out["refinement"]["n_envs"] == 2 and out["command"].endswith(" --n-envs 2")
 
 
 def test_a_train_run_on_two_workers_records_them_in_its_command():

@@ -154,6 +154,7 @@ def test_a_corrupted_demonstration_file_is_named(demos, tmp_path):
             ("fewer", {"metadata": np.array(json.dumps({**meta, "n_episodes": len(demos) - 1}))},
              rf"header counts {len(demos) - 1} episodes, it stores {len(demos)}"),
             ("version", {"metadata": np.array(json.dumps({**meta, "version": 99}))}, "format version 99, this"),
+            ("version2", {"metadata": np.array(json.dumps({**meta, "version": 2}))}, "format version 2, this"),
             ("noversion", {"metadata": np.array(json.dumps({k: v for k, v in meta.items() if k != "version"}))},
              "unreadable format version None"),
             ("envid", {"metadata": np.array(json.dumps({**meta, "env_id": 3}))}, "names its task as 3"),

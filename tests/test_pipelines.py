@@ -4,6 +4,7 @@ line's own tests, which run these pipelines through ``main``, are in ``test_cli.
 import os
 import shlex
 
+import numpy as np
 import pytest
 
 from promp_gym.demonstrations import DemonstrationSet, collect_demonstrations
@@ -103,6 +104,18 @@ def test_fit_task_checks_its_settings_before_anything_runs(kwargs, match, monkey
     monkeypatch.setattr(demonstrations, "collect_demonstrations", no_recording)
     with pytest.raises(ValueError, match=match):
         fit_task("promp_gym/ViaPoint-v0", **kwargs)
+
+
+def test_fit_task_takes_its_seed():
+    """``fit_task(seed=3)``: demonstrations of seed 3, evaluation seed 10,000,003, and the row is the
+    evaluation of that policy with that seed (it was not checked that the seed was used)."""
+    from promp_gym.evaluation import evaluate
+
+    policy, row = fit_task("promp_gym/ViaPoint-v0", n_demos=8, eval_episodes=3, seed=3)
+    assert policy.metadata["training"]["demo_seed"] == 3 and policy.metadata["eval_seed"] == 10_000_003
+    assert row["mean_return"] == evaluate(policy, n_episodes=3, seed=10_000_003)["mean_return"]
+    other, _ = fit_task("promp_gym/ViaPoint-v0", n_demos=8, eval_episodes=3, seed=4)
+    assert not np.array_equal(other.promp.weight_mean, policy.promp.weight_mean)
 
 
 def test_a_model_free_fit_keeps_the_sets_own_task_and_step():

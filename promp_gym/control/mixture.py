@@ -40,7 +40,6 @@ Call :meth:`PrimitiveMixture.act` once per step, in order; a row whose step inde
 """
 from __future__ import annotations
 
-import math
 from typing import Sequence
 
 import numpy as np
@@ -56,17 +55,20 @@ def offset_samples(mean: float, std: float, n: int) -> np.ndarray:
     """``n`` quantiles ``mean + std Phi^-1((i + 1/2) / n)`` of ``N(mean, std^2)`` (a single ``mean`` if ``std == 0``)."""
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n_offsets must be an integer >= 1, got {n!r}")
+    if not is_number(mean):   # not float(): True was an offset of 1 s
+        raise ValueError(f"offset_mean must be a finite number of seconds, got {mean!r}")
     mean = float(mean)
     std = _positive("offset_std", std, allow_zero=True)
-    if not math.isfinite(mean):
-        raise ValueError(f"offset_mean must be finite, got {mean!r}")
     if std == 0 or n == 1:
         return np.array([mean])
     return mean + std * ndtri((np.arange(n) + 0.5) / n)
 
 
 def _per_primitive(name, value, n):
-    a = np.asarray(value, dtype=float)
+    a = np.asarray(value)
+    if a.dtype.kind not in "iuf":   # True, "0.1": refused, not cast
+        raise ValueError(f"{name} must be a number or one number per primitive ({n}), got {value!r}")
+    a = a.astype(float)
     if a.ndim == 0:
         return np.full(n, float(a))
     if a.shape != (n,):

@@ -220,9 +220,9 @@ class ModelFreeProMP:
         du = self.n_control * control_basis.n_basis
         self.weight_slices = {"q": slice(0, dq), "s": slice(dq, dq + ds), "u": slice(dq + ds, dq + ds + du)}
         dim = dq + ds + du
-        mean = np.asarray(weight_mean, dtype=float).reshape(-1)
+        mean = np.asarray(weight_mean, dtype=float)
         cov = np.asarray(weight_cov, dtype=float)
-        if mean.shape != (dim,):
+        if mean.shape != (dim,):   # a 2-D array is refused, not flattened in an order it may not have
             raise ValueError(f"weight_mean must have shape ({dim},) = {self.n_dof} DoFs x {position_basis.n_basis} "
                              f"+ {self.n_sensor} sensors x {sensor_basis.n_basis if sensor_basis else 0} + "
                              f"{self.n_control} controls x {control_basis.n_basis}, got {np.shape(weight_mean)}")
@@ -559,16 +559,19 @@ class ModelFreeProMP:
             raise ValueError(f"d must be a dict from ModelFreeProMP.to_dict, got {type(d).__name__}")
         if d.get("format", _FORMAT) != _FORMAT:
             raise ValueError(f"d is not a model-free ProMP (format {d.get('format')!r}, expected {_FORMAT!r})")
-        need = ("n_dof", "n_control", "position_basis", "control_basis", "weight_mean", "weight_cov")
+        # every entry to_dict writes: a missing one is refused, not replaced by the constructor's default (a
+        # file without its velocity mode loaded as 'forward', one without its duration as a 1-s movement)
+        need = ("n_dof", "n_control", "n_sensor", "position_basis", "control_basis", "sensor_basis", "duration",
+                "dt", "velocity", "weight_mean", "weight_cov", "observation_noise")
         missing = [k for k in need if k not in d]
         if missing:
             raise ValueError(f"d is missing the entries {missing}")
-        sb = d.get("sensor_basis")
-        out = cls(int(d["n_dof"]), int(d["n_control"]), d["weight_mean"], d["weight_cov"],
-                   basis_from_config(d["position_basis"]), basis_from_config(d["control_basis"]),
-                   None if sb is None else basis_from_config(sb), int(d.get("n_sensor", 0)),
-                   float(d.get("duration", 1.0)), None if d.get("dt") is None else float(d["dt"]),
-                   d.get("velocity", "forward"), d.get("observation_noise"))
+        sb = d["sensor_basis"]
+        # the values go to the constructor as they are: its checks refuse 1.5 DoFs or a duration of True
+        out = cls(d["n_dof"], d["n_control"], d["weight_mean"], d["weight_cov"],
+                  basis_from_config(d["position_basis"]), basis_from_config(d["control_basis"]),
+                  None if sb is None else basis_from_config(sb), d["n_sensor"], d["duration"], d["dt"],
+                  d["velocity"], d["observation_noise"])
         if "demonstrated_weight_mean" in d:
             out._demonstrated = out._replace(d["demonstrated_weight_mean"], d["demonstrated_weight_cov"])
         return out
@@ -736,12 +739,9 @@ class ModelFreeController:
             warnings.warn(f"ModelFreeController(speed={self.speed:g}) re-times the states but not the "
                           "controls, which keep the demonstrated tempo (see the speed parameter); the "
                           "reproduction will not follow the re-timed distribution", UserWarning, stacklevel=2)
-        try:
-            self.time_offset = float(time_offset)
-        except (TypeError, ValueError):
-            raise ValueError(f"time_offset must be a number of seconds, got {time_offset!r}") from None
-        if not math.isfinite(self.time_offset):
-            raise ValueError(f"time_offset must be finite, got {time_offset!r}")
+        if not is_number(time_offset):   # not float(): "0.05" or True (1 s) were taken
+            raise ValueError(f"time_offset must be a finite number of seconds, got {time_offset!r}")
+        self.time_offset = float(time_offset)
         if horizon is None:
             horizon = max(1, int(round(promp.duration / (self.speed * self.dt))))
         self.horizon = _count("horizon", horizon, 1)

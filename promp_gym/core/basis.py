@@ -231,7 +231,11 @@ def basis_from_config(config: dict) -> Basis:
     kinds = {"gaussian": GaussianBasis, "von_mises": VonMisesBasis}
     if config["kind"] not in kinds:
         raise ValueError(f"basis kind must be one of {sorted(kinds)}, got {config['kind']!r}")
-    return kinds[config["kind"]](int(config["n_basis"]), width=float(config["width"]))
+    missing = [k for k in ("n_basis", "width") if k not in config]
+    if missing:
+        raise ValueError(f"basis config {config!r} is missing {', '.join(missing)}")
+    # as they are: the constructor refuses n_basis=10.7 (int() made it 10) or a width of "0.1"
+    return kinds[config["kind"]](config["n_basis"], width=config["width"])
 
 
 def normalised_gaussians(x, centres, std) -> np.ndarray:

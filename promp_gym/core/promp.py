@@ -41,7 +41,14 @@ def _as_demo_list(demos, dt):
     """Return ``(list of (T_i, d) position arrays, dt)`` from any accepted demo format."""
     if hasattr(demos, "positions") and callable(demos.positions):
         pos = demos.positions()
-        dt = getattr(demos, "dt", dt) if dt is None else dt
+        recorded = getattr(demos, "dt", None)
+        if dt is not None and recorded is not None and is_number(dt) and not np.isclose(float(dt), float(recorded),
+                                                                                          rtol=1e-9, atol=0.0):
+            # a set's own step is the time between its samples: another dt stretched the movement (dt=0.02 on
+            # ViaPoint-v0's 0.01-s demonstrations made a 2-s primitive, 0 % success on the 1-s task)
+            raise ValueError(f"dt={dt!r}: the demonstrations were recorded every {recorded:g} s; leave dt out "
+                             "(a faster or slower movement: the controller's speed)")
+        dt = recorded if dt is None else dt
     else:
         pos = demos
     if isinstance(pos, np.ndarray) and pos.ndim == 3:
@@ -92,9 +99,9 @@ class ProMP:
         if isinstance(n_dof, bool) or not isinstance(n_dof, (int, np.integer)) or n_dof < 1:
             raise ValueError(f"n_dof must be a positive integer, got {n_dof!r}")
         dim = int(n_dof) * basis.n_basis
-        mean = np.asarray(weight_mean, dtype=float).reshape(-1)
+        mean = np.asarray(weight_mean, dtype=float)
         cov = np.asarray(weight_cov, dtype=float)
-        if mean.shape != (dim,):
+        if mean.shape != (dim,):   # a (K, d) or (d, K) array is refused, not flattened in an order it may not have
             raise ValueError(f"weight_mean must have shape ({dim},) for {n_dof} DoFs x "
                              f"{basis.n_basis} basis functions, got {np.shape(weight_mean)}")
         if cov.shape != (dim, dim):
@@ -264,7 +271,10 @@ class ProMP:
         :return: a new ProMP with ``mu_w^new = mu_w + L (y* - H mu_w)`` and
             ``Sigma_w^new = Sigma_w - L H Sigma_w``, ``L = Sigma_w H^T (Sigma_y^* + H Sigma_w H^T)^-1``.
         """
-        z_arr = np.asarray(z, dtype=float)
+        z_arr = np.asarray(z)
+        if z_arr.dtype.kind not in "iuf":   # True conditioned at phase 1, "0.5" at 0.5
+            raise ValueError(f"z must be a phase (a real number), got {z!r}")
+        z_arr = z_arr.astype(float)
         if z_arr.size != 1:
             raise ValueError(f"z must be one phase (a scalar), got shape {z_arr.shape}; to pass through "
                              f"several via-points, chain the calls: p.condition(z1, ...).condition(z2, ...)")
@@ -302,7 +312,11 @@ class ProMP:
         for name, val, row in (("q", q, phi), ("qd", qd, vel if need_vel else None)):
             if val is None:
                 continue
-            val = np.asarray(val, dtype=float).reshape(-1)
+            val = np.asarray(val)
+            if val.dtype.kind not in "iuf" or val.ndim > 1:   # a (1, 1, 1) array or a bool is refused, not cast
+                raise ValueError(f"{name} must be a real number or a vector of one value per conditioned DoF "
+                                 f"({m_dof}), got {val.tolist()!r}")
+            val = val.astype(float).reshape(-1)
             if val.shape != (m_dof,):
                 raise ValueError(f"{name} must have one value per conditioned DoF ({m_dof}), "
                                  f"got shape {np.shape(val)}")
@@ -311,7 +325,10 @@ class ProMP:
             blocks.append(row)
             target.append(val - ((mu2 if all_dofs else mu2[dofs]) @ row))     # y* - H mu_w
         m = m_dof * len(blocks)
-        c = np.asarray(cov, dtype=float)
+        c = np.asarray(cov)
+        if c.dtype.kind not in "iuf":       # cov=True was a variance of 1
+            raise ValueError(f"cov must be a variance, variances or an SPD matrix of real numbers, got {cov!r}")
+        c = c.astype(float)
         if c.ndim == 0:
             if not np.isfinite(c) or c <= 0:
                 raise ValueError(f"cov must be a positive variance (SPD), got {float(c)!r}")
@@ -660,8 +677,8 @@ class ProMP:
         missing = [k for k in ("basis", "n_dof", "weight_mean", "weight_cov", "duration") if k not in d]
         if missing:
             raise ValueError(f"not a ProMP dictionary (ProMP.to_dict()): missing {', '.join(missing)}")
-        return cls(basis_from_config(d["basis"]), int(d["n_dof"]), d["weight_mean"],
-                   d["weight_cov"], float(d["duration"]))
+        # as they are: the constructor's checks refuse n_dof=1.9 or duration=True (int()/float() took them)
+        return cls(basis_from_config(d["basis"]), d["n_dof"], d["weight_mean"], d["weight_cov"], d["duration"])
 
     def __repr__(self) -> str:
         return f"ProMP(n_dof={self.n_dof}, basis={self.basis!r}, duration={self.duration:g})"

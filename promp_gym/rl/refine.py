@@ -58,12 +58,13 @@ import json
 import math
 import os
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
 
-from ..core.checks import count, is_number, positive
+from ..core.checks import count, flag, is_number, positive
 from ..core.learning import nearest_spd
 from ..core.promp import ProMP
 from ..files import atomic_savefig, atomic_write_json
@@ -71,7 +72,7 @@ from .checkpoint import load_state, save_state, split_state
 from .wrapper import (DEFAULT_UNSTABLE_RETURN, EpisodicWeightSpace, principal_factor, require_weight_vector,
                       weight_distribution)
 
-__all__ = ["refine", "RefineResult", "ALGORITHMS", "episode_seed"]
+__all__ = ["refine", "RefineResult", "ALGORITHMS", "episode_seed", "CheckpointWarning"]
 
 ALGORITHMS = ("power", "reps", "cmaes", "ppo", "contextual_reps")
 EVAL_STREAM = 1_000_003
@@ -84,6 +85,12 @@ PPO_ACTION_SCALE = 3.0
 def episode_seed(seed: int, *keys: int) -> int:
     """A 31-bit seed derived from ``seed`` and the rollout's keys (iteration, index)."""
     return int(np.random.SeedSequence([int(seed), *[int(k) for k in keys]]).generate_state(1)[0] & 0x7FFFFFFF)
+
+
+class CheckpointWarning(UserWarning):
+    """:func:`refine` with an ``out_dir``: ``resume=True`` found no checkpoint there (a new run starts),
+    or ``resume=False`` found one (the new run replaces it and the learning curve).  The CLI prints its
+    own line for both and filters these."""
 
 
 @dataclass
@@ -456,8 +463,20 @@ def refine(policy, env_id: str | None = None, algorithm: str = "power", episodes
         raise TypeError(f"common_random_numbers must be None, True or False, got {common_random_numbers!r}")
     if start not in ("imitation", "random"):
         raise ValueError(f"start must be 'imitation' or 'random', got {start!r}")
+    resume = flag("resume", resume)    # a string such as "no" was true
+    if stop_iteration is not None:
+        stop_iteration = count("stop_iteration", stop_iteration)
     if resume and out_dir is None:
         raise ValueError("resume=True needs out_dir (where the checkpoint is)")
+    if out_dir is not None:
+        # said, not silent: a mistyped out_dir restarted a run, and resume=False replaced a previous one
+        found = os.path.exists(os.path.join(out_dir, "checkpoint.npz"))
+        if resume and not found:
+            warnings.warn(f"resume=True: no checkpoint in {out_dir}; starting a new run", CheckpointWarning,
+                          stacklevel=2)
+        elif found and not resume:
+            warnings.warn(f"a new run in {out_dir} replaces its checkpoint and learning curve (resume=True "
+                          "continues that run)", CheckpointWarning, stacklevel=2)
     env_id = env_id or policy.env_id
     if env_id is None:
         raise ValueError("env_id is needed: the policy names no task")

@@ -74,7 +74,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..control.model_free import ModelFreeProMP
-from ..core.checks import positive
+from ..core.checks import action_vector, is_number, positive
 from ..core.learning import nearest_spd
 from ..core.promp import ContextualProMP, ProMP
 from ..policy import ProMPPolicy, make_controller
@@ -265,8 +265,8 @@ class EpisodicWeightSpace(gym.Env):
         action_scale = positive("action_scale", action_scale)
         if not isinstance(deterministic, (bool, np.bool_)):
             raise TypeError(f"deterministic must be True or False, got {deterministic!r}")
-        if not math.isfinite(unstable_return):
-            raise ValueError(f"unstable_return must be finite, got {unstable_return!r}")
+        if not is_number(unstable_return):   # True was a return of 1.0
+            raise ValueError(f"unstable_return must be a finite number, got {unstable_return!r}")
         if isinstance(env, str):
             env = gym.make(env, **policy.env_kwargs)
         base = env.unwrapped
@@ -379,9 +379,8 @@ class EpisodicWeightSpace(gym.Env):
     def step(self, action):
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(action, dtype=float).reshape(-1)
-        if a.shape != self.action_space.shape:
-            raise ValueError(f"action must have shape {self.action_space.shape}, got {np.shape(action)}")
+        # one whitened weight vector; a (4, 10) array for Box(40,) is refused, not flattened
+        a = action_vector(action, self.action_space.shape[0], "whitened weights")
         info = {"task_seed": self._task_seed}
         ret, unstable, final = 0.0, False, {}
         if not np.all(np.isfinite(a)):

@@ -163,6 +163,11 @@ def test_bad_input_raises_errors_that_name_the_argument(primitives):
         PrimitiveMixture(primitives, offset_std=-0.1)
     with pytest.raises(ValueError, match="offset_mean"):
         PrimitiveMixture(primitives, offset_mean=[0.0, 0.1, 0.2])
+    # cast before: True was an offset of 1 s
+    with pytest.raises(ValueError, match=r"offset_mean must be a number or one number per primitive \(2\), got True"):
+        PrimitiveMixture(primitives, offset_mean=True)
+    with pytest.raises(ValueError, match=r"offset_mean must be a finite number of seconds, got True"):
+        offset_samples(True, 0.1, 3)
     with pytest.raises(ValueError, match="n_offsets"):
         PrimitiveMixture(primitives, n_offsets=0)
     with pytest.raises(ValueError, match="memory"):

@@ -549,3 +549,24 @@ def test_bad_input_raises_value_errors_that_name_the_argument(promp):
         ModelFreeProMP.from_dict({"format": "promp"})
     with pytest.raises(ValueError, match="missing"):
         ModelFreeProMP.from_dict({"n_dof": 1})
+    # cast before: "0.05" s, and True as a 1-s offset
+    for offset in ("0.05", True):
+        with pytest.raises(ValueError, match=r"time_offset must be a finite number of seconds, got"):
+            ModelFreeController(promp, time_offset=offset)
+
+
+def test_from_dict_takes_only_what_to_dict_wrote(promp):
+    """A dictionary without ``velocity`` or ``duration`` loaded with the constructor's defaults ('forward',
+    a 1-s movement) where the primitive was 'analytic' or 2 s long; n_dof=1.5 was cut to 1.  Refused now;
+    the whole dictionary still round-trips."""
+    d = promp.to_dict()
+    back = ModelFreeProMP.from_dict(d)
+    np.testing.assert_array_equal(back.weight_mean, promp.weight_mean)
+    assert (back.duration, back.dt, back.velocity) == (promp.duration, promp.dt, promp.velocity)
+    for key in ("velocity", "duration", "dt", "n_sensor", "observation_noise"):
+        with pytest.raises(ValueError, match=rf"d is missing the entries \['{key}'\]"):
+            ModelFreeProMP.from_dict({k: v for k, v in d.items() if k != key})
+    with pytest.raises(ValueError, match=r"n_dof must be a positive integer, got 1.5"):
+        ModelFreeProMP.from_dict({**d, "n_dof": 1.5})
+    with pytest.raises(ValueError, match=r"weight_mean must have shape \(\d+,\)"):
+        ModelFreeProMP.from_dict({**d, "weight_mean": d["weight_mean"].reshape(-1, 1)})

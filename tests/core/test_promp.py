@@ -263,6 +263,10 @@ def test_condition_with_plant_consistent_velocity_rows():
     ({"q": [1.0], "dofs": [0.5]}, r"dofs must be integer indices"),
     ({"q": [1.0, 0.0], "dofs": [0, 0]}, r"dofs must not repeat a DoF"),
     ({}, r"q and/or qd"),
+    # cast before: cov=True was a variance of 1, a (1, 2, 1) target was flattened
+    ({"q": [1.0, 0.0], "cov": True}, r"cov must be a variance, variances or an SPD matrix of real numbers"),
+    ({"q": [[[1.0], [0.0]]]}, r"q must be a real number or a vector of one value per conditioned DoF \(2\)"),
+    ({"qd": [True, False]}, r"qd must be a real number or a vector"),
 ])
 def test_condition_rejects_bad_input(kwargs, match):
     """Eq. 2.21-2.22 need Sigma_y* SPD: a zero variance, scalar or per entry, is refused as a negative one is
@@ -270,6 +274,57 @@ def test_condition_rejects_bad_input(kwargs, match):
     p = make_promp(seed=8)
     with pytest.raises(ValueError, match=match):
         p.condition(0.5, **kwargs)
+
+
+def test_condition_refuses_a_phase_that_is_not_a_number():
+    """``z=True`` conditioned at phase 1 and ``z="0.5"`` at 0.5; a one-element array still works."""
+    p = make_promp(seed=8)
+    for z in (True, "0.5"):
+        with pytest.raises(ValueError, match=r"z must be a phase \(a real number\), got"):
+            p.condition(z, q=[1.0, 0.0])
+    np.testing.assert_allclose(p.condition(np.array([0.5]), q=[1.0, 0.0]).weight_mean,
+                               p.condition(0.5, q=[1.0, 0.0]).weight_mean)
+    # one DoF: a scalar target is that DoF's value
+    one = make_promp(seed=8, n_dof=1)
+    np.testing.assert_allclose(one.condition(0.5, q=0.3).weight_mean, one.condition(0.5, q=[0.3]).weight_mean)
+
+
+def test_a_weight_mean_of_another_shape_is_refused_not_flattened():
+    """A (K, d) array has d*K entries, and flattening it row by row put DoF 0's weights into both DoFs
+    (mean at z=0 was [0.43, 0.57] for weights 0 and 1): only the documented (d*K,) vector is taken."""
+    basis = GaussianBasis(5)
+    w = np.vstack([np.zeros(5), np.ones(5)])              # (d, K): DoF 0 at 0, DoF 1 at 1
+    for bad in (w.T, w, w.reshape(10, 1)):
+        with pytest.raises(ValueError, match=r"weight_mean must have shape \(10,\) for 2 DoFs x 5 basis functions, "
+                                             rf"got \({bad.shape[0]}, {bad.shape[1]}\)"):
+            ProMP(basis, 2, bad, np.eye(10) * 1e-6)
+    mean, _ = ProMP(basis, 2, w.reshape(-1), np.eye(10) * 1e-6).state_distribution(np.array([0.0]))
+    np.testing.assert_allclose(mean[0, :2], [0.0, 1.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"n_dof": 1.9}, r"n_dof must be a positive integer, got 1.9"),
+    ({"duration": True}, r"duration must be a positive number of seconds, got True"),
+    ({"duration": "2.5"}, r"duration must be a positive number of seconds, got '2.5'"),
+    ({"basis": {"kind": "gaussian", "n_basis": 10.7, "width": 0.01}}, r"n_basis must be an integer >= 2, got 10.7"),
+    ({"basis": {"kind": "gaussian", "n_basis": 8}}, r"basis config .* is missing width"),
+])
+def test_from_dict_checks_its_fields_as_the_constructor_does(change, match):
+    """``int()``/``float()`` in from_dict took n_dof=1.9 as 1, n_basis=10.7 as 10 and duration=True as 1 s."""
+    d = make_promp(seed=3).to_dict()
+    with pytest.raises(ValueError, match=match):
+        ProMP.from_dict({**d, **change})
+
+
+def test_fit_refuses_a_dt_other_than_the_demonstrations_own():
+    """``ProMP.fit(demos, dt=0.02)`` on ViaPoint-v0's 0.01-s demonstrations made a 2-s primitive that
+    succeeded in 0 % of the 1-s task's episodes (100 % without dt), silently; ModelFreeProMP.fit refused."""
+    import promp_gym
+
+    demos = promp_gym.collect_demonstrations("promp_gym/ViaPoint-v0", n=5, seed=0)
+    with pytest.raises(ValueError, match=r"dt=0.02: the demonstrations were recorded every 0.01 s; leave dt out"):
+        ProMP.fit(demos, n_basis=10, dt=0.02)
+    assert ProMP.fit(demos, n_basis=10, dt=0.01).duration == ProMP.fit(demos, n_basis=10).duration == 1.0
 
 
 def test_condition_on_several_phases_at_once_says_to_chain():

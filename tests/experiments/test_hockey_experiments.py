@@ -234,10 +234,15 @@ def test_deterministic_execution_shoots_the_mean():
     try:
         det = [hx.execute(env, promp, 1, s, deterministic=True)[0]["distance"] for s in (0, 1)]
         sto = [hx.execute(env, promp, 1, s)[0]["distance"] for s in (0, 1)]
+        # episode i is reset with its own seed (10000 + i): on the measured state the reset postures differ,
+        # so two noise-free shots of one call do too (with reference feedback the PD pulls the arm onto the
+        # same reference before the strike, and they agree)
+        measured = [row["distance"] for row in hx.execute(env, promp, 2, 0, deterministic=True, feedback="measured")]
     finally:
         env.close()
     assert det[0] == det[1]
     assert sto[0] != sto[1]
+    assert abs(measured[0] - measured[1]) > 1e-3
 
 
 def test_cost_ratio_interval():

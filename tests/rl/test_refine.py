@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -307,12 +308,36 @@ def test_ppo_resume_continues_the_budget_and_keeps_the_curve(imitation, tmp_path
     ({"episodes": float("inf")}, "episodes must be a positive integer, got inf"),
     ({"episodes": 10.0}, "episodes must be a positive integer, got 10.0"),
     ({"n_envs": 1.0}, "n_envs must be a positive integer, got 1.0"),
+    # resume="no" was true (it resumed); stop_iteration=-3 stopped after the first iteration
+    ({"resume": "no", "out_dir": "unused"}, "resume must be True or False, got 'no'"),
+    ({"stop_iteration": -3}, "stop_iteration must be a positive integer, got -3"),
 ])
 def test_loop_settings_are_checked_before_training(imitation, bad, message):
     """Every algorithm checks the loop's settings (only the contextual path did: eval_episodes=0 gave
     NaN evaluations in the curve, batch_size=0 meant the default, seed=None a bare int() error)."""
     with pytest.raises(ValueError, match=message):
         refine(imitation, **{"algorithm": "reps", "episodes": 10, "progress": False, **bad})
+
+
+def test_a_run_that_starts_over_or_replaces_a_checkpoint_says_so(imitation, tmp_path):
+    """The CLI said both; the library did not: ``resume=True`` with a mistyped ``out_dir`` trained from
+    scratch, and ``resume=False`` replaced a previous run's checkpoint, silently.  Both warn now; a
+    resumed run with its checkpoint and a first run in a new folder do not."""
+    from promp_gym.rl.refine import CheckpointWarning
+
+    kw = dict(algorithm="power", episodes=20, batch_size=10, eval_every=1, eval_episodes=2, checkpoint_every=1,
+              progress=False)
+    run = str(tmp_path / "run")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CheckpointWarning)
+        refine(imitation, out_dir=run, stop_iteration=1, **kw)               # a new folder: nothing to say
+    with pytest.warns(CheckpointWarning, match=r"a new run in .*run replaces its checkpoint and learning curve"):
+        refine(imitation, out_dir=run, stop_iteration=1, **kw)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CheckpointWarning)
+        refine(imitation, out_dir=run, resume=True, **kw)                   # continues it: nothing to say
+    with pytest.warns(CheckpointWarning, match=r"resume=True: no checkpoint in .*elsewhere; starting a new run"):
+        refine(imitation, out_dir=str(tmp_path / "elsewhere"), resume=True, stop_iteration=1, **kw)
 
 
 def test_a_killed_training_run_leaves_a_loadable_checkpoint(tmp_path):

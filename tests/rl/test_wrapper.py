@@ -166,6 +166,12 @@ def test_bad_arguments(policy):
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action must have shape"):
         env.step(np.zeros(3))
+    # a (2, n/2) array has the right number of entries: it was flattened and run
+    n = env.action_space.shape[0]
+    with pytest.raises(ValueError, match=rf"action must have shape \({n},\) \(whitened weights\), got shape \(2, {n // 2}\)"):
+        env.step(np.zeros((2, n // 2)))
+    with pytest.raises(ValueError, match="unstable_return must be a finite number, got True"):
+        _env(policy, unstable_return=True)     # was a return of 1.0
 
 
 def test_a_task_of_another_shape_is_refused_at_construction(policy):

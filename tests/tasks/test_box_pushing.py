@@ -84,6 +84,24 @@ def test_same_seed_same_episode_other_seed_other_episode():
 
 
 # ------------------------------------------------------------------ hidden box position
+def test_the_box_position_is_drawn_after_the_joint_noise():
+    """The documented draw order of ``reset(seed)``: the joint noise U(-c, c)^4, then the box position
+    U(box_position_range), always drawn, so a fixed box (option or argument) leaves the posture of the
+    seed unchanged."""
+    from gymnasium.utils import seeding
+
+    env = BoxPushingEnv()
+    for seed in (0, 5):
+        rng, _ = seeding.np_random(seed)
+        c = env.reset_noise_scale
+        posture = env.init_qpos[:4] + rng.uniform(-c, c, 4)
+        box = float(rng.uniform(*env.box_position_range))
+        obs, info = env.reset(seed=seed)
+        np.testing.assert_array_equal(obs[:4], posture)
+        assert info["box_position"] == box
+        np.testing.assert_array_equal(env.reset(seed=seed, options={"box_position": 2.5})[0][:4], posture)
+
+
 def test_box_position_is_not_in_the_observation():
     env = BoxPushingEnv()
     inits = [env.reset(seed=7, options={"box_position": x})[0] for x in (2.0, 2.6, 3.0)]
@@ -112,6 +130,16 @@ def test_normal_box_is_pushed_to_the_target_heavy_box_does_not_move():
         assert abs(infos[-1]["box_displacement"]) < 1e-3
         assert infos[-1]["max_push_force"] > 10.0
         assert not infos[-1]["is_success"]
+
+
+def test_a_torque_beyond_the_motor_limits_is_clipped_and_said():
+    """The torques are clipped to the action space (the effort term sees the clipped ones); the step's
+    ``action_clipped`` says when (it was silent)."""
+    env = BoxPushingEnv()
+    env.reset(seed=0)
+    limits = env.action_space.high
+    assert env.step(3.0 * limits)[4]["action_clipped"] is True
+    assert env.step(0.5 * limits)[4]["action_clipped"] is False
 
 
 def test_a_box_short_of_its_target_fails_as_one_beyond_it(monkeypatch):
@@ -149,6 +177,9 @@ def test_force_sensor_reads_the_push_and_nothing_without_a_box():
     env = BoxPushingEnv()
     obs, _, infos = rollout(env, BoxPushingDemonstrator(env), seed=1, box=2.0)
     fx = obs[1:, 9]
+    # contact_time is the time of the first step whose push -F_x exceeds 0.5 N (infos[k]: step k, 0 the reset)
+    first = 1 + int(np.argmax([-info["force"][0] > 0.5 for info in infos[1:]]))
+    assert -infos[first]["force"][0] > 0.5 and infos[-1]["contact_time"] == pytest.approx(first * env.dt)
     contact = int(round(infos[-1]["contact_time"] / env.dt))
     assert np.all(np.abs(obs[: contact - 1, 9:]) < 0.05)       # free motion: ~0 (1 g fingertip)
     assert fx.min() < -5.0 and infos[-1]["max_push_force"] == pytest.approx(-fx.min())

@@ -114,6 +114,18 @@ def test_zero_action_holds_the_arm_and_misses_the_puck(env):
     assert final["final"] and final["puck_at_rest"] and not final["hit"] and not final["is_success"]
     np.testing.assert_allclose(obs["observation"][:7], start_posture(), atol=0.01)
     assert final["n_torque_clipped"] == 0 and all(r == 0.0 for r in rewards[:-1])
+    assert not any(info["action_clipped"] for info in infos)
+
+
+def test_an_acceleration_beyond_the_limit_is_clipped_and_said(env):
+    """The commanded joint accelerations are clipped to +-acceleration_limit (documented); the step's
+    ``action_clipped`` says when that happened (it was silent), as ``torque_clipped`` does for the motors."""
+    env.reset(seed=0)
+    a = np.zeros(7)
+    a[0] = 2 * env.acceleration_limit
+    assert env.step(a)[4]["action_clipped"] is True
+    a[0] = env.acceleration_limit
+    assert env.step(a)[4]["action_clipped"] is False
 
 
 def test_a_puck_short_of_its_goal_distance_fails(env):

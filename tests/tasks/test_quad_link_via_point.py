@@ -263,9 +263,11 @@ def test_effort_cost_counts_the_clipped_torque():
     env = QuadLinkViaPointEnv()
     env.reset(seed=0)
     limits = env.action_space.high
-    _, reward, *_ = env.step(-10.0 * limits)
+    _, reward, _, _, info = env.step(-10.0 * limits)
     assert reward == pytest.approx(-1e-4 * float(limits @ limits), rel=1e-12)
     np.testing.assert_allclose(env.data.qfrc_actuator, -limits)
+    assert info["action_clipped"] is True
+    assert env.step(0.5 * limits)[4]["action_clipped"] is False
 
 
 @pytest.mark.parametrize("make_env, demo_cls", [(QuadLinkViaPointEnv, QuadLinkViaPointDemonstrator),

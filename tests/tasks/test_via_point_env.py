@@ -141,10 +141,13 @@ def test_same_seed_same_episode():
 def test_clipping_step_after_end_and_nan_action():
     env = gym.make(ENV_ID, max_action=5.0, noise_std=0.0).unwrapped
     env.reset(seed=0)
-    obs, r, *_ = env.step(np.array([100.0]))
+    obs, r, _, _, info = env.step(np.array([100.0]))
     assert obs[1] == pytest.approx(0.05)                 # clipped to 5 m/s^2 for one step
     assert r == pytest.approx(-0.5 * 25.0)                # the clipped action is charged
-    for _ in range(99):
+    assert info["action_clipped"] is True                 # and the step says so (it was silent)
+    _, r, _, _, info = env.step(np.array([-5.0]))         # at the limit: nothing clipped
+    assert info["action_clipped"] is False and r == pytest.approx(-0.5 * 25.0)
+    for _ in range(98):
         env.step(np.zeros(1))
     with pytest.raises(RuntimeError, match="reset"):
         env.step(np.zeros(1))
@@ -288,7 +291,7 @@ def test_unknown_kwarg_names_itself():
 
 
 @pytest.mark.parametrize("target, tolerance, success", [(0.09, 0.1, True), (0.11, 0.1, False), (-0.11, 0.1, False),
-                                                         (0.19, 0.2, True)])
+                                                         (0.19, 0.2, True), (0.1, 0.1, True)])   # <=, as documented
 def test_success_is_every_via_point_within_the_tolerance(target, tolerance, success):
     """Noise-free with zero actions the position stays at the start, 0, so a via-point at ``q*`` is
     missed by ``|q*|``: success exactly when that is within ``tolerance`` (the random-action test

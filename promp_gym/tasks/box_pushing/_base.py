@@ -130,13 +130,15 @@ class PlanarArmEnv(CopyableMujocoEnv, MujocoEnv):
                                [self._t / self.horizon]]).astype(np.float64)
 
     def _apply_action(self, action):
-        """Validate, clip and simulate one control step; returns ``(u, unstable)``."""
+        """Validate, clip and simulate one control step; returns ``(u, unstable, clipped)``, ``u`` the
+        applied (clipped) torques, ``clipped`` whether an entry was outside the action space."""
         if self._t >= self.horizon or self._ended:
             raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
         u = action_vector(action, self.n_dof, "joint torques in N m")
         unstable = not np.all(np.isfinite(u))
         u = np.where(np.isfinite(u), u, 0.0)
         low, high = self.action_space.low, self.action_space.high
+        clipped = bool(np.any((u < low) | (u > high)))
         u = np.clip(u, low, high)
         before = self._warning_counts()
         self.do_simulation(u, self.frame_skip)
@@ -149,4 +151,4 @@ class PlanarArmEnv(CopyableMujocoEnv, MujocoEnv):
             # leave a finite state behind so that render() and the observation stay usable
             mujoco.mj_resetData(self.model, self.data)
             mujoco.mj_forward(self.model, self.data)
-        return u, unstable
+        return u, unstable, clipped

@@ -202,7 +202,8 @@ class BoxPushingEnv(PlanarArmEnv):
 
     Every step: ``phase``, ``box_position`` (current box centre x; absent without a box),
     ``force`` (``(F_x, F_z)``), ``ee_position``, ``path_error`` (distance to the reference
-    path), ``tracking_error`` (distance to the reference point of this time).  Final step:
+    path), ``tracking_error`` (distance to the reference point of this time), ``action_clipped``
+    (a torque was outside the action space and was clipped, as the reward's effort term sees it).  Final step:
     ``is_success``, ``box_final_position``, ``box_error`` (``x_box - x*``) and
     ``box_displacement`` (these three only with a box), ``max_path_error``, ``ee_end_error``,
     ``max_tracking_error``, ``max_push_force`` (largest ``-F_x``), ``contact_time`` (first
@@ -367,7 +368,7 @@ class BoxPushingEnv(PlanarArmEnv):
         return np.hypot(dx, p[..., 1] - PUSH_HEIGHT)
 
     def step(self, action):
-        u, unstable = self._apply_action(action)
+        u, unstable, clipped = self._apply_action(action)
         obs = self._get_obs()
         ee, force = self.ee_position, obs[-2:]
         tracking_error = float(np.linalg.norm(ee - self._ref[self._t]))
@@ -381,7 +382,7 @@ class BoxPushingEnv(PlanarArmEnv):
         reward = -(tracking_error ** 2 + 1e-4 * float(u @ u))
         terminated = self._t >= self.horizon or unstable
         info = {"phase": self._t / self.horizon, "force": force.copy(), "ee_position": ee,
-                "path_error": path_error, "tracking_error": tracking_error}
+                "path_error": path_error, "tracking_error": tracking_error, "action_clipped": clipped}
         if self._box_qpos is not None:
             info["box_position"] = self.box_x
         if terminated:

@@ -75,7 +75,8 @@ class QuadLinkViaPointEnv(PlanarArmEnv):
 
     ## Info
 
-    Every step: ``phase``, ``ee_position``.  Final step: ``is_success``, ``via_errors``
+    Every step: ``phase``, ``ee_position``, ``action_clipped`` (a torque was outside the action
+    space and was clipped, as the reward's effort term sees it).  Final step: ``is_success``, ``via_errors``
     (``(2, 2)`` signed errors ``p_ee - p*``, NaN for a via-point not reached), ``via_distances``,
     ``max_via_error``.
 
@@ -176,7 +177,7 @@ class QuadLinkViaPointEnv(PlanarArmEnv):
         return {"phase": 0.0}
 
     def step(self, action):
-        u, unstable = self._apply_action(action)
+        u, unstable, clipped = self._apply_action(action)
         obs = self._get_obs()
         ee = self.ee_position
         reward = -1e-4 * float(u @ u)
@@ -185,7 +186,7 @@ class QuadLinkViaPointEnv(PlanarArmEnv):
             self._via_errors[i] = err
             reward -= self.via_weight * float(err @ err)
         terminated = self._t >= self.horizon or unstable
-        info = {"phase": self._t / self.horizon, "ee_position": ee}
+        info = {"phase": self._t / self.horizon, "ee_position": ee, "action_clipped": clipped}
         if terminated:
             dist = np.linalg.norm(self._via_errors, axis=1)
             max_err = float(np.max(dist)) if np.all(np.isfinite(dist)) else np.inf

@@ -165,7 +165,8 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
 
     ## Info
 
-    Every step: ``phase``, ``final``, ``puck_position`` (x, y), ``puck_speed``,
+    Every step: ``phase``, ``final``, ``puck_position`` (x, y), ``puck_speed``, ``action_clipped``
+    (a commanded acceleration was beyond ``acceleration_limit`` and was clipped),
     ``torque_clipped`` (the inverse dynamics asked for more than the motor limits),
     ``constraint_torque`` (it needed large joint-limit constraint torques), ``hit`` (the puck
     has moved more than 1 cm).  Final step: ``is_success``, ``angle_error`` (degrees, wrapped),
@@ -480,7 +481,9 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
             raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
         a = action_vector(action, N, "joint accelerations in rad/s^2")
         unstable = not np.all(np.isfinite(a))
-        a = np.clip(np.where(np.isfinite(a), a, 0.0), -self.acceleration_limit, self.acceleration_limit)
+        a = np.where(np.isfinite(a), a, 0.0)
+        action_clipped = bool(np.any(np.abs(a) > self.acceleration_limit))
+        a = np.clip(a, -self.acceleration_limit, self.acceleration_limit)
         unstable = self._simulate(a) or unstable
         ctrl = self.inverse_dynamics
         self._n_clipped += int(ctrl.last_clipped)
@@ -499,7 +502,8 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
         obs = self._get_obs()
         self._hit = self._hit or obs["achieved_goal"][1] > 0.01
         info.update({"phase": self._t / self.horizon, "final": bool(final), "puck_position": self.puck_xy,
-                     "puck_speed": float(np.hypot(*self.puck_velocity)), "torque_clipped": bool(clipped),
+                     "puck_speed": float(np.hypot(*self.puck_velocity)), "action_clipped": action_clipped,
+                     "torque_clipped": bool(clipped),
                      "constraint_torque": bool(constraint), "hit": bool(self._hit)})
         if final:
             err_a = float(wrap_degrees(obs["achieved_goal"][0] - self._desired[0]))

@@ -31,7 +31,8 @@ class ViaPointEnv(gym.Env):
 
         C = sum_via via_weight * ||q(t_via) - q*||^2 + sum_t action_cost * ||u_t||^2,
 
-    where ``u_t`` is the commanded action (the noise is not charged).  The thesis gives
+    where ``u_t`` is the commanded action clipped to ``[-max_action, max_action]``, the
+    acceleration the plant receives (the noise is not charged).  The thesis gives
     no numbers for this set-up; the defaults below are this package's choice and all
     are arguments.  The demonstrator (:mod:`.demonstrator`) is the exact stochastic
     optimal controller of this linear-quadratic-Gaussian problem.
@@ -87,7 +88,9 @@ class ViaPointEnv(gym.Env):
 
     ## Info
 
-    Every step: ``cost`` (this step's cost), ``phase``.  Final step: ``is_success``,
+    Every step: ``cost`` (this step's cost), ``phase``, ``action_clipped`` (an entry of the
+    action was outside ``[-max_action, max_action]`` and was clipped, in the dynamics and the
+    cost alike).  Final step: ``is_success``,
     ``episode_cost``, ``via_errors`` (``(n_via, n_dof)`` signed errors ``q - q*``),
     ``max_via_error``, ``action_cost_total``, ``via_cost_total``.
 
@@ -210,6 +213,8 @@ class ViaPointEnv(gym.Env):
             unstable = True
         else:
             unstable = False
+        # the plant and the cost both take the clipped action; info says when it was clipped
+        clipped = bool(np.any(np.abs(u) > self.max_action))
         u = np.clip(u, -self.max_action, self.max_action)
         d = self.n_dof
         eps = self.np_random.normal(0.0, self.noise_std / np.sqrt(self.dt), d)
@@ -239,7 +244,7 @@ class ViaPointEnv(gym.Env):
         self._cost += cost
         terminated = self._t >= self.horizon or unstable
         self._ended = terminated
-        info = {"cost": cost, "phase": self._t / self.horizon}
+        info = {"cost": cost, "phase": self._t / self.horizon, "action_clipped": clipped}
         if unstable:
             info["sim_unstable"] = True
         if terminated:
