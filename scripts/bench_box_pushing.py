@@ -18,6 +18,12 @@ the settings of ``promp_gym.tasks.TASKS`` from the demonstration sets recorded w
 ``single`` (acceptance 5)
     One model-free primitive fitted on all 60 demonstrations, same conditions and numbers.
 
+``mixture_variants`` (diagnostics)
+    The same mixture with one controller setting changed, the same episode seeds, boxes at 2 m, at
+    3 m and uniform: ``offsets`` -- time offsets on (prior sigma_b = 0.1 s, 5 offsets per primitive;
+    the shipped setting has none, see the pilot below); ``no_correction`` -- the correction
+    controller off, which shows what adapts the push to a box between the demonstrated positions.
+
 ``heavy_box`` (acceptance 3)
     One primitive of the 20 heavy-box demonstrations (box at 2 m, 1000 kg, the demonstrator's
     pressing mode of ``TASKS``: a slow approach with ``gain=10``, then a push of about 15 N
@@ -152,6 +158,8 @@ CONDITIONS = {
     "uniform": ({}, None, PRIMITIVES),
     "no_box": ({"no_box": True}, None, ("no_box",)),
 }
+#: diagnostic settings of the mixture (``mixture_variants``): the changes to ``TASKS``' controller
+MIXTURE_VARIANTS = {"offsets": {"offset_std": 0.1, "n_offsets": 5}, "no_correction": {"correction": False}}
 HEAVY_TARGETS = ((0.6, -5.0), (0.8, -15.0))
 HEAVY_ACCURACY = 0.1 ** 2           # Sigma* of the force conditioning, N^2
 #: diagnostic heavy-box set: the compliant pusher without the pressing mode (it only tracks its reference)
@@ -375,6 +383,19 @@ def run(quick: bool, demo_seed: int) -> dict:
                          for k, name in enumerate(CONDITIONS)}
     print("mixture done", round(time.perf_counter() - t0), "s", flush=True)
 
+    # diagnostics of two settings of the mixture (same primitives, same episode seeds): time offsets
+    # switched on (the pilot that turned them off is in the module docstring), and the correction off
+    # (what adapts the push to a box between the demonstrated positions)
+    result["mixture_variants"] = {}
+    for variant, change in MIXTURE_VARIANTS.items():
+        policy = ProMPPolicy(mixture.primitives, BOX, controller="mixture", seed=demo_seed,
+                             **{**TASKS[BOX]["controller"], **change})
+        result["mixture_variants"][variant] = {
+            "controller_change": change,
+            **{name: box_condition(policy, name, n, SEEDS["mixture"] + 100_000 * k, bands, ceilings)
+               for k, name in enumerate(CONDITIONS) if name != "no_box"}}
+    print("mixture variants done", round(time.perf_counter() - t0), "s", flush=True)
+
     # acceptance 5: one primitive on all demonstrations
     fit_cfg = {k: v for k, v in TASKS[BOX]["fit"].items() if k not in ("kind", "primitives", "seed", "eval_env_kwargs")}
     single_promp = fit_primitive(merge_demonstrations([sets[p] for p in PRIMITIVES]), BOX, **fit_cfg)
@@ -433,6 +454,10 @@ def _print(r):
             print(f"{c:<10} {policy:<8} {100 * row['success_rate']:>7.1f}% {100 * row['in_band']:>7.1f}% "
                   f"{100 * row['in_band_both']:>6.1f}% {100 * row['demonstrator_in_band']['in_band']:>5.1f}% "
                   f"{100 * row['correction_fraction']:>5.1f}%")
+    for variant, rows in r.get("mixture_variants", {}).items():
+        print(f"mixture, {variant} {rows['controller_change']}: " + ", ".join(
+            f"{c} {100 * row['success_rate']:.0f}% (corr. {100 * row['correction_fraction']:.1f}%)"
+            for c, row in rows.items() if c != "controller_change"))
     for key in ("heavy_box", "heavy_box_tracking"):
         h = r[key]
         print(f"{key}: force in band {100 * h['force_in_band']:.1f}% (from 0.6 s: {100 * h['force_in_band_from_0.6s']:.1f}%), "
