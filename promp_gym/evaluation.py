@@ -231,6 +231,8 @@ def evaluate_shipped(policies_dir: str | None = None, tasks=None, n_episodes: in
     if not os.path.isdir(policies_dir):
         raise ValueError(f"policies_dir {policies_dir!r} is not a folder{hint}")
     # checked here, before any file is read, so that a bad argument is not reported as a bad file
+    if isinstance(tasks, str):   # a substring test against the task IDs, then "no policy for ['p', 'r', ...]"
+        raise TypeError(f"tasks must be a list of task IDs, got the string {tasks!r}: pass [{tasks!r}]")
     count("seed", seed, minimum=0)
     count("n_episodes", n_episodes)
     rows = []

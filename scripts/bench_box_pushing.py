@@ -105,7 +105,10 @@ everywhere (mixture in band 87-96% against 81-90%; via-point correction 10.7% ag
   slides ahead and the state leaves every primitive's distribution), with it in 100%;
 * a single offset ``b = 0`` per primitive: a Gaussian prior with sigma_b = 0.1 s (5 offsets)
   lowered pilot success at the demonstrated positions from 100% to 70-80% (delayed offsets of
-  the resting start are as likely as the true one and get selected);
+  the resting start are as likely as the true one and get selected).  On the shipped seed 0 the
+  ``mixture_variants`` row measures them now: success as without (100 / 96 / 100% at 2 m / 3 m /
+  uniform), but 15-20 points less of the time in band (78.7 / 70.9 / 76.7% against 93.6 / 90.4 /
+  94.3%); the pilot's loss of success did not reproduce there, the setting was not re-chosen;
 * for the via-point task, demonstrations with a posture spread of 0.15 rad (the demonstrator's
   default is 0.3): a Gaussian over joint trajectories fitted to the 0.3-rad set puts only
   55-65% of its own samples within 5 cm of both via-points (the demonstrations themselves are

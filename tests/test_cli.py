@@ -117,6 +117,9 @@ def test_demos_then_fit_from_file_then_evaluate(tmp_path, capsys):
     from promp_gym.evaluation import evaluate_shipped
     with pytest.raises(ValueError, match="Broken-v0.npz"):
         evaluate_shipped(str(pol_dir), n_episodes=5)
+    # one task as a string was a substring test, then "no shipped policy for ['p', 'r', 'o', ...]"
+    with pytest.raises(TypeError, match=r"tasks must be a list of task IDs, got the string 'promp_gym/ViaPoint-v0'"):
+        evaluate_shipped(str(pol_dir), tasks="promp_gym/ViaPoint-v0", n_episodes=5)
     # --seed reaches the evaluation: the row is evaluate_shipped's with that seed, another seed's differs
     os.remove(pol_dir / "Broken-v0.npz")
     for seed in ("7", "0"):
@@ -715,7 +718,7 @@ def test_every_fit_option_is_recorded_so_that_the_command_reruns(tmp_path):
     assert command == ("promp-gym fit promp_gym/ViaPoint-v0 --n-demos 8 --width-factor 1.5 --regularization jerk "
                        "--eval-episodes 2")
     assert main(shlex.split(command)[1:] + ["--out", str(tmp_path / "b.npz")]) == 0
-    policy, _ = fit_task("promp_gym/ViaPoint-v0", eval_episodes=2, n_demos=8, jerk_weight=1e-10)
+    policy, _ = fit_task("promp_gym/ViaPoint-v0", eval_episodes=2, n_demos=8, regularization="jerk", jerk_weight=1e-10)
     assert policy.metadata["training"]["command"] is None
     assert policy.metadata["training"]["fit"]["jerk_weight"] == 1e-10
 

@@ -298,7 +298,7 @@ class InverseCovarianceController:
         self.position_regularization = _positive("position_regularization", reg, allow_zero=True)
         self.max_stiffness = (1.0 / self.dt ** 2 if max_stiffness is None
                               else _positive("max_stiffness", max_stiffness))
-        self.feedforward = bool(feedforward)
+        self.feedforward = flag("feedforward", feedforward)   # (bool("no") was True)
         d = mean.shape[1] // 2
         self.n_dof = d
         self.mean = mean

@@ -338,7 +338,10 @@ class ModelBasedController:
     :param distribution: a :class:`~promp_gym.core.promp.ProMP` or a blended/combined
         distribution (anything with ``joint_moments(z, z_next, speed, dt, velocity)``).
     :param dynamics: the plant, :class:`~promp_gym.core.dynamics.LinearDynamics`.
-    :param horizon: number of control steps; default ``round(duration / (speed * dt))``.
+    :param horizon: number of control steps; default ``round(duration / (speed * dt))``.  A shorter
+        one runs only the start of the movement (phase ``horizon speed dt / duration`` at the end), a
+        longer one holds the end state (phase 1) past the movement; :class:`~promp_gym.ProMPPolicy`
+        sets it to its env's episode and says when the movement and the episode differ.
     :param speed: temporal modulation factor (Eq. 2.5): ``z_t = speed * t * dt / duration``.
     :param regularization: added to ``Sigma_t`` before inverting: a scalar, a pair
         ``(position, velocity)`` of variances, or an ``(n, n)`` matrix (:func:`state_regularization`,

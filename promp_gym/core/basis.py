@@ -116,7 +116,9 @@ class Basis(abc.ABC):
 
     def all_derivatives(self, z, max_order: int = 3, check: bool = True):
         """List ``[phi, phi', ..., phi^(max_order)]``, each ``S + (n_basis,)``."""
-        if max_order not in (0, 1, 2, 3):
+        # an int: True was order 1, and 2.0 passed this test and failed at the list index, unnamed
+        if isinstance(max_order, (bool, np.bool_)) or not isinstance(max_order, (int, np.integer)) \
+                or max_order not in (0, 1, 2, 3):
             raise ValueError(f"derivative must be 0, 1, 2 or 3, got {max_order!r}")
         z = self.check_phase(z) if check else np.asarray(z, dtype=float)
         if max_order == 0:

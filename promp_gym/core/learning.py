@@ -108,8 +108,13 @@ def fit_weights(phi: np.ndarray, y: np.ndarray, ridge: float = 1e-12,
     :param jerk_weight: weight of the squared-jerk penalty.
     :return: ``(d, K)`` weights.
     """
+    if not is_number(jerk_weight) or jerk_weight < 0:
+        raise ValueError(f"jerk_weight must be a number >= 0, got {jerk_weight!r}")
+    if jerk is not None and jerk_weight == 0:
+        raise ValueError("jerk is given but jerk_weight is 0, so the jerk penalty would be ignored: pass "
+                         "jerk_weight > 0 or leave jerk out")
     g = phi.T @ phi + ridge * np.eye(phi.shape[1])
-    if jerk is not None and jerk_weight > 0:
+    if jerk is not None:
         g = g + jerk_weight * (jerk.T @ jerk)
     rhs = phi.T @ y
     try:
@@ -204,7 +209,11 @@ def em_weight_distribution(phis, ys, mean0, cov0, obs_noise: float = 1e-6, max_i
         raise ValueError(f"phis and ys must be non-empty lists of the same length (one entry per segment), "
                          f"got {len(phis)} and {len(ys)}")
     phis = [np.asarray(p, dtype=float) for p in phis]
-    ys = [np.asarray(y, dtype=float).reshape(-1) for y in ys]
+    ys = [np.asarray(y, dtype=float) for y in ys]
+    for i, y in enumerate(ys):
+        if y.ndim != 1:   # a (T, d) segment was flattened time-major against DoF-major rows: a wrong mean
+            raise ValueError(f"segment {i}: ys[{i}] must be a 1-D vector of T_i observations (stacked in the "
+                             f"order of phis[{i}]'s rows), got shape {y.shape}")
     for i, (p, y) in enumerate(zip(phis, ys)):
         if p.ndim != 2 or p.shape[1] != dim or p.shape[0] != y.size or y.size == 0:
             raise ValueError(f"segment {i}: phis[{i}] must have shape (T_i, {dim}) and ys[{i}] T_i > 0 entries, "

@@ -37,6 +37,14 @@ __all__ = ["ProMP", "ContextualProMP", "BlendedDistribution", "blend"]
 _VELOCITY_MODES = ("analytic", "forward", "backward")
 
 
+def _width_factor(width, width_factor) -> float:
+    """``width_factor`` of a fit (default 1); giving it beside ``width`` is an error, not ignored."""
+    if width is not None and width_factor is not None:
+        raise ValueError(f"width={width!r} and width_factor={width_factor!r}: the basis takes one of the two "
+                         "(width_factor only sets the width when width is None)")
+    return 1.0 if width_factor is None else width_factor
+
+
 def _as_demo_list(demos, dt):
     """Return ``(list of (T_i, d) position arrays, dt)`` from any accepted demo format."""
     if hasattr(demos, "positions") and callable(demos.positions):
@@ -396,7 +404,10 @@ class ProMP:
         if not promps or not all(isinstance(p, ProMP) for p in promps):
             raise TypeError("promps must be a non-empty sequence of ProMP")
         try:
-            acts = np.ones(len(promps)) if activations is None else np.asarray(activations, dtype=float)
+            acts = np.ones(len(promps)) if activations is None else np.asarray(activations)
+            if acts.dtype.kind not in "iuf":   # strings and bools were cast ("0.5", True)
+                raise TypeError
+            acts = acts.astype(float)
         except (TypeError, ValueError):
             raise ValueError(f"activations must be numbers in [0, 1], one per primitive (constant over the "
                              f"movement; time-varying activations are promp_gym.blend's), got {activations!r}") from None
@@ -432,9 +443,9 @@ class ProMP:
 
     # ---------------------------------------------------------------- learning
     @classmethod
-    def fit(cls, demos, n_basis: int = 20, width: float | None = None, width_factor: float = 1.0,
+    def fit(cls, demos, n_basis: int = 20, width: float | None = None, width_factor: float | None = None,
             basis: str = "gaussian", regularization: str = "ridge", ridge: float = 1e-12,
-            jerk_weight: float = 1e-12, prior_scale: float = 1e-6, prior_dof: float = 0.0,
+            jerk_weight: float | None = None, prior_scale: float = 1e-6, prior_dof: float = 0.0,
             alpha: float | None = None, dt: float | None = None) -> "ProMP":
         """Learn a ProMP from demonstrations (Alg. 1, Eq. 2.11-2.14).
 
@@ -446,6 +457,8 @@ class ProMP:
             ``(N, T, n_dof)`` array.
         :param n_basis: number of basis functions per DoF.
         :param width: basis width ``h`` (Eq. 2.6); default from ``width_factor``.
+        :param width_factor: the width in units of the centre spacing when ``width`` is None
+            (default 1; giving both is an error: one of them would be ignored).
         :param basis: ``"gaussian"`` (strokes) or ``"von_mises"`` (rhythmic).
         :param regularization: ``"ridge"`` (Eq. 2.11) or ``"jerk"`` (Eq. 2.12).
         :param ridge: ``lambda`` of Eq. 2.11, also added under the jerk penalty.
@@ -455,6 +468,7 @@ class ProMP:
             (20 bases) it lowers the fits' RMS jerk by about 1 % (1e-8: by two thirds, with a
             five times larger fit residual).  Table 2.2's pilot (``scripts/bench_via_point.py``)
             found the cost lowest at 1e-13 to 1e-12 and rising above, so the default stays small.
+            Only with ``regularization="jerk"``: given with ``"ridge"`` it is an error (it was ignored).
         :param prior_scale, prior_dof: inverse-Wishart prior of Eq. 2.14 (``prior_scale`` is
             absolute, in the weights' squared units: scale it with data in small units,
             :func:`~promp_gym.core.learning.weight_distribution`).
@@ -472,8 +486,14 @@ class ProMP:
                 "the prior covariance alpha*I (thesis footnote 2)")
         if not is_number(ridge) or ridge < 0:
             raise ValueError(f"ridge must be a number >= 0, got {ridge!r}")
+        if jerk_weight is not None and regularization != "jerk":
+            raise ValueError(f"jerk_weight={jerk_weight!r} weighs the jerk penalty of regularization='jerk'; with "
+                             f"regularization={regularization!r} it would be ignored: pass regularization='jerk' "
+                             "or leave jerk_weight out")
+        jerk_weight = 1e-12 if jerk_weight is None else jerk_weight
         if not is_number(jerk_weight) or jerk_weight < 0:
             raise ValueError(f"jerk_weight must be a number >= 0, got {jerk_weight!r}")
+        width_factor = _width_factor(width, width_factor)
         if dt is not None and (not is_number(dt) or dt <= 0):
             raise ValueError(f"dt must be a positive number of seconds or None, got {dt!r}")
         kinds = {"gaussian": GaussianBasis, "von_mises": VonMisesBasis}
@@ -502,7 +522,7 @@ class ProMP:
 
     @classmethod
     def fit_periodic(cls, trajectory, dt: float, n_basis: int = 10, width: float | None = None,
-                     width_factor: float = 1.0, period: float | None = None, n_segments: int | None = None,
+                     width_factor: float | None = None, period: float | None = None, n_segments: int | None = None,
                      segment_length=(0.3, 0.7), ridge: float = 1e-2, obs_noise: float | None = None,
                      max_iter: int = 200, tol: float = 1e-6, seed=None, max_harmonic: int = 4) -> "ProMP":
         """Learn a rhythmic ProMP from one trajectory of several periods (Alg. 2, Eq. 2.15-2.19).
@@ -586,7 +606,7 @@ class ProMP:
             raise ValueError(f"segment_length must be (lo, hi) fractions of a period with 0 < lo <= hi < 1, "
                              f"got {segment_length!r}")
         n_t, d = y.shape
-        b = VonMisesBasis(n_basis, width=width, width_factor=width_factor)
+        b = VonMisesBasis(n_basis, width=width, width_factor=_width_factor(width, width_factor))
         if period is None:
             centred = (y - y.mean(axis=0)) * np.hanning(n_t)[:, None]
             power = (np.abs(np.fft.rfft(centred, axis=0)) ** 2).sum(axis=1)
@@ -786,7 +806,10 @@ class ContextualProMP:
 
     def promp(self, context) -> ProMP:
         """The ProMP for the task parameters ``context`` (shape ``(n_context,)``)."""
-        s = np.atleast_1d(np.asarray(context, dtype=float))
+        s = np.atleast_1d(np.asarray(context))
+        if s.dtype.kind not in "iuf":   # "0.3" and True were cast
+            raise ValueError(f"context must be {self.n_context} real numbers, got {context!r}")
+        s = s.astype(float)
         if s.shape != (self.n_context,):
             raise ValueError(f"context must have shape ({self.n_context},), got {s.shape}")
         if not np.all(np.isfinite(s)):

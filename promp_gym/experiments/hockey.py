@@ -112,11 +112,11 @@ ANGLE_SET_DISTANCE = 1.5
 def costs(angle, distance) -> dict:
     """Per-shot costs of Table 2.4 (see the module docstring)."""
     angle, distance = np.asarray(angle, dtype=float), np.asarray(distance, dtype=float)
-    try:
-        np.broadcast_shapes(angle.shape, distance.shape)
-    except ValueError:
-        raise ValueError(f"angle and distance must have one value per shot (or broadcast: a scalar), got shapes "
-                         f"{angle.shape} and {distance.shape}") from None
+    # one value per shot (1-D) or a scalar: a column of angles against a row of distances broadcast to
+    # every angle with every distance (a (3, 3) table whose std is not the shots')
+    if angle.ndim > 1 or distance.ndim > 1 or (angle.ndim == distance.ndim == 1 and angle.shape != distance.shape):
+        raise ValueError(f"angle and distance must have one value per shot (1-D arrays of one length, or a "
+                         f"scalar), got shapes {angle.shape} and {distance.shape}")
     c_dist = (angle / ANGLE_SCALE) ** 2
     c_angle = ((distance - ANGLE_SET_DISTANCE) / DISTANCE_SCALE) ** 2
     return {"distance_cost": c_dist, "angle_cost": c_angle, "combination_cost": c_dist + c_angle}
@@ -161,7 +161,7 @@ def cost_ratio_interval(demo_costs, rep_costs, n_boot: int = 2000, level: float 
         raise ValueError(f"n_boot must be a positive integer, got {n_boot!r}")
     if not 0 < level < 1:
         raise ValueError(f"level must be in (0, 1), got {level!r}")
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_seed(seed))   # (True ran as seed 1, 1.5 failed in numpy unnamed)
     dm = d[rng.integers(0, d.size, (int(n_boot), d.size))].mean(axis=1)
     rm = r[rng.integers(0, r.size, (int(n_boot), r.size))].mean(axis=1)
     ratio = rm / dm

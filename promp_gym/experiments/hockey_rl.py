@@ -47,6 +47,9 @@ def rl_env_kwargs(angle_range=TABLE_ANGLE_RANGE, distance: float = ANGLE_SET_DIS
     lo, hi = (float(v) for v in angle_range)
     if not (math.isfinite(lo) and math.isfinite(hi) and -90.0 <= lo < hi <= 90.0):
         raise ValueError(f"angle_range must be (lo, hi) degrees with -90 <= lo < hi <= 90, got {angle_range!r}")
+    taken = sorted({"goal_angle_range", "goal_distance_range"} & set(extra))
+    if taken:   # they replaced angle_range and distance silently (the context features kept angle_range)
+        raise ValueError(f"{', '.join(taken)}: set by angle_range and distance; pass those instead")
     return {"goal_angle_range": (lo, hi), "goal_distance_range": (float(distance), float(distance)), **extra}
 
 
@@ -78,7 +81,7 @@ def conditioned_policy(seed: int = 0, angle_range=TABLE_ANGLE_RANGE, distance: f
     episodes = ds.episodes if n_demos is None else ds.episodes[:n_demos]
     positions = ds.positions() if n_demos is None else ds.positions()[:n_demos]
     contexts = np.array([[ep["infos"]["rest_angle"]] for ep in episodes])
-    fitted = ContextualProMP.fit(positions, contexts, n_basis=int(n_basis), dt=ds.dt)
+    fitted = ContextualProMP.fit(positions, contexts, n_basis=n_basis, dt=ds.dt)   # (int() ran 12.9 as 12)
     lo, hi = (float(v) for v in angle_range)
     params = ({"low": [lo], "high": [hi], "n_centres": rbf_centres, "width": rbf_width}
               if context_features == "rbf" else None)

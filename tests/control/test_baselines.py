@@ -188,6 +188,8 @@ def test_inverse_covariance_from_moments_matches_the_promp_version(via_promp):
 
 # ---------------------------------------------------------------------- validation
 def test_bad_input_names_the_argument(via_promp):
+    with pytest.raises(ValueError, match="feedforward must be True or False, got 'no'"):   # bool("no") was True
+        InverseCovarianceController(via_promp, DT, feedforward="no")
     q = _smooth_trajectory()
     with pytest.raises(ValueError, match="stiffness"):
         DMPController(q, DT, stiffness=-1.0)

@@ -437,3 +437,22 @@ def test_em_learns_rhythmic_distribution_from_partial_segments():
     np.testing.assert_allclose(p @ m, p @ w.mean(0), atol=0.01)
     ratio = np.sqrt(np.einsum("tk,kl,tl->t", p, c, p) / np.einsum("tk,kl,tl->t", p, np.cov(w.T), p))
     assert np.all((ratio > 0.95) & (ratio < 1.05))
+
+
+def test_em_and_fit_weights_refuse_what_they_would_misread():
+    """A (T, d) segment passed the size check and was flattened time-major against DoF-major rows (a
+    wrong mean); a negative jerk_weight, or a jerk matrix without a weight, was silently ignored."""
+    z = np.linspace(0.0, 0.4, 30)
+    phi = np.kron(np.eye(2), GaussianBasis(5)(z))          # DoF-major rows, as fit_periodic builds them
+    seg = np.column_stack([np.sin(z), np.cos(z)])          # (30, 2)
+    with pytest.raises(ValueError, match=r"segment 0: ys\[0\] must be a 1-D vector of T_i observations .* "
+                                         r"got shape \(30, 2\)"):
+        em_weight_distribution([phi], [seg], np.zeros(10), np.eye(10))
+    mean, _, _ = em_weight_distribution([phi] * 2, [seg.T.reshape(-1)] * 2, np.zeros(10), np.eye(10))
+    assert np.all(np.isfinite(mean))
+    b = GaussianBasis(5)
+    p1, jerk = b(z), b(z, 3)
+    with pytest.raises(ValueError, match="jerk_weight must be a number >= 0, got -1"):
+        fit_weights(p1, seg, jerk=jerk, jerk_weight=-1)
+    with pytest.raises(ValueError, match="jerk is given but jerk_weight is 0"):
+        fit_weights(p1, seg, jerk=jerk)

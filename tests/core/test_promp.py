@@ -942,3 +942,34 @@ def test_fit_periodic_wants_one_trajectory_not_a_demonstration_set():
         ProMP.fit_periodic(demos, 0.01)
     with pytest.raises(TypeError, match="array of numbers"):
         ProMP.fit_periodic([{"q": 1}] * 10, 0.01)
+
+
+def test_fit_settings_that_would_be_ignored_are_refused():
+    """``jerk_weight`` with ridge regression and ``width_factor`` beside ``width`` gave fits identical to
+    the defaults (difference 0.0), silently."""
+    rng = np.random.default_rng(0)
+    demos = [np.cumsum(rng.normal(size=(40, 2)), axis=0) * 0.01 for _ in range(5)]
+    with pytest.raises(ValueError, match=r"jerk_weight=0.01 weighs the jerk penalty of regularization='jerk'"):
+        ProMP.fit(demos, n_basis=8, dt=0.02, jerk_weight=1e-2)
+    jerk = ProMP.fit(demos, n_basis=8, dt=0.02, regularization="jerk", jerk_weight=1e-2)
+    assert not np.allclose(jerk.weight_mean, ProMP.fit(demos, n_basis=8, dt=0.02).weight_mean)
+    with pytest.raises(ValueError, match=r"width=0.05 and width_factor=3.0: the basis takes one of the two"):
+        ProMP.fit(demos, n_basis=8, dt=0.02, width=0.05, width_factor=3.0)
+    wide = ProMP.fit(demos, n_basis=8, dt=0.02, width_factor=3.0)
+    assert wide.basis.width == GaussianBasis(8, width_factor=3.0).width
+
+
+def test_numbers_given_as_text_or_bools_are_refused():
+    """``product`` activations ``["1", "0.5"]``, a context ``"0.3"`` or ``True``, a basis derivative
+    ``True`` (order 1) or ``2.0`` (a bare list-index TypeError) were cast or failed unnamed."""
+    p = make_promp(seed=1)
+    with pytest.raises(ValueError, match="activations must be numbers in"):
+        ProMP.product([p, p], ["1", "0.5"])
+    np.testing.assert_allclose(ProMP.product([p, p], [1, 1]).weight_mean, p.weight_mean, atol=1e-9)
+    cp = ContextualProMP(p.basis, p.n_dof, np.zeros((p.dim, 1)), p.weight_mean, p.weight_cov, 1.0)
+    for context in ("0.3", True):
+        with pytest.raises(ValueError, match="context must be 1 real numbers"):
+            cp.promp(context)
+    for derivative in (True, 2.0):
+        with pytest.raises(ValueError, match="derivative must be 0, 1, 2 or 3"):
+            GaussianBasis(8)(np.array([0.5]), derivative)

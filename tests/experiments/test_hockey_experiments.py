@@ -84,6 +84,12 @@ def test_the_experiment_functions_name_bad_input():
             hx.playback(made, promp, bad)
     with pytest.raises(ValueError, match="angle and distance must have one value per shot"):
         hx.costs([0.0, 3.0, 1.0], [1.5, 1.6])
+    # a column of angles against a row of distances broadcast to a (3, 3) table of every pair
+    with pytest.raises(ValueError, match=r"one value per shot .* got shapes \(3, 1\) and \(3,\)"):
+        hx.costs([[1.0], [-2.0], [3.0]], [1.5, 1.9, 1.4])
+    assert hx.costs(2.0, [1.5, 1.6])["combination_cost"].shape == (2,)      # a scalar still broadcasts
+    with pytest.raises(ValueError, match="seed must be a non-negative integer, got True"):
+        hx.cost_ratio_interval([1.0, 2.0], [1.0, 3.0], seed=True)
     with pytest.raises(ValueError, match="rows must hold at least one execution"):
         hx.stats([])
 

@@ -310,11 +310,15 @@ def test_refinement_env_arguments_and_their_range():
     for bad in ((10, 10), (20, -20), (-100, 0), (0, 95), (0, float("nan"))):
         with pytest.raises(ValueError, match="angle_range"):
             rl_env_kwargs(bad)
+    # env arguments that replaced angle_range and distance silently (the rbf features kept angle_range)
+    with pytest.raises(ValueError, match="goal_angle_range: set by angle_range and distance; pass those"):
+        rl_env_kwargs((-10, 10), 1.5, goal_angle_range=(-30, 30))
 
 
 @pytest.mark.parametrize("kwargs, match", [({"seed": 1.5}, "seed must be a non-negative integer, got 1.5"),
                                            ({"n_demos": -3}, "n_demos must be an integer >= 2, got -3"),
-                                           ({"n_demos": 11}, "n_demos must be at most the angle set's 10")])
+                                           ({"n_demos": 11}, "n_demos must be at most the angle set's 10"),
+                                           ({"n_basis": 12.9}, "n_basis must be an integer >= 2, got 12.9")])
 def test_the_conditioned_policy_refuses_a_float_seed_and_a_bad_demonstration_count(kwargs, match):
     # seed=1.5 ran as seed 1 (and recorded 1); n_demos=-3 fitted the first 7 demonstrations
     with pytest.raises(ValueError, match=match):

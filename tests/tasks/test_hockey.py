@@ -237,6 +237,21 @@ def test_bad_step_and_reset_input(env):
         env.reset(seed=0, options={"goal": (0.0,)})
     with pytest.raises(ValueError, match="options"):
         env.reset(seed=0, options={"puck": 1})
+    # cast or reshaped before: (True, 1.5) aimed at 1 degree; a (7, 2) reference interleaved q and qd;
+    # info {"final": "no"} was scored as final
+    with pytest.raises(ValueError, match=r"options\['goal'\] must be \(angle in degrees"):
+        env.reset(seed=0, options={"goal": (True, 1.5)})
+    env.reset(seed=0)
+    y = np.arange(14.0)
+    with pytest.raises(ValueError, match=r"y must be 14 numbers \[q, qd\] \(shape \(14,\)\), got \(7, 2\)"):
+        env.set_reference_state(np.c_[y[:7], y[7:]])
+    env.set_reference_state(y)
+    np.testing.assert_array_equal(env.reference_state(), y)
+    for final in ("no", 1, [1, 0]):
+        with pytest.raises(ValueError, match=r"info\['final'\] must be a bool or one bool per goal"):
+            env.compute_reward(np.array([[5.0, 1.0], [0.0, 1.5]]), np.array([[0.0, 1.5], [0.0, 1.5]]), {"final": final})
+    with pytest.raises(ValueError, match="each info's 'final' must be a bool"):
+        env.compute_reward(np.array([[5.0, 1.0]]), np.array([[0.0, 1.5]]), [{"final": "no"}])
 
 
 # ------------------------------------------------------------------ demonstrations

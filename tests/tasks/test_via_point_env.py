@@ -304,3 +304,15 @@ def test_success_is_every_via_point_within_the_tolerance(target, tolerance, succ
         done = term or trunc
     assert info["max_via_error"] == pytest.approx(abs(target), abs=1e-12)
     assert info["is_success"] is success
+
+
+def test_the_demonstrators_bias_is_a_number_or_one_per_dof():
+    """NaN recorded NaN actions, True aimed 1.0 off (expected cost 32,079 -> 59,337), "0.5" was taken."""
+    from promp_gym.tasks.via_point.demonstrator import LQRDemonstrator
+
+    env = gym.make(ENV_ID).unwrapped
+    for bias in (float("nan"), True, "0.5", [0.1, 0.2]):
+        with pytest.raises(ValueError, match=r"bias must be a finite number or 1 finite numbers \(one per DoF\)"):
+            LQRDemonstrator(env, bias=bias)
+    assert LQRDemonstrator(env, bias=[0.1]).expected_cost == LQRDemonstrator(env, bias=0.1).expected_cost > \
+        LQRDemonstrator(env).expected_cost

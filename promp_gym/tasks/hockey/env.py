@@ -291,10 +291,10 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
 
     # ------------------------------------------------------------------ validation
     def _check_goal(self, name, value):
-        try:
-            g = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            g = None
+        # numbers only: (True, 1.5) aimed at 1 degree (numpy makes a mixed tuple float)
+        bools = isinstance(value, (list, tuple)) and any(isinstance(v, (bool, np.bool_)) for v in value)
+        g = None if bools or isinstance(value, (str, bytes)) else np.asarray(value)
+        g = g.astype(float) if g is not None and g.dtype.kind in "iuf" else None
         if g is None or g.shape != (GOAL_DIM,) or not np.all(np.isfinite(g)) or g[1] <= 0 or abs(g[0]) > 90:
             raise ValueError(f"{name} must be (angle in degrees within [-90, 90], distance > 0 in m), got {value!r}")
         return g.copy()
@@ -359,10 +359,11 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
         """
         if self._t != 0 or self._ended:
             raise RuntimeError("set_reference_state() only between reset() and the first step")
-        try:
-            y = np.asarray(y, dtype=float).reshape(2 * N)
-        except (TypeError, ValueError):
-            raise ValueError(f"y must be {2 * N} numbers [q, qd], got shape {np.shape(y)}") from None
+        raw = np.asarray(y)
+        if raw.shape != (2 * N,) or raw.dtype.kind not in "iuf":   # a (7, 2) array was interleaved by reshape
+            raise ValueError(f"y must be {2 * N} numbers [q, qd] (shape ({2 * N},)), got {np.shape(y)} of "
+                             f"{raw.dtype}")
+        y = raw.astype(float)
         if not np.all(np.isfinite(y)):
             raise ValueError("y must be finite")
         self.inverse_dynamics.q_ref, self.inverse_dynamics.qd_ref = y[:N].copy(), y[N:].copy()
@@ -428,6 +429,8 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
             if "final" not in info:
                 raise ValueError(_NO_FINAL_FLAG)
             final = np.asarray(info["final"])
+            if final.dtype.kind != "b":   # bool("no") was True: the step writes a bool, a vector env bools
+                raise ValueError(f"info['final'] must be a bool or one bool per goal, got {info['final']!r}")
             if final.ndim == 0:
                 return np.full(shape, bool(final))
             # a vector env's info: a dict of per-env arrays ("final" one flag per goal)
@@ -441,6 +444,9 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
                              f"{sorted({type(i).__name__ for i in items})}")
         if not all("final" in i for i in items):
             raise ValueError(_NO_FINAL_FLAG)
+        if not all(isinstance(i["final"], (bool, np.bool_)) for i in items):
+            raise ValueError("each info's 'final' must be a bool, got "
+                             f"{sorted({type(i['final']).__name__ for i in items})}")
         flags = np.array([bool(i["final"]) for i in items], dtype=bool)
         if flags.size != int(np.prod(shape)):
             raise ValueError(f"info must be a dict or one dict per goal ({int(np.prod(shape))}), got {flags.size}")

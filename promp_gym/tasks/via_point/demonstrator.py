@@ -25,7 +25,7 @@ class LQRDemonstrator:
 
     :param env: the (unwrapped) via-point environment whose cost is optimised.
     :param bias: added to every via-point target the controller aims at (the
-        demonstrator's mistake, for imperfect demonstrations); default 0.
+        demonstrator's mistake, for imperfect demonstrations): a number or one per DoF; default 0.
     """
 
     def __init__(self, env, bias=0.0):
@@ -38,7 +38,12 @@ class LQRDemonstrator:
         b[d:2 * d] = dt * np.eye(d)
         r = env.action_cost * np.eye(d)
         noise = (env.noise_std ** 2 / dt) * np.eye(d)
-        targets = env.via_targets + np.asarray(bias, dtype=float)
+        offset = np.asarray(bias)
+        # a number or one per DoF: True, "0.5" or NaN were aimed at (NaN actions recorded, a bias of 1.0)
+        if offset.dtype.kind not in "iuf" or offset.ndim > 1 or (offset.ndim == 1 and offset.shape != (d,)) \
+                or not np.all(np.isfinite(offset)):
+            raise ValueError(f"bias must be a finite number or {d} finite numbers (one per DoF), got {bias!r}")
+        targets = env.via_targets + offset.astype(float)
         qs = np.zeros((env.horizon + 1, n, n))
         for s, q in zip(env.via_steps, targets):
             h = np.zeros((d, n))
