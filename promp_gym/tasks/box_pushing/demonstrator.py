@@ -414,6 +414,12 @@ class QuadLinkViaPointDemonstrator:
 
     ``ID`` = mj_inverse on an arm-only scratch model, ``eps ~ N(0, torque_noise_std^2)``.
 
+    A deviation from Sec. 3.4.4, which defines the desired trajectory as a spline through the two
+    via-points in *task* space and turns it into joint references by inverse kinematics: here only
+    the via-points (and the rest point) go through inverse kinematics and the spline is in joint
+    space, so between the via-points the end-effector's path is not a task-space spline (the task
+    scores the via-points only).
+
     Measured (30 demonstrations, seeds 0-29, ``tests/tasks/test_quad_link_via_point.py``): all
     meet both via-points, distance 3.1 mm on average and 9.7 mm at most (v1's end-effector
     reading; v0's, one substep stale, gave 6 mm on average); at the via-points the end-effector's std is 1-2 mm while the
