@@ -36,9 +36,10 @@ the model-based stochastic feedback controller of Sec. 2.4.4), ``model_free_gaus
 primitives co-activated with equal weights by ``ProMP.product`` (Eq. 2.24) and run on
 the task whose cost adds both tasks' via-point terms (all four via-points) to one action
 term ``sum u^T R u`` (a decision: the thesis "adds the cost functions of the two tasks";
-read literally, with the action term twice, its combination optimum could not lie below
-twice the single task's, 2 x 2.07e4, yet Table 2.2 gives 3.36e4, which one action term
-fits); ``optimal`` is the LQR of that cost; ``dmp`` averages the two DMPs in weight
+read literally, with the action term twice, its combination optimum is at least the sum of
+the two tasks' optima, 2.07e4 + C2*, so Table 2.2's 3.36e4 would need C2* <= 1.29e4, which
+the thesis does not report; this package's second task alone costs 2.50e4 against 3.21e4 for
+the first, so one action term it is); ``optimal`` is the LQR of that cost; ``dmp`` averages the two DMPs in weight
 space (Fig. 2.5(b): the combination interpolates the two mean trajectories);
 ``inv_cov`` tracks the product distribution with the inverse-covariance gains (the
 thesis does not say how it combined that controller; the product is the

@@ -41,8 +41,8 @@ Decisions the thesis leaves open, with their reasons:
   Ch. 3 ``Psi`` is the control basis); :meth:`ModelFreeProMP.condition` conditions on
   any subset of desired positions, velocities and sensor values at one phase, and the
   control weights move with them through their correlation.
-* **Sensor feedback** (``sensor_feedback``).  Eq. 3.18 conditions the action on the whole
-  observable state, sensor readings included (default).  In demonstrations the measured force
+* **Sensor feedback** (``sensor_feedback``).  Eq. 3.19-3.22 condition the action on the whole
+  observable state ``y~`` (Eq. 3.12), sensor readings included (default).  In demonstrations the measured force
   is mostly a *consequence* of the commanded torques (statics), so its regression on them is
   not a control law; ``sensor_feedback=False`` conditions the action on ``[q, qdot]`` only
   (the sensor columns of ``K`` are zero), while the mixture's likelihood still uses the
