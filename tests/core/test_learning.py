@@ -456,3 +456,21 @@ def test_em_and_fit_weights_refuse_what_they_would_misread():
         fit_weights(p1, seg, jerk=jerk, jerk_weight=-1)
     with pytest.raises(ValueError, match="jerk is given but jerk_weight is 0"):
         fit_weights(p1, seg, jerk=jerk)
+
+
+def test_the_jerk_penalty_is_in_time_units_so_a_slower_demonstration_fits_the_same_shape():
+    """Eq. 2.12's Gamma is the third *time* derivative, phi'''(z) / T^3, so the penalty scales as T^-6:
+    the same samples recorded at dt = 0.02 (T = 2 s) with jerk_weight * 2^6 fit exactly the weights of
+    dt = 0.01 (T = 1 s).  With a 1 / T^2 scaling (a mutant no test saw: every jerk fit was 1 s long)
+    they differ by 0.10 on weights of about 1."""
+    rng = np.random.default_rng(0)
+    t = np.linspace(0.0, 1.0, 101)
+    demos = np.array([np.sin(2 * np.pi * t * (1 + 0.1 * rng.normal())) + 0.01 * rng.normal(size=t.size)
+                      for _ in range(5)])[..., None]
+    one = ProMP.fit(demos, n_basis=20, regularization="jerk", jerk_weight=1e-8, dt=0.01)
+    two = ProMP.fit(demos, n_basis=20, regularization="jerk", jerk_weight=1e-8 * 2 ** 6, dt=0.02)
+    assert two.duration == 2 * one.duration == 2.0
+    np.testing.assert_allclose(two.demo_weights, one.demo_weights, rtol=0, atol=1e-9)
+    # and the penalty matters here: without it the fit differs
+    ridge = ProMP.fit(demos, n_basis=20, dt=0.01)
+    assert np.abs(ridge.demo_weights - one.demo_weights).max() > 1e-3
