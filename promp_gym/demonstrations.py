@@ -67,6 +67,13 @@ class DemonstrationSet:
     def __len__(self) -> int:
         return len(self.episodes)
 
+    def __repr__(self) -> str:
+        # one line: the dataclass's repr printed every array of every episode (315,169 characters for 30)
+        steps = sorted({len(ep["actions"]) for ep in self.episodes})
+        span = f"{steps[0]}" if len(steps) == 1 else f"{steps[0]}-{steps[-1]}" if steps else "0"
+        return (f"DemonstrationSet({self.env_id!r}, {len(self.episodes)} episodes of {span} steps, dt={self.dt:g}, "
+                f"n_dof={self.n_dof})")
+
     def __iter__(self):
         """Iterate over the episodes (dicts, see the class docstring)."""
         return iter(self.episodes)

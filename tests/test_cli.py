@@ -782,3 +782,12 @@ def test_a_train_run_on_two_workers_records_them_in_its_command():
     base = train_command("promp_gym/ViaPoint-v0", "power", 30, 0, 10)
     assert "--n-envs" not in base
     assert train_command("promp_gym/ViaPoint-v0", "power", 30, 0, 10, 2) == base + " --n-envs 2"
+
+
+def test_python_dash_m_promp_gym_is_the_command_line():
+    """``python -m promp_gym`` said "No module named promp_gym.__main__"."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "promp_gym", "--help"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.startswith("usage: promp-gym") and "evaluate" in out.stdout

@@ -50,6 +50,13 @@ def test_a_policy_fitted_on_a_subset_records_it(demos):
     assert "demo_selected" not in full.metadata["training"]
 
 
+def test_a_set_prints_as_one_line(demos):
+    """``print(demos)`` printed every array of every episode (315,169 characters for 30 episodes)."""
+    assert repr(demos) == (f"DemonstrationSet('promp_gym/ViaPoint-v0', {len(demos)} episodes of 100 steps, "
+                           "dt=0.01, n_dof=1)")
+    assert repr(demos[:2]).startswith("DemonstrationSet('promp_gym/ViaPoint-v0', 2 episodes")
+
+
 @pytest.mark.parametrize("index, exc, match", [
     ([0, 12], IndexError, r"episode indices must lie in \[-12, 12\), got \[12\]"),
     (np.ones(5, dtype=bool), IndexError, r"boolean mask must have shape \(12,\)"),

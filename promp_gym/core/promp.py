@@ -475,7 +475,9 @@ class ProMP:
         :param alpha: prior variance ``alpha I`` used when there is a single demonstration (with
             two or more it is not used: the sample covariance exists).
         :param dt: sample period of plain arrays in seconds; the duration of the ProMP is
-            the mean demonstration duration (1 s when ``dt`` is unknown).
+            the mean demonstration duration, ``(samples - 1) dt`` (the phase of Alg. 1 runs from the
+            first sample to the last), 1 s when ``dt`` is unknown: 101 samples at 0.01 s make 1 s,
+            the states of a 100-step episode; 100 samples make 0.99 s.
         """
         ys, dt = _as_demo_list(demos, dt)
         if regularization not in ("ridge", "jerk"):
