@@ -92,11 +92,13 @@ def _writable(path: str, flag: str = "--out") -> None:
 
 
 def _file_format(path: str) -> str | None:
-    """The ``format`` of a promp-gym npz file at ``path`` (policy or demonstrations), None for
-    anything else (no file, another kind of file, unreadable)."""
+    """The ``format`` of a promp-gym npz file at ``path`` (policy, demonstrations or a training
+    checkpoint), None for anything else (no file, another kind of file, unreadable)."""
     try:
         with open_npz(path) as f:
-            return json.loads(str(f["metadata"])).get("format") if "metadata" in f.files else None
+            # policies and demonstrations keep it in "metadata", checkpoints in "state" (they were "not ours")
+            entry = "metadata" if "metadata" in f.files else "state" if "state" in f.files else None
+            return json.loads(str(f[entry])).get("format") if entry else None
     except Exception:   # noqa: BLE001  (any unreadable file is "not ours")
         return None
 
@@ -352,6 +354,7 @@ def _run(args) -> int:
         _writable(os.path.join(out_dir, "curve.json"), "--out-dir")
         if args.json:
             _writable(args.json, "--json")
+            _not_another_kind(args.json, "json", "--json")   # (evaluate wrote its rows over the policy it read)
         has_checkpoint = os.path.exists(os.path.join(out_dir, "checkpoint.npz"))
         if args.resume and not has_checkpoint:
             print(f"--resume: no checkpoint in {out_dir}, starting a new run", file=sys.stderr)
@@ -381,6 +384,7 @@ def _run(args) -> int:
             raise ValueError(f"--episodes must be a positive integer, got {args.episodes}")
         if args.json:
             _writable(args.json, "--json")
+            _not_another_kind(args.json, "json", "--json")   # (evaluate wrote its rows over the policy it read)
         unreadable: list = []
         folder = args.policies
         if folder is not None and not os.path.isdir(folder):   # (the message named policies_dir)

@@ -281,6 +281,7 @@ def build_model_free_policy(env_id: str, demos=None, seed: int | None = None, **
     if kind not in ("model_free", "mixture"):
         raise ValueError(f"{env_id} is not a model-free task (fit kind {kind!r})")
     names = list(cfg.pop("primitives"))
+    seed = check_seed(seed, allow_none=True)   # (int() recorded the demonstrations of seed 1.5 with seed 1)
     seed = int(seed if seed is not None else cfg.pop("seed", 0))
     cfg.pop("seed", None)
     eval_env_kwargs = dict(cfg.pop("eval_env_kwargs", {}))

@@ -24,6 +24,10 @@ def rollout_observations(policy, env_id: str, n: int, seed: int = 0, env_kwargs:
     if given."""
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be a positive integer (episodes), got {n!r}")
+    if env is not None and env_kwargs:   # they were ignored: the given env runs with its own arguments
+        raise ValueError("env and env_kwargs: give the env made with its arguments, or env_id with env_kwargs")
+    if env is not None and env_id is not None and getattr(getattr(env, "spec", None), "id", env_id) != env_id:
+        raise ValueError(f"env is {env.spec.id}, not env_id {env_id!r}")
     env = gym.make(env_id, **dict(env_kwargs or {})) if env is None else env
     policy.seed(seed)
     out = []
@@ -94,6 +98,9 @@ def plot_distributions(demo_states: np.ndarray, repro_states: np.ndarray, dt: fl
     for name, states in (("demo_states", demo_states), ("repro_states", repro_states)):
         if np.ndim(states) != 3 or np.shape(states)[0] < 1 or np.shape(states)[-1] % 2:
             raise ValueError(f"{name} must be (n >= 1, T+1, 2 d) states, got shape {np.shape(states)}")
+    if np.shape(repro_states)[-1] != np.shape(demo_states)[-1]:   # a wider repro was drawn on the wrong panels
+        raise ValueError(f"demo_states and repro_states must have the same state size, got {np.shape(demo_states)[-1]} "
+                         f"and {np.shape(repro_states)[-1]}")
     joint_space = targets is not None and targets.shape[1] == d
     k = 0
     if task_space is not None:

@@ -193,6 +193,17 @@ def test_plot_of_the_quad_link_arm_whose_via_points_are_in_task_space(tmp_path):
     with pytest.raises(ValueError, match="task_space"):
         plot_distributions(states, states, 0.1, str(tmp_path / "x.png"), [0.5], [[1.0, 2.0]],
                            task_space=(np.zeros((3, 11, 3)), np.zeros((3, 11, 3))))
+    # a reproduction of another state size was drawn on the demonstrations' panels (q2 as a velocity)
+    with pytest.raises(ValueError, match="demo_states and repro_states must have the same state size, got 8 and 4"):
+        plot_distributions(states, np.zeros((3, 11, 4)), 0.1, str(tmp_path / "x.png"))
+    from promp_gym.plotting import rollout_observations
+    import gymnasium as gym
+    policy = ProMPPolicy.load(SHIPPED)
+    with pytest.raises(ValueError, match="env and env_kwargs"):       # the env kwargs were ignored
+        rollout_observations(policy, "promp_gym/ViaPoint-v0", 1, env=gym.make("promp_gym/ViaPoint-v0"),
+                             env_kwargs={"noise_std": 0.0})
+    with pytest.raises(ValueError, match="env is promp_gym/ViaPoint-v0, not env_id 'promp_gym/QuadLinkViaPoint-v1'"):
+        rollout_observations(policy, "promp_gym/QuadLinkViaPoint-v1", 1, env=gym.make("promp_gym/ViaPoint-v0"))
 
 
 def test_plot_compares_with_the_demonstrator_the_policy_learned_from():
@@ -643,6 +654,16 @@ def test_files_a_user_would_lose_are_refused_before_any_work(tmp_path, capsys, m
     assert "these 3 demonstrations have a sample covariance" in capsys.readouterr().err
     assert demos.read_bytes() == demo_bytes and not (tmp_path / "x.npz").exists()
     assert {p.name: p.read_bytes() for p in (tmp_path / "policies").iterdir()} == before
+    # --json over a policy (evaluate replaced the file it had read with its rows) and demonstrations over a
+    # training checkpoint (not recognised as ours) were written without a word
+    pol = tmp_path / "policies" / "ViaPoint-v0.npz"
+    assert main(["evaluate", "ViaPoint-v0", "--policies", "policies", "--episodes", "1", "--json", str(pol)]) == 2
+    assert "--json" in capsys.readouterr().err and pol.read_bytes() == before["ViaPoint-v0.npz"]
+    from promp_gym.rl.checkpoint import load_state, save_state
+    save_state(str(tmp_path / "checkpoint.npz"), {"iteration": 3})
+    assert main(["demos", "ViaPoint-v0", "--n", "1", "--out", str(tmp_path / "checkpoint.npz")]) == 2
+    assert "is a checkpoint file; writing demonstrations over it" in capsys.readouterr().err
+    assert load_state(str(tmp_path / "checkpoint.npz")) == {"iteration": 3}
     with pytest.raises(ValueError, match="alpha must be a positive number, got -1"):
         from promp_gym.core.learning import weight_distribution
         weight_distribution(np.eye(3), alpha=-1.0)      # checked also where the sample covariance exists

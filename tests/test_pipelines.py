@@ -131,3 +131,12 @@ def test_a_model_free_fit_keeps_the_sets_own_task_and_step():
     with pytest.raises(ValueError, match=rf"dt=0.5: the demonstrations were recorded every {demos.dt:g} s"):
         ModelFreeProMP.fit(demos, dt=0.5, n_basis=5)
     assert ModelFreeProMP.fit(demos, dt=demos.dt, n_basis=5).dt == demos.dt
+
+
+def test_build_model_free_policy_refuses_a_float_seed_before_recording():
+    """seed=1.5 recorded the demonstrations of seed 1 (and recorded 1 as the seed)."""
+    from promp_gym.pipelines import build_model_free_policy
+
+    for seed in (1.5, True):
+        with pytest.raises(ValueError, match="seed must be a non-negative integer or None"):
+            build_model_free_policy("promp_gym/QuadLinkViaPoint-v1", seed=seed)

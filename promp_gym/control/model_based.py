@@ -173,6 +173,10 @@ def state_regularization(reg, n: int, n_sensor: int = 0, name: str = "regulariza
         sens = r[2] if r.shape == (3,) else r[1]
         out = np.diag(np.r_[np.full(d, r[0]), np.full(d, r[1]), np.full(n_sensor, sens)])
     elif r.shape == (n, n):
+        # not symmetrised silently: the controller would run on a matrix the caller did not give
+        if not np.allclose(r, r.T, rtol=1e-10, atol=1e-15 * max(1.0, float(np.abs(r).max()))):
+            raise ValueError(f"{name} must be symmetric (an ({n}, {n}) PSD matrix), got one whose largest "
+                             f"asymmetry is {float(np.abs(r - r.T).max()):g}")
         out = r
     else:
         raise ValueError(f"{name} must be a scalar, a (position, velocity[, sensor]) tuple of "

@@ -526,7 +526,8 @@ class ProMP:
     def fit_periodic(cls, trajectory, dt: float, n_basis: int = 10, width: float | None = None,
                      width_factor: float | None = None, period: float | None = None, n_segments: int | None = None,
                      segment_length=(0.3, 0.7), ridge: float = 1e-2, obs_noise: float | None = None,
-                     max_iter: int = 200, tol: float = 1e-6, seed=None, max_harmonic: int = 4) -> "ProMP":
+                     max_iter: int = 200, tol: float = 1e-6, seed=None, max_harmonic: int = 4,
+                     prior_scale: float = 1e-9) -> "ProMP":
         """Learn a rhythmic ProMP from one trajectory of several periods (Alg. 2, Eq. 2.15-2.19).
 
         Alg. 2: the base frequency by FFT, the periodic phase ``z = mod(t f, 1)``, a random split
@@ -574,7 +575,13 @@ class ProMP:
           weights of the basis functions it barely reaches run off (sine and cosine, 20 s, period
           1.3 s, noise std 0.05: with ``obs_noise=1e-6`` the mean was off by up to 57 and the std
           reached 338; with the estimate the mean is right to 0.006 and the std 0.015,
-          ``tests/core/test_promp.py -k periodic_noisy``).
+          ``tests/core/test_promp.py -k periodic_noisy``); ``prior_scale`` (default 1e-9) is the
+          variance EM adds to ``Sigma_w`` at every M-step (Eq. 2.19 with a weak prior, as Eq. 2.14):
+          absolute, in the weights' squared units, so scale it with data in small units.  The
+          projection onto SPD matrices also floors the eigenvalues at 1e-12 (absolute below unit
+          scale, :func:`~promp_gym.core.learning.nearest_spd`), so for amplitudes far below 1e-3
+          rescale the data instead (a clean sine of amplitude 1e-6: a std of 16 amplitudes under
+          the default, 0.5 with ``prior_scale=1e-21``).
 
         :param trajectory: ``(T, n_dof)`` (or ``(T,)``) positions sampled every ``dt`` seconds,
             covering at least two periods.  A drift or trend is not removed: the model is
@@ -671,7 +678,8 @@ class ProMP:
             phis.append(np.kron(eye, phi))             # block-diagonal Psi_i (Eq. 2.8), DoF-major weights
             ys.append(seg.T.reshape(-1))
         _, cov0 = weight_distribution(np.array(seg_w))
-        mean, cov, ll = em_weight_distribution(phis, ys, mean0, cov0, obs_noise=obs_noise, max_iter=max_iter, tol=tol)
+        mean, cov, ll = em_weight_distribution(phis, ys, mean0, cov0, obs_noise=obs_noise, max_iter=max_iter, tol=tol,
+                                               prior_scale=prior_scale)
         converged = len(ll) > 1 and abs(ll[-1] - ll[-2]) < tol * max(1.0, abs(ll[-2]))   # (EM's own stopping rule)
         if not converged:
             warnings.warn(f"EM stopped at max_iter={max_iter} with the log-likelihood still gaining more than tol={tol} "

@@ -22,10 +22,15 @@ _FORMAT = "promp-gym-checkpoint"
 
 def _split(obj, arrays: dict, path: str):
     if isinstance(obj, np.ndarray):
+        if obj.dtype.hasobject:   # np.savez would pickle it, and load_state (allow_pickle=False) could not read it
+            raise TypeError(f"cannot store an object array at {path or 'top level'} without pickle")
         key = f"a{len(arrays)}"
         arrays[key] = obj
         return {_ARRAY: key}
     if isinstance(obj, dict):
+        if set(obj) == {_ARRAY}:   # it would come back as the array its value names
+            raise TypeError(f"a dict whose only key is {_ARRAY!r} (at {path or 'top level'}) is this format's array "
+                            "reference; rename the key")
         out = {}
         for k, v in obj.items():
             if not isinstance(k, str):

@@ -319,7 +319,8 @@ def reps_dual_weights(returns, epsilon: float, features=None, eta_range=(1e-8, 1
             # from the deviations divided by the largest of them
             dev = r - r.max()
             spread = float(np.max(np.abs(dev)))
-            scale = spread * float(np.std(dev / spread))
+            # equal returns (spread 0) are uniform weights below, not 0 / 0
+            scale = spread * float(np.std(dev / spread)) if spread > 0 else 0.0
     if not math.isfinite(scale):
         raise _unrepresentable_spread(r)
     if n < 2 or not scale > 1e-300 * max(1.0, float(np.max(np.abs(r)))):

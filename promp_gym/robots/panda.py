@@ -265,6 +265,7 @@ class InverseDynamics:
         self.constraint_threshold = positive("constraint_threshold", constraint_threshold)   # N m
         self.model = model
         self.discrete_inverse = flag("discrete_inverse", discrete_inverse)
+        include_contacts = flag("include_contacts", include_contacts)   # ("False" kept the contacts)
         self._scratch_model = model
         if not include_contacts or self.discrete_inverse:
             self._scratch_model = copy.deepcopy(model)      # (the caller's model is left as it is)

@@ -267,6 +267,9 @@ def test_bad_arguments_are_clear_errors(shipped_promp):
         ModelBasedController(shipped_promp, env.dynamics_model(), discretization="euler")
     with pytest.raises(ValueError, match="horizon"):
         ModelBasedController(shipped_promp, env.dynamics_model(), horizon=0)
+    # a non-symmetric matrix was symmetrised silently (the controller ran on another regularisation)
+    with pytest.raises(ValueError, match=r"regularization must be symmetric .* largest asymmetry is 0.0005"):
+        ModelBasedController(shipped_promp, env.dynamics_model(), regularization=[[1e-3, 5e-4], [0.0, 1e-3]])
     # a negative variance would shrink Sigma_t before the gains invert it
     with pytest.raises(ValueError, match="regularization must be finite and positive semi-definite"):
         ModelBasedController(shipped_promp, env.dynamics_model(), regularization=(-1e-3, 1e-3))

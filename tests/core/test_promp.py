@@ -973,3 +973,21 @@ def test_numbers_given_as_text_or_bools_are_refused():
     for derivative in (True, 2.0):
         with pytest.raises(ValueError, match="derivative must be 0, 1, 2 or 3"):
             GaussianBasis(8)(np.array([0.5]), derivative)
+
+
+def test_fit_periodic_takes_the_em_prior():
+    """``prior_scale`` (the variance EM adds at every M-step) was fixed at 1e-9, out of the caller's
+    reach: a clean sine of amplitude 1e-6 came out with a std of 16 amplitudes.  It is a parameter now:
+    at amplitude 1 the default leaves a std below 1e-4, a prior of 1e-3 one near its root, 0.03."""
+    tt = np.arange(2000) * 0.01
+    z = np.linspace(0.0, 1.0, 20)
+
+    def peak_std(amplitude, **kw):
+        q = ProMP.fit_periodic(amplitude * np.sin(2 * np.pi * tt / 1.3), dt=0.01, seed=0, **kw)
+        return float(np.sqrt(q.state_distribution(z)[1][:, 0, 0]).max()) / amplitude
+
+    assert peak_std(1.0) < 1e-4
+    assert 0.01 < peak_std(1.0, prior_scale=1e-3) < 0.1
+    assert peak_std(1e-6) > 10 > 1 > peak_std(1e-6, prior_scale=1e-21)
+    with pytest.raises(ValueError, match="prior_scale must be a number >= 0"):
+        ProMP.fit_periodic(np.sin(2 * np.pi * tt / 1.3), dt=0.01, prior_scale=-1.0)

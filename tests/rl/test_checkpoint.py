@@ -40,7 +40,13 @@ def test_bad_files_and_unstorable_objects(tmp_path):
         load_state(str(tmp_path / "array.npy"))
     with pytest.raises(TypeError, match="without pickle"):
         save_state(str(path), {"f": object()})
-    assert load_state(str(path))["a"].shape == (3,)   # the failed save left the old file
+    # an object array was pickled by np.savez and replaced the good file with one load_state cannot read
+    with pytest.raises(TypeError, match="cannot store an object array at /x without pickle"):
+        save_state(str(path), {"x": np.array([1, "a"], dtype=object)})
+    # a dict of the reference's shape came back as the array it named
+    with pytest.raises(TypeError, match="a dict whose only key is '__array__' \\(at /meta\\)"):
+        save_state(str(path), {"meta": {"__array__": "a0"}, "w": np.arange(3.0)})
+    assert load_state(str(path))["a"].shape == (3,)   # the failed saves left the old file
 
 
 def test_a_file_of_another_format_is_refused_by_name(tmp_path):

@@ -661,6 +661,11 @@ def test_reps_handles_huge_returns_and_leaves_its_state_on_a_failed_update():
     r[0] = 1e155
     o.tell(x, r)
     assert o.last_weights[0] == pytest.approx(0.61, abs=0.01) and math.isfinite(o.info["eta"])
+    # equal huge returns: np.std overflowed and the fallback divided 0 by 0 ("must differ by less than the
+    # float64 range, from 3e+200 to 3e+200"); they weigh the samples equally, as equal small ones do
+    o = EpisodicREPS(2, seed=0)
+    o.tell(o.ask(10), np.full(10, 3e200))
+    np.testing.assert_allclose(o.last_weights, np.full(10, 0.1), rtol=1e-12)
     o = EpisodicREPS(2, seed=0, n_reuse=3)
     for opt in (o, make_optimizer("power", 2, seed=0)):
         mean, cov = opt.mean.copy(), opt.cov.copy()

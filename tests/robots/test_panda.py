@@ -163,6 +163,8 @@ def test_bad_input_names_the_argument(model):
         ctrl.torques(d, np.zeros(7), q_ref=np.zeros(3), qd_ref=np.zeros(7))
     with pytest.raises(ValueError, match="kp"):
         InverseDynamics(model, kp=-1.0)
+    with pytest.raises(ValueError, match="include_contacts must be True or False, got 'False'"):
+        InverseDynamics(model, include_contacts="False")     # a truthy string kept the contacts
     with pytest.raises(TypeError, match="model"):
         InverseDynamics("panda.xml")
     with pytest.raises(ValueError, match="model"):
