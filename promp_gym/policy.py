@@ -385,10 +385,9 @@ class ProMPPolicy:
         if context_dims is None:
             dims = tuple(range(goal_dim))
         else:
-            try:
-                dims = tuple(int(d) for d in np.atleast_1d(context_dims))
-            except (TypeError, ValueError):
-                dims = ()
+            raw = np.atleast_1d(np.asarray(context_dims))
+            # integer indices only: [True] was index 1 (a mask read as an index), "1" was taken
+            dims = tuple(int(d) for d in raw) if raw.dtype.kind in "iu" else ()
             if (not dims or len(set(dims)) != len(dims) or min(dims) < 0 or max(dims) >= goal_dim
                     or any(float(d) != float(e) for d, e in zip(dims, np.atleast_1d(context_dims)))):
                 raise ValueError(f"context_dims must be distinct indices into desired_goal (length {goal_dim}), "

@@ -119,6 +119,9 @@ def test_contextual_policy_rejects_bad_arguments(contextual):
     p = policy.promp
     with pytest.raises(ValueError, match="context_dims"):
         ProMPPolicy(p, ENV_ID, context_dims=(5,), context_features="quadratic")
+    for dims in ([True], "1", [0.0]):   # a mask read as index 1, text and floats taken as indices
+        with pytest.raises(ValueError, match="context_dims must be distinct indices into desired_goal"):
+            ProMPPolicy(p, ENV_ID, context_dims=dims, context_features="quadratic")
     with pytest.raises(ValueError, match="context_features"):
         ProMPPolicy(p, ENV_ID, context_dims=(0,), context_features="cubic")
     with pytest.raises(ValueError, match="2 context inputs"):

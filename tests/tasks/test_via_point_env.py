@@ -273,6 +273,11 @@ def test_collected_demonstrations_fit_a_promp_through_the_via_points():
     ({"via_points": ((0.4, 1.0), (0.4, 2.0))}, "two via-points at the same time"),
     ({"via_points": ((0.4, np.nan),)}, "via-point position at t=0.4 must be finite"),
     ({"via_points": [1.0, 2.0]}, "via_points must be a sequence of"),
+    # cast before: text and bools were numbers
+    ({"via_points": (("0.4", "1.0"),)}, "via_points must be a sequence of"),
+    ({"via_points": ((0.4, True),)}, "via_points must be a sequence of"),
+    ({"start_position": True}, "start_position must be a scalar or 1 values"),
+    ({"start_position": "0.5"}, "start_position must be a scalar or 1 values"),
     ({"n_dof": 2, "via_points": ((0.4, [1.0, 2.0, 3.0]),)}, "via_points must be a sequence of"),
     ({"via_points": ((np.nan, 1.0),)}, "via-point time must be finite"),
     ({"via_points": ()}, "via_points must contain at least one"),

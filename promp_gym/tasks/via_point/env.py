@@ -137,7 +137,10 @@ class ViaPointEnv(gym.Env):
         # one frame per step: a video of an episode plays in real time (RecordVideo reads render_fps)
         self.metadata = dict(self.metadata, render_fps=int(round(1.0 / self.dt)))
         try:
-            self.start_position = np.broadcast_to(np.asarray(start_position, dtype=float), (self.n_dof,)).copy()
+            raw = np.asarray(start_position)
+            if raw.dtype.kind not in "iuf":   # True was a start of 1.0, "0.5" one of 0.5
+                raise TypeError
+            self.start_position = np.broadcast_to(raw.astype(float), (self.n_dof,)).copy()
         except (TypeError, ValueError):
             raise ValueError(f"start_position must be a scalar or {self.n_dof} values (one per DoF), "
                              f"got {start_position!r}") from None
@@ -153,8 +156,14 @@ class ViaPointEnv(gym.Env):
         self._trajectory: list[np.ndarray] = []
 
     def _parse_via_points(self, via_points):
+        def number(x):   # not float(): "0.4" and True were taken
+            a = np.asarray(x)
+            if a.dtype.kind not in "iuf" or (isinstance(x, (list, tuple)) and any(isinstance(v, bool) for v in x)):
+                raise TypeError
+            return a.astype(float)
+
         try:
-            pairs = [(float(t), np.broadcast_to(np.asarray(q, dtype=float), (self.n_dof,)).copy())
+            pairs = [(float(number(t).reshape(())), np.broadcast_to(number(q), (self.n_dof,)).copy())
                      for t, q in via_points]
         except (TypeError, ValueError):
             raise ValueError("via_points must be a sequence of (time, position) pairs with scalar or "
