@@ -69,7 +69,7 @@ class DemonstrationSet:
 
     def __repr__(self) -> str:
         # one line: the dataclass's repr printed every array of every episode (315,169 characters for 30)
-        steps = sorted({len(ep["actions"]) for ep in self.episodes})
+        steps = sorted({len(ep.get("actions", ())) for ep in self.episodes if isinstance(ep, dict)})
         span = f"{steps[0]}" if len(steps) == 1 else f"{steps[0]}-{steps[-1]}" if steps else "0"
         return (f"DemonstrationSet({self.env_id!r}, {len(self.episodes)} episodes of {span} steps, dt={self.dt:g}, "
                 f"n_dof={self.n_dof})")
