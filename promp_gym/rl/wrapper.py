@@ -169,11 +169,16 @@ def whitening_factor(cov: np.ndarray) -> tuple[np.ndarray, float]:
     raise ValueError("the weight covariance is not positive definite even after regularisation")
 
 
+#: eigenvalues at or below this fraction of the largest are not principal directions (:func:`principal_factor`)
+_PRINCIPAL_TOLERANCE = 1e-10
+
+
 def principal_factor(cov: np.ndarray, n_components: int) -> np.ndarray:
     """``B = U_r diag(sqrt(lambda_r))`` of the ``n_components`` largest eigenpairs of ``cov``
     (``(D, r)``; columns ordered by decreasing eigenvalue, each eigenvector's sign fixed so that
     its largest-magnitude entry is positive, for reproducible coordinates).  A ``ValueError`` unless
-    ``n_components`` is an integer in ``[1, D]`` and ``cov`` has that many positive eigenvalues."""
+    ``n_components`` is an integer in ``[1, D]`` and ``cov`` has that many eigenvalues above 1e-10 of
+    its largest (below that they are round-off or an SPD projection's floor, not a spread)."""
     cov = np.asarray(cov, dtype=float)
     dim = cov.shape[0]
     if (isinstance(n_components, bool) or not isinstance(n_components, (int, np.integer))
@@ -182,9 +187,14 @@ def principal_factor(cov: np.ndarray, n_components: int) -> np.ndarray:
     vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
     order = np.argsort(vals)[::-1][:n_components]
     vals, vecs = vals[order], vecs[:, order]
-    if vals[-1] <= 0:
-        raise ValueError(f"the weight covariance has only {int(np.sum(vals > 0))} positive eigenvalues, "
-                         f"n_components={n_components} asks for more")
+    # relative: round-off (1e-17) and nearest_spd's floor (1e-12 of the largest) are not directions of the
+    # demonstrations; an exact-zero test let them in as searched components (the shipped refinements' last
+    # components are 3e-4, 1e-4 and 3e-2 of their largest eigenvalue)
+    floor = _PRINCIPAL_TOLERANCE * max(float(vals[0]), 0.0)
+    if vals[-1] <= floor:
+        all_vals = np.linalg.eigvalsh(0.5 * (cov + cov.T))
+        raise ValueError(f"the weight covariance has only {int(np.sum(all_vals > floor))} eigenvalues above "
+                         f"{_PRINCIPAL_TOLERANCE:g} of its largest, n_components={n_components} asks for more")
     sign = np.sign(vecs[np.argmax(np.abs(vecs), axis=0), np.arange(vecs.shape[1])])
     return vecs * sign * np.sqrt(vals)
 

@@ -181,3 +181,19 @@ def test_a_task_of_another_shape_is_refused_at_construction(policy):
         EpisodicWeightSpace(gym.make(ENV_ID, n_dof=2), policy)
     with pytest.raises(ValueError, match="env's horizon 200 differs from the policy controller's 100 steps"):
         EpisodicWeightSpace(gym.make(ENV_ID, duration=2.0), policy)
+
+
+def test_principal_factor_takes_no_round_off_directions():
+    """A rank-3 covariance passed with n_components=5: the check was for eigenvalues <= 0, so two of the
+    searched directions were arbitrary eigenvectors of round-off eigenvalues (about 1e-17), and after
+    nearest_spd's floor (1e-12 of the largest) of any size.  Refused now, below 1e-10 of the largest."""
+    from promp_gym.core.learning import nearest_spd
+    from promp_gym.rl.wrapper import principal_factor
+
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal((20, 3)) * 0.1
+    cov = a @ a.T
+    assert principal_factor(cov, 3).shape == (20, 3)
+    for c in (cov, nearest_spd(cov)):
+        with pytest.raises(ValueError, match=r"has only 3 eigenvalues above 1e-10 of its largest, n_components=5"):
+            principal_factor(c, 5)
