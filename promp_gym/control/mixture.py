@@ -45,7 +45,7 @@ from typing import Sequence
 import numpy as np
 from scipy.special import ndtri
 
-from ..core.checks import flag, generator, is_number
+from ..core.checks import flag, generator, is_number, real_array
 from .model_free import ModelFreeController, ModelFreeProMP, _act, _batch, _log_likelihood, _positive
 
 __all__ = ["PrimitiveMixture", "offset_samples", "estimate_offsets"]
@@ -65,10 +65,9 @@ def offset_samples(mean: float, std: float, n: int) -> np.ndarray:
 
 
 def _per_primitive(name, value, n):
-    a = np.asarray(value)
-    if a.dtype.kind not in "iuf":   # True, "0.1": refused, not cast
+    a = real_array(value)
+    if a is None:   # True, "0.1": refused, not cast
         raise ValueError(f"{name} must be a number or one number per primitive ({n}), got {value!r}")
-    a = a.astype(float)
     if a.ndim == 0:
         return np.full(n, float(a))
     if a.shape != (n,):

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["is_number", "count", "positive", "seed", "generator", "flag", "action_vector"]
+__all__ = ["is_number", "real_array", "count", "positive", "seed", "generator", "flag", "action_vector"]
 
 
 def is_number(x) -> bool:
@@ -15,6 +15,21 @@ def is_number(x) -> bool:
         x = x.item()
     return (not isinstance(x, bool) and isinstance(x, (int, float, np.integer, np.floating))
             and bool(np.isfinite(x)))
+
+
+def real_array(value) -> np.ndarray | None:
+    """``value`` as a float array when it holds real numbers only, else ``None`` (the caller raises,
+    naming its argument): not text, bools or objects, and no bool inside a list or tuple (numpy
+    makes ``(True, 1.5)`` a float array; ``float()`` and ``asarray(dtype=float)`` took ``"0.5"``)."""
+    if isinstance(value, (str, bytes)):
+        return None
+    if isinstance(value, (list, tuple)) and any(isinstance(v, (bool, np.bool_)) for v in value):
+        return None
+    try:
+        a = np.asarray(value)
+    except (TypeError, ValueError):   # ragged
+        return None
+    return a.astype(float) if a.dtype.kind in "iuf" else None
 
 
 def count(name: str, value, minimum: int = 1) -> int:

@@ -28,7 +28,7 @@ from scipy import linalg, optimize
 from scipy.linalg import lapack
 
 from .basis import Basis, GaussianBasis, VonMisesBasis, basis_from_config
-from .checks import count, generator, is_number, positive
+from .checks import count, generator, is_number, positive, real_array
 from .learning import (check_psd, check_spd, em_weight_distribution, fit_weights, nearest_spd, symmetrize,
                        weight_distribution)
 
@@ -279,10 +279,9 @@ class ProMP:
         :return: a new ProMP with ``mu_w^new = mu_w + L (y* - H mu_w)`` and
             ``Sigma_w^new = Sigma_w - L H Sigma_w``, ``L = Sigma_w H^T (Sigma_y^* + H Sigma_w H^T)^-1``.
         """
-        z_arr = np.asarray(z)
-        if z_arr.dtype.kind not in "iuf":   # True conditioned at phase 1, "0.5" at 0.5
+        z_arr = real_array(z)
+        if z_arr is None:   # True conditioned at phase 1, "0.5" at 0.5
             raise ValueError(f"z must be a phase (a real number), got {z!r}")
-        z_arr = z_arr.astype(float)
         if z_arr.size != 1:
             raise ValueError(f"z must be one phase (a scalar), got shape {z_arr.shape}; to pass through "
                              f"several via-points, chain the calls: p.condition(z1, ...).condition(z2, ...)")
@@ -320,11 +319,11 @@ class ProMP:
         for name, val, row in (("q", q, phi), ("qd", qd, vel if need_vel else None)):
             if val is None:
                 continue
-            val = np.asarray(val)
-            if val.dtype.kind not in "iuf" or val.ndim > 1:   # a (1, 1, 1) array or a bool is refused, not cast
+            given, val = val, real_array(val)
+            if val is None or val.ndim > 1:   # a (1, 1, 1) array or a bool is refused, not cast
                 raise ValueError(f"{name} must be a real number or a vector of one value per conditioned DoF "
-                                 f"({m_dof}), got {val.tolist()!r}")
-            val = val.astype(float).reshape(-1)
+                                 f"({m_dof}), got {given!r}")
+            val = val.reshape(-1)
             if val.shape != (m_dof,):
                 raise ValueError(f"{name} must have one value per conditioned DoF ({m_dof}), "
                                  f"got shape {np.shape(val)}")
@@ -333,10 +332,9 @@ class ProMP:
             blocks.append(row)
             target.append(val - ((mu2 if all_dofs else mu2[dofs]) @ row))     # y* - H mu_w
         m = m_dof * len(blocks)
-        c = np.asarray(cov)
-        if c.dtype.kind not in "iuf":       # cov=True was a variance of 1
+        c = real_array(cov)
+        if c is None:       # cov=True was a variance of 1
             raise ValueError(f"cov must be a variance, variances or an SPD matrix of real numbers, got {cov!r}")
-        c = c.astype(float)
         if c.ndim == 0:
             if not np.isfinite(c) or c <= 0:
                 raise ValueError(f"cov must be a positive variance (SPD), got {float(c)!r}")
@@ -403,14 +401,10 @@ class ProMP:
         promps = list(promps)
         if not promps or not all(isinstance(p, ProMP) for p in promps):
             raise TypeError("promps must be a non-empty sequence of ProMP")
-        try:
-            acts = np.ones(len(promps)) if activations is None else np.asarray(activations)
-            if acts.dtype.kind not in "iuf":   # strings and bools were cast ("0.5", True)
-                raise TypeError
-            acts = acts.astype(float)
-        except (TypeError, ValueError):
+        acts = np.ones(len(promps)) if activations is None else real_array(activations)
+        if acts is None:   # strings and bools were cast ("0.5", True)
             raise ValueError(f"activations must be numbers in [0, 1], one per primitive (constant over the "
-                             f"movement; time-varying activations are promp_gym.blend's), got {activations!r}") from None
+                             f"movement; time-varying activations are promp_gym.blend's), got {activations!r}")
         if acts.shape != (len(promps),):
             raise ValueError(f"activations must have one value per primitive ({len(promps)}), got {acts.shape}")
         if not np.all(np.isfinite(acts)) or np.any(acts < 0) or np.any(acts > 1) or not np.any(acts > 0):
@@ -816,10 +810,10 @@ class ContextualProMP:
 
     def promp(self, context) -> ProMP:
         """The ProMP for the task parameters ``context`` (shape ``(n_context,)``)."""
-        s = np.atleast_1d(np.asarray(context))
-        if s.dtype.kind not in "iuf":   # "0.3" and True were cast
+        s = real_array(context)
+        if s is None:   # "0.3" and True were cast
             raise ValueError(f"context must be {self.n_context} real numbers, got {context!r}")
-        s = s.astype(float)
+        s = np.atleast_1d(s)
         if s.shape != (self.n_context,):
             raise ValueError(f"context must have shape ({self.n_context},), got {s.shape}")
         if not np.all(np.isfinite(s)):

@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.mujoco import MujocoEnv
 
-from ...core.checks import action_vector, count, positive
+from ...core.checks import action_vector, count, positive, real_array
 from ...core.dynamics import LinearDynamics
 from ...robots import panda
 from ...robots.simulation import CopyableMujocoEnv
@@ -291,13 +291,10 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
 
     # ------------------------------------------------------------------ validation
     def _check_goal(self, name, value):
-        # numbers only: (True, 1.5) aimed at 1 degree (numpy makes a mixed tuple float)
-        bools = isinstance(value, (list, tuple)) and any(isinstance(v, (bool, np.bool_)) for v in value)
-        g = None if bools or isinstance(value, (str, bytes)) else np.asarray(value)
-        g = g.astype(float) if g is not None and g.dtype.kind in "iuf" else None
+        g = real_array(value)   # numbers only: (True, 1.5) aimed at 1 degree
         if g is None or g.shape != (GOAL_DIM,) or not np.all(np.isfinite(g)) or g[1] <= 0 or abs(g[0]) > 90:
             raise ValueError(f"{name} must be (angle in degrees within [-90, 90], distance > 0 in m), got {value!r}")
-        return g.copy()
+        return g   # (a new array: real_array converts)
 
     # ------------------------------------------------------------------ API
     n_dof = N
@@ -359,11 +356,11 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
         """
         if self._t != 0 or self._ended:
             raise RuntimeError("set_reference_state() only between reset() and the first step")
-        raw = np.asarray(y)
-        if raw.shape != (2 * N,) or raw.dtype.kind not in "iuf":   # a (7, 2) array was interleaved by reshape
+        raw = real_array(y)
+        if raw is None or raw.shape != (2 * N,):   # a (7, 2) array was interleaved by reshape
             raise ValueError(f"y must be {2 * N} numbers [q, qd] (shape ({2 * N},)), got {np.shape(y)} of "
-                             f"{raw.dtype}")
-        y = raw.astype(float)
+                             f"{np.asarray(y).dtype}")
+        y = raw
         if not np.all(np.isfinite(y)):
             raise ValueError("y must be finite")
         self.inverse_dynamics.q_ref, self.inverse_dynamics.qd_ref = y[:N].copy(), y[N:].copy()

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...core.checks import real_array
+
 __all__ = ["LQRDemonstrator"]
 
 
@@ -38,12 +40,12 @@ class LQRDemonstrator:
         b[d:2 * d] = dt * np.eye(d)
         r = env.action_cost * np.eye(d)
         noise = (env.noise_std ** 2 / dt) * np.eye(d)
-        offset = np.asarray(bias)
+        offset = real_array(bias)
         # a number or one per DoF: True, "0.5" or NaN were aimed at (NaN actions recorded, a bias of 1.0)
-        if offset.dtype.kind not in "iuf" or offset.ndim > 1 or (offset.ndim == 1 and offset.shape != (d,)) \
+        if offset is None or offset.ndim > 1 or (offset.ndim == 1 and offset.shape != (d,)) \
                 or not np.all(np.isfinite(offset)):
             raise ValueError(f"bias must be a finite number or {d} finite numbers (one per DoF), got {bias!r}")
-        targets = env.via_targets + offset.astype(float)
+        targets = env.via_targets + offset
         qs = np.zeros((env.horizon + 1, n, n))
         for s, q in zip(env.via_steps, targets):
             h = np.zeros((d, n))

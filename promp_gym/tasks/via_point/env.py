@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ...core.checks import action_vector, count, positive
+from ...core.checks import action_vector, count, positive, real_array
 from ...core.dynamics import LinearDynamics
 
 __all__ = ["ViaPointEnv", "DEFAULT_VIA_POINTS", "COMBINATION_VIA_POINTS", "UNSTABLE_COST"]
@@ -137,10 +137,10 @@ class ViaPointEnv(gym.Env):
         # one frame per step: a video of an episode plays in real time (RecordVideo reads render_fps)
         self.metadata = dict(self.metadata, render_fps=int(round(1.0 / self.dt)))
         try:
-            raw = np.asarray(start_position)
-            if raw.dtype.kind not in "iuf":   # True was a start of 1.0, "0.5" one of 0.5
+            raw = real_array(start_position)
+            if raw is None:   # True was a start of 1.0, "0.5" one of 0.5
                 raise TypeError
-            self.start_position = np.broadcast_to(raw.astype(float), (self.n_dof,)).copy()
+            self.start_position = np.broadcast_to(raw, (self.n_dof,)).copy()
         except (TypeError, ValueError):
             raise ValueError(f"start_position must be a scalar or {self.n_dof} values (one per DoF), "
                              f"got {start_position!r}") from None
@@ -157,10 +157,10 @@ class ViaPointEnv(gym.Env):
 
     def _parse_via_points(self, via_points):
         def number(x):   # not float(): "0.4" and True were taken
-            a = np.asarray(x)
-            if a.dtype.kind not in "iuf" or (isinstance(x, (list, tuple)) and any(isinstance(v, bool) for v in x)):
+            a = real_array(x)
+            if a is None:
                 raise TypeError
-            return a.astype(float)
+            return a
 
         try:
             pairs = [(float(number(t).reshape(())), np.broadcast_to(number(q), (self.n_dof,)).copy())
