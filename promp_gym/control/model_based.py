@@ -37,7 +37,14 @@ Two discretisations are implemented (``discretization=...``):
 Control noise (both discretisations, Eq. 2.41-2.45).  The noise the distribution
 requires is read from the cross-covariance of consecutive steps,
 ``Sigma_s dt = Sigma_{t+1} - C_t^T Sigma_t^-1 C_t`` (Eq. 2.43) and
-``Sigma_u = B^+ Sigma_s B^+T`` (Eq. 2.44).  The plant already has noise ``Sigma'_u``; the
+``Sigma_u = B^+ Sigma_s B^+T`` (Eq. 2.44).  ``Sigma_t^-1`` there is the regularised inverse
+``(Sigma_t + regularization)^-1`` the gains use (Regularisation, below): near ``t = 0`` the literal
+inverse of an almost singular ``Sigma_t`` loses its precision, and with the regularised one the
+noise estimate and the gains read the same regression.  It makes the required noise larger than
+the literal equation (on a noise-free 1-DoF double integrator fitted to 200 demonstrations, with
+the default regularisation, by 6-30 %, most near the start and the end) while the reproduced
+distribution changes by less than 0.4 % in standard deviation (the exact gains absorb it);
+``regularization=0`` computes Eq. 2.43 as written.  The plant already has noise ``Sigma'_u``; the
 controller injects ``Sigma_u - Sigma'_u`` (Eq. 2.45), and the gains are computed for the
 total noise ``Sigma'_u + injected``.  Where that difference is not positive definite the
 thesis sets the control noise to zero (below Eq. 2.45); ``control_noise`` chooses:
@@ -269,7 +276,8 @@ def compute_gains(ad, bd, cd, mean_t, cov_t, mean_n, cov_n, cross, system_noise,
         :class:`ModelBasedController`); ``closed_loop_iterations`` fixed-point steps for the latter.
     :param control_noise: ``"positive_part"`` or ``"thesis"`` (Eq. 2.45; module docstring).
     :return: dict with ``K (..., m, n)``, ``k (..., m)``, ``noise (..., m, m)`` (injected
-        intensity), ``required_noise`` (Eq. 2.44), ``unmatched`` (per step: the plant's
+        intensity), ``required_noise`` (Eq. 2.43-2.44 with the regularised inverse of ``Sigma_t``;
+        module docstring), ``unmatched`` (per step: the plant's
         noise exceeds what the distribution allows, so the covariance cannot be matched).
     """
     _check_covariance_target(covariance_target, discretization, closed_loop_iterations)

@@ -465,3 +465,25 @@ def test_each_closed_loop_iteration_moves_the_gains_towards_the_fixed_point():
         ratio = np.sqrt(np.einsum("tii->ti", ctl.closed_loop_covariance())) / sd
         misses.append(float(np.median(np.abs(ratio[5:-1] - 1))))
     assert misses[0] > misses[1] > misses[2], misses
+
+
+@pytest.mark.parametrize("reg", [0.0, 1e-3])
+def test_required_noise_is_eq_2_43_2_44_with_the_gains_regularised_inverse(reg):
+    # a random joint distribution of (y_t, y_{t+1}) for one double-integrator DoF; regularization=0
+    # is Eq. 2.43-2.44 as written, otherwise Sigma_t^-1 is the (Sigma_t + R)^-1 the gains invert
+    from promp_gym.control.model_based import compute_gains
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(4, 4))
+    joint = a @ a.T + 0.1 * np.eye(4)
+    cov_t, cross, cov_n = joint[:2, :2], joint[:2, 2:], joint[2:, 2:]
+    dt = 0.01
+    dyn = LinearDynamics.double_integrator(1, dt, noise_std=0.0, velocity="forward")
+    ad, bd, cd = dyn.discrete()
+    r = reg * np.eye(2)
+    got = compute_gains(ad[None], bd[None], cd[None], np.zeros((1, 2)), cov_t[None], np.zeros((1, 2)),
+                        cov_n[None], cross[None], dyn.system_noise, dt, r)["required_noise"][0]
+    sigma_s_dt = cov_n - cross.T @ np.linalg.solve(cov_t + r, cross)            # Eq. 2.43
+    bp = np.linalg.pinv(bd)
+    np.testing.assert_allclose(got, dt * bp @ sigma_s_dt @ bp.T, rtol=1e-10)    # Eq. 2.44
+    literal = dt * bp @ (cov_n - cross.T @ np.linalg.inv(cov_t) @ cross) @ bp.T
+    assert (abs(got - literal).max() < 1e-12 * abs(literal).max()) == (reg == 0)
