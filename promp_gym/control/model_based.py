@@ -41,9 +41,8 @@ requires is read from the cross-covariance of consecutive steps,
 ``(Sigma_t + regularization)^-1`` the gains use (Regularisation, below): near ``t = 0`` the literal
 inverse of an almost singular ``Sigma_t`` loses its precision, and with the regularised one the
 noise estimate and the gains read the same regression.  It makes the required noise larger than
-the literal equation (on a noise-free 1-DoF double integrator fitted to 200 demonstrations, with
-the default regularisation, by 6-30 %, most near the start and the end) while the reproduced
-distribution changes by less than 0.4 % in standard deviation (the exact gains absorb it);
+the literal equation's, most where ``Sigma_t`` is smallest; with the exact gains (which match
+``Sigma_{t+1}`` for whatever noise they are given) the reproduced distribution barely changes.
 ``regularization=0`` computes Eq. 2.43 as written.  The plant already has noise ``Sigma'_u``; the
 controller injects ``Sigma_u - Sigma'_u`` (Eq. 2.45), and the gains are computed for the
 total noise ``Sigma'_u + injected``.  Where that difference is not positive definite the
