@@ -116,8 +116,9 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
     distance in m); on the final step its resting displacement.  ``desired_goal``: the target
     (angle, distance).  The puck's height and spin are simulated but not observed (the puck
     slides flat; its spin does not affect where it stops).  :meth:`state_from_observation`
-    returns ``[q, qdot]`` from an observation dict or from the flat vector
-    ``[observation, achieved_goal, desired_goal]`` that :func:`flatten_observation` builds.
+    returns ``[q, qdot]`` from an observation dict, from its ``observation`` entry alone, or from the
+    flat vector ``[achieved_goal, desired_goal, observation]`` of gymnasium's ``spaces.flatten`` and
+    ``FlattenObservation`` (the Dict space sorts its keys), which :meth:`flatten_observation` builds too.
 
     ## Rewards
 
@@ -306,20 +307,33 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
 
     @staticmethod
     def flatten_observation(obs) -> np.ndarray:
-        """``[observation, achieved_goal, desired_goal]`` as one vector (or a batch), q and q̇ first."""
-        return np.concatenate([np.asarray(obs["observation"], dtype=float), np.asarray(obs["achieved_goal"], dtype=float),
-                               np.asarray(obs["desired_goal"], dtype=float)], axis=-1)
+        """``[achieved_goal, desired_goal, observation]`` as one vector (or a batch): the order of
+        gymnasium's ``spaces.flatten`` and ``FlattenObservation`` (keys sorted), so both read alike."""
+        keys = ("achieved_goal", "desired_goal", "observation")
+        return np.concatenate([np.asarray(obs[k], dtype=float) for k in keys], axis=-1)
 
     @staticmethod
     def _vector(obs) -> np.ndarray:
-        return np.asarray(obs["observation"], dtype=float) if isinstance(obs, dict) else np.asarray(obs, dtype=float)
+        """The ``observation`` entry of a dict, of a flattened observation, or the entry itself."""
+        if isinstance(obs, dict):
+            return np.asarray(obs["observation"], dtype=float)
+        v = np.asarray(obs, dtype=float)
+        if v.ndim and v.shape[-1] == OBS_DIM:
+            return v
+        if v.ndim and v.shape[-1] == OBS_DIM + 2 * GOAL_DIM:
+            return v[..., 2 * GOAL_DIM:]     # gymnasium's flattening puts both goals first
+        raise ValueError(f"a Hockey-v0 observation is a dict, its 'observation' entry ({OBS_DIM} values) or its "
+                         f"flattened form ({OBS_DIM + 2 * GOAL_DIM} values, gymnasium's spaces.flatten order "
+                         f"[achieved_goal, desired_goal, observation]); got shape {v.shape}")
 
     def state_from_observation(self, obs) -> np.ndarray:
-        """``y = [q, qdot]`` from an observation dict or a flattened observation (or batches)."""
+        """``y = [q, qdot]`` from an observation dict, its ``observation`` entry or its flattened form
+        (gymnasium's order; or batches of these)."""
         return self._vector(obs)[..., : 2 * N]
 
     def phase_from_observation(self, obs) -> np.ndarray:
-        """Phase ``t / movement_duration`` from an observation dict or a flattened observation."""
+        """Phase ``t / movement_duration`` from an observation dict, its ``observation`` entry or its
+        flattened form (gymnasium's order)."""
         return self._vector(obs)[..., 2 * N + 4]
 
     @property
