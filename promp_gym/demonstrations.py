@@ -2,7 +2,8 @@
 
 A :class:`DemonstrationSet` holds whole episodes -- observations ``(T+1, obs_dim)`` (a
 goal-conditioned task's dict observations flattened to ``[observation, achieved_goal,
-desired_goal]``, so the joint state stays first),
+desired_goal]``, so the joint state stays first; not gymnasium's ``spaces.flatten`` order, which
+sorts the keys and puts the goals first),
 actions ``(T, act_dim)``, rewards ``(T,)`` and the final step's scalar infos -- and
 saves them as ``.npz`` (no pickle) with a JSON metadata entry saying how they were
 made (task, environment arguments, demonstrator arguments, seed).

@@ -347,18 +347,24 @@ def test_reference_state_is_the_integrated_command_and_can_start_elsewhere(env):
         env.set_reference_state(np.full(14, np.nan))
 
 
-def test_state_and_phase_read_gymnasiums_flattened_observation():
-    # gymnasium's FlattenObservation sorts the Dict keys (goals first); reading the first 14 entries
-    # of that vector as [q, qdot] returned goal and puck values, and a phase of 0.7 at reset
+def test_state_and_phase_refuse_a_flattened_observation_they_cannot_read():
+    # gymnasium's FlattenObservation sorts the Dict keys (goals first), the demonstration files put the
+    # joint state first; reading the first 14 entries of gymnasium's vector as [q, qdot] returned goal
+    # and puck values, and a phase of 0.7 at reset
     env = gym.make("promp_gym/Hockey-v0")
     flat_env = gym.wrappers.FlattenObservation(gym.make("promp_gym/Hockey-v0"))
     obs, _ = env.reset(seed=4)
     flat, _ = flat_env.reset(seed=4)
     base = env.unwrapped
-    np.testing.assert_array_equal(base.flatten_observation(obs), flat)
     np.testing.assert_array_equal(gym.spaces.flatten(env.observation_space, obs), flat)
-    for view in (obs, obs["observation"], flat, flat[None]):
+    own = base.flatten_observation(obs)
+    np.testing.assert_array_equal(own[:19], obs["observation"])
+    for view in (obs, obs["observation"], flat[4:], own[None, :19]):
         np.testing.assert_array_equal(np.reshape(base.state_from_observation(view), -1), obs["observation"][:14])
         assert np.all(base.phase_from_observation(view) == 0.0)
-    with pytest.raises(ValueError, match="flattened form"):
+    for bad in (flat, own, flat[None]):
+        for read in (base.state_from_observation, base.phase_from_observation):
+            with pytest.raises(ValueError, match=r"ambiguous.*obs\[\.\.\., 4:\]"):
+                read(bad)
+    with pytest.raises(ValueError, match="'observation' entry"):
         base.state_from_observation(flat[:-1])

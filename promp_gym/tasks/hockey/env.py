@@ -116,9 +116,12 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
     distance in m); on the final step its resting displacement.  ``desired_goal``: the target
     (angle, distance).  The puck's height and spin are simulated but not observed (the puck
     slides flat; its spin does not affect where it stops).  :meth:`state_from_observation`
-    returns ``[q, qdot]`` from an observation dict, from its ``observation`` entry alone, or from the
-    flat vector ``[achieved_goal, desired_goal, observation]`` of gymnasium's ``spaces.flatten`` and
-    ``FlattenObservation`` (the Dict space sorts its keys), which :meth:`flatten_observation` builds too.
+    returns ``[q, qdot]`` from an observation dict or from its ``observation`` entry.  A flattened
+    observation comes in two orders: gymnasium's ``spaces.flatten`` and ``FlattenObservation``
+    (the Dict space sorts its keys) give ``[achieved_goal, desired_goal, observation]``, the
+    demonstration files and :meth:`flatten_observation` ``[observation, achieved_goal,
+    desired_goal]`` (the joint state first); the two cannot be told apart, so the helpers refuse a
+    flattened vector and say how to slice it.
 
     ## Rewards
 
@@ -307,9 +310,9 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
 
     @staticmethod
     def flatten_observation(obs) -> np.ndarray:
-        """``[achieved_goal, desired_goal, observation]`` as one vector (or a batch): the order of
-        gymnasium's ``spaces.flatten`` and ``FlattenObservation`` (keys sorted), so both read alike."""
-        keys = ("achieved_goal", "desired_goal", "observation")
+        """``[observation, achieved_goal, desired_goal]`` as one vector (or a batch), q and q̇ first: the
+        demonstration files' layout, not gymnasium's ``spaces.flatten`` order (goals first)."""
+        keys = ("observation", "achieved_goal", "desired_goal")
         return np.concatenate([np.asarray(obs[k], dtype=float) for k in keys], axis=-1)
 
     @staticmethod
@@ -321,19 +324,22 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
         if v.ndim and v.shape[-1] == OBS_DIM:
             return v
         if v.ndim and v.shape[-1] == OBS_DIM + 2 * GOAL_DIM:
-            return v[..., 2 * GOAL_DIM:]     # gymnasium's flattening puts both goals first
-        raise ValueError(f"a Hockey-v0 observation is a dict, its 'observation' entry ({OBS_DIM} values) or its "
-                         f"flattened form ({OBS_DIM + 2 * GOAL_DIM} values, gymnasium's spaces.flatten order "
-                         f"[achieved_goal, desired_goal, observation]); got shape {v.shape}")
+            # two layouts of the same size (class docstring): reading the wrong one returned goal and
+            # puck values as joint angles
+            raise ValueError(f"a flattened Hockey-v0 observation ({OBS_DIM + 2 * GOAL_DIM} values) is ambiguous: "
+                             "gymnasium's spaces.flatten / FlattenObservation order is [achieved_goal, desired_goal, "
+                             "observation] (pass obs[..., 4:]), the demonstration files' and "
+                             "flatten_observation's [observation, achieved_goal, desired_goal] "
+                             f"(pass obs[..., :{OBS_DIM}]); or pass the dict")
+        raise ValueError(f"a Hockey-v0 observation is a dict or its 'observation' entry ({OBS_DIM} values); "
+                         f"got shape {v.shape}")
 
     def state_from_observation(self, obs) -> np.ndarray:
-        """``y = [q, qdot]`` from an observation dict, its ``observation`` entry or its flattened form
-        (gymnasium's order; or batches of these)."""
+        """``y = [q, qdot]`` from an observation dict or its ``observation`` entry (or batches of these)."""
         return self._vector(obs)[..., : 2 * N]
 
     def phase_from_observation(self, obs) -> np.ndarray:
-        """Phase ``t / movement_duration`` from an observation dict, its ``observation`` entry or its
-        flattened form (gymnasium's order)."""
+        """Phase ``t / movement_duration`` from an observation dict or its ``observation`` entry."""
         return self._vector(obs)[..., 2 * N + 4]
 
     @property
