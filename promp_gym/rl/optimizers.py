@@ -64,7 +64,7 @@ import warnings
 from typing import Any
 
 import numpy as np
-from scipy import linalg, optimize
+from scipy import linalg, optimize, stats
 
 from promp_gym.core.basis import normalised_gaussians
 from promp_gym.core.learning import nearest_spd, symmetrize
@@ -368,7 +368,10 @@ def reps_dual_weights(returns, epsilon: float, features=None, eta_range=(1e-8, 1
                             options={"maxiter": 2000, "ftol": 1e-15, "gtol": 1e-10})
     x = res.x
     p, kl, features_ok, kl_ok = weights_of(x)
-    converged = bool(res.success or (features_ok and kl_ok))
+    # L-BFGS-B's success alone is not enough: with features nearly as many as samples it stops with eta
+    # near its lower bound while the weighted features miss their means (a probe: 25 of 60 random
+    # cases, up to 70 times feature_tol, reported as converged and never repaired)
+    converged = bool(features_ok and (res.success or kl_ok))
     if not converged and m:
         # with many context features (rbf: 14 on 2 context dimensions) L-BFGS-B can run out of
         # iterations short of an optimum that exists (a probe: 9 of 30 updates on 60-120 samples,
@@ -653,7 +656,7 @@ class PoWER(_GaussianSearch):
     * ``"rank"``: ``w_i = log(n + 1) - log(rank_i)`` (rank 1 = best) over the ``n`` selected
       rollouts, log-rank weights like CMA-ES's recombination weights (CMA-ES uses
       ``log(n + 1/2) - log(rank_i)``, which gives the worst selected rollout half this weight);
-      robust to outliers.
+      robust to outliers.  Tied returns share their mean rank.
     * ``"raw"``: ``w_i = R_i`` as in the paper; every selected return must be > 0.
 
     Equal returns give equal weights.
@@ -711,8 +714,9 @@ class PoWER(_GaussianSearch):
             return np.ones_like(r)
         if self.transform == "exp":
             return np.exp(self.beta * (r - r.max()) / spread)
-        ranks = np.empty(r.size)
-        ranks[np.argsort(-r, kind="stable")] = np.arange(1, r.size + 1)
+        # tied returns share their mean rank (a stable argsort gave them ranks by batch position, so
+        # the update depended on the order of the samples)
+        ranks = stats.rankdata(-r, method="average")
         return np.log(r.size + 1.0) - np.log(ranks)
 
     def tell(self, samples, returns) -> None:

@@ -710,6 +710,44 @@ def test_power_rank_weights_are_the_documented_log_ranks():
     np.testing.assert_allclose(opt.mean, m0 + w @ (xs - m0) / w.sum(), rtol=0, atol=1e-12)
 
 
+def test_power_rank_weights_give_tied_returns_one_weight_whatever_their_order():
+    """Tied returns (the blow-up penalty, 0/1 successes) share their mean rank; a stable argsort ranked
+    them by batch position, so telling the same rollouts in another order moved the mean by 0.41."""
+    means = []
+    for order in (np.arange(6), np.array([5, 2, 0, 4, 1, 3])):
+        opt = PoWER(2, seed=0, transform="rank", n_best=6)
+        m0 = opt.mean.copy()
+        xs = opt.ask(6)
+        r = np.array([1.0, 1, 1, 0, 0, -1])
+        opt.tell(xs[order], r[order])
+        means.append(opt.mean.copy())
+    np.testing.assert_allclose(means[0], means[1], rtol=0, atol=1e-12)
+    w = np.log(7.0) - np.log([2.0, 2, 2, 4.5, 4.5, 6])
+    np.testing.assert_allclose(means[0], m0 + w @ (xs - m0) / w.sum(), rtol=0, atol=1e-12)
+
+
+def test_reps_dual_says_converged_only_where_the_weights_match_the_features():
+    """Features nearly as many as samples: L-BFGS-B reported success with eta near its lower bound while
+    the weighted features missed their means by up to 70 times the tolerance, and the weights were used
+    as converged (no repair, no warning; 25 of 60 random cases of a probe)."""
+    rng = np.random.default_rng(3)
+    unsolved = 0
+    for _ in range(16):
+        n = int(rng.integers(8, 30))
+        m = int(rng.integers(n // 2, n - 1))
+        phi = rng.normal(size=(n, m))
+        r = rng.normal(size=n) * 100 + phi[:, 0] * 50
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            p, info = reps_dual_weights(r, 0.5, features=phi)
+        tol = 1e-6 * (1 + np.abs(phi).max())
+        assert np.abs(p @ phi - phi.mean(0)).max() <= tol * (1 + 1e-9)
+        assert kl_to_uniform(p) <= 0.5 * (1 + 1e-6)
+        assert info["dual_converged"] == (not caught)
+        unsolved += not info["dual_converged"]
+    assert unsolved >= 3
+
+
 def test_the_entropy_bound_holds_with_equality_where_it_binds():
     """MORE's bound (``entropy_gamma``): where the weighted fit would lose more entropy than allowed, the
     new covariance has exactly ``H = gamma (H_old - H0) + H0`` (a mutation test: a wrong scale was caught
