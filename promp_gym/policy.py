@@ -784,17 +784,22 @@ def _check_movement_spans_episode(distributions, controller_kwargs: dict, base) 
                    f"speed={(float(duration) - offset) / episode:g}"
                    + ("" if offset else f", a primitive of {episode:g} s (fitted on this episode length)")
                    + " or an episode as long as the movement")
-        if speed * episode + max(offset, 0.0) > float(duration) * (1 + 1e-9):
+        # a negative offset holds the start for -offset / speed seconds, so a faster movement can still end
+        # inside the episode (max(offset, 0) here refused speed 1.5 with time_offset -0.5 s on a 1-s
+        # primitive and a 1-s episode, which ends at phase 1 on the last step)
+        if end > float(duration) * (1 + 1e-9):
             if offset > 0:
                 raise ValueError(f"time_offset={offset:g}: the {duration:g}-s movement started {offset:g} s in "
                                  f"would end at step {int(np.floor((duration - offset) / (speed * dt) + 1e-9))} of "
                                  f"the env's {base.horizon}-step episode ({episode:g} s) at speed={speed:g}, and a "
                                  "stroke primitive defines no movement after its end; use time_offset <= "
                                  f"{max(duration - speed * episode, 0.0):g}")
-            raise ValueError(f"speed={speed}: the {duration:g}-s movement would end at step "
-                             f"{int(np.floor(duration / (speed * dt) + 1e-9))} of the env's {base.horizon}-step "
-                             f"episode ({episode:g} s), and a stroke primitive defines no movement after its end; "
-                             f"use speed <= {duration / episode:g} or an episode of {duration / speed:g} s")
+            with_offset = f" with time_offset={offset:g}" if offset else ""
+            raise ValueError(f"speed={speed}{with_offset}: the {duration:g}-s movement would end at step "
+                             f"{int(np.floor((duration - offset) / (speed * dt) + 1e-9))} of the env's "
+                             f"{base.horizon}-step episode ({episode:g} s), and a stroke primitive defines no "
+                             f"movement after its end; use speed <= {(duration - offset) / episode:g} or an "
+                             f"episode of {(duration - offset) / speed:g} s")
     return cut
 
 

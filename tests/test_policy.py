@@ -427,6 +427,14 @@ def test_a_time_offset_that_ends_the_movement_early_is_refused(box_primitives):
     with pytest.warns(UserWarning, match=r"with time_offset=-0.2 is at phase 0.9 when .* speed=1.1 or an episode"):
         late = ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", time_offset=-0.2)
     assert late.controller.phases()[0] == 0
+    # ... and that hold lets a faster movement fit: speed 1.25 after -0.5 s ends exactly at the episode's
+    # end (refused before: the speed check ignored negative offsets); a faster one still does not fit
+    with pytest.warns(UserWarning, match="re-times the states but not the controls"):
+        held = ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", time_offset=-0.5, speed=1.25)
+    z = held.controller.phases()
+    assert z[0] == 0 and z[-1] == pytest.approx((1.25 * 0.01 * 199 - 0.5) / 2) and z[-1] < 1
+    with pytest.raises(ValueError, match=r"speed=1.5 with time_offset=-0.5: .* end at step 166 .* use speed <= 1.25"):
+        ProMPPolicy(box_primitives[0], BOX_ID, controller="model_free", time_offset=-0.5, speed=1.5)
 
 
 def test_a_movement_longer_than_the_episode_is_said_to_be_cut(promp, recwarn):
