@@ -182,6 +182,21 @@ def test_a_corrupted_demonstration_file_is_named(demos, tmp_path):
             load(str(tmp_path / "a.npy"))
 
 
+def test_observations_narrower_than_the_state_are_refused_on_load(demos, tmp_path):
+    """A header of n_dof 2 over 3 observation columns (n_dof + 1, less than [q, qdot]) loaded and fitted garbage."""
+    import json
+
+    path = tmp_path / "d.npz"
+    demos[:2].save(str(path))
+    with np.load(str(path), allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays["metadata"]))
+    assert meta["n_dof"] == 1 and arrays["ep00000_observations"].shape[1] == 3
+    np.savez(tmp_path / "narrow.npz", **{**arrays, "metadata": np.array(json.dumps({**meta, "n_dof": 2}))})
+    with pytest.raises(ValueError, match=r"narrow.npz: episode 0 has 3 observation columns, fewer than the 2 x 2"):
+        DemonstrationSet.load(str(tmp_path / "narrow.npz"))
+
+
 def test_metadata_cannot_overwrite_the_files_own_header(demos, tmp_path):
     """A metadata entry n_episodes: 1 reloaded a 3-episode set as one episode, without a word."""
     small = demos[:3]

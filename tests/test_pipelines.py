@@ -140,3 +140,76 @@ def test_build_model_free_policy_refuses_a_float_seed_before_recording():
     for seed in (1.5, True):
         with pytest.raises(ValueError, match="seed must be a non-negative integer or None"):
             build_model_free_policy("promp_gym/QuadLinkViaPoint-v1", seed=seed)
+
+
+def test_fit_task_records_the_demonstrator_arguments_of_its_demonstrations():
+    """Demonstrations of a biased demonstrator (``bias=0.1``) fitted with ``fit_task`` recorded no bias."""
+    demos = collect_demonstrations("promp_gym/ViaPoint-v0", n=5, seed=0, demonstrator_kwargs={"bias": 0.1})
+    policy, _ = fit_task("promp_gym/ViaPoint-v0", demos=demos, eval_episodes=2, n_basis=8)
+    assert policy.metadata["training"]["demonstrator_kwargs"] == {"bias": 0.1}
+
+
+def test_given_demonstration_sets_record_no_demo_seed():
+    """Sets passed in carry their own seeds: recording the call's seed claimed it had recorded them."""
+    from promp_gym.pipelines import build_model_free_policy
+
+    demos = collect_demonstrations("promp_gym/QuadLinkViaPoint-v1", n=3, seed=50)
+    policy, _, _, _ = build_model_free_policy("promp_gym/QuadLinkViaPoint-v1", demos=[demos], seed=4, n_basis=5)
+    training = policy.metadata["training"]
+    assert training["demo_seed"] is None and training["demonstration_sets"][0]["seed"] == 50
+
+
+def test_build_model_free_policy_records_the_sets_of_its_seed():
+    """``seed=3`` recorded the task's sets from the task's seed 0 and said 0 (set k is recorded from seed + 1000 k)."""
+    from promp_gym.pipelines import build_model_free_policy
+
+    policy, sets, _, seed = build_model_free_policy("promp_gym/QuadLinkViaPoint-v1", seed=3, n_basis=5)
+    training = policy.metadata["training"]
+    assert seed == 3 and training["demo_seed"] == 3
+    assert [d.metadata["seed"] for d in sets] == [s["seed"] for s in training["demonstration_sets"]] == [3]
+    from promp_gym.tasks import TASKS
+
+    task_set = TASKS["promp_gym/QuadLinkViaPoint-v1"]["demonstration_sets"]["default"]
+    recorded = collect_demonstrations("promp_gym/QuadLinkViaPoint-v1", n=1, seed=3,
+                                      demonstrator_kwargs=task_set["demonstrator_kwargs"])
+    np.testing.assert_array_equal(sets[0][0]["observations"], recorded[0]["observations"])
+
+
+def test_a_default_fit_records_the_bare_command():
+    """``fit_task`` with the default 100 evaluation episodes records the shipped file's command, no --eval-episodes."""
+    policy, _ = fit_task("promp_gym/ViaPoint-v0", eval_episodes=100)
+    assert policy.metadata["training"]["command"] == "promp-gym fit promp_gym/ViaPoint-v0"
+    assert policy.metadata["training"]["command"] == ProMPPolicy.read_metadata(SHIPPED)["training"]["command"]
+
+
+@pytest.fixture(scope="module")
+def other_demonstrator_run():
+    """A short ViaPoint-v0 train run (one batch) from a demonstrator of bias 0.05, not the task's 0.1."""
+    return train_task("promp_gym/ViaPoint-v0", episodes=20, eval_episodes=2, progress=False,
+                      demonstrator_kwargs={"bias": 0.05})
+
+
+def test_train_task_records_the_demonstrator_arguments_it_was_given(other_demonstrator_run):
+    """``train_task(demonstrator_kwargs={"bias": 0.05})`` recorded the task's bias 0.1 as the demonstrator's."""
+    policy = other_demonstrator_run[0]
+    assert policy.metadata["training"]["demonstrator_kwargs"] == {"bias": 0.05}
+
+
+def test_a_train_run_of_another_demonstrator_records_no_command(other_demonstrator_run):
+    """No ``promp-gym train`` line sets the demonstrator: such a run recorded a command that makes another file."""
+    assert other_demonstrator_run[0].metadata["training"]["command"] is None
+
+
+def test_the_imitation_row_of_a_train_run_is_evaluated_on_the_evaluation_seeds():
+    """The "before" row was evaluated on reset seeds 0.. (the demonstrations' own), not ``EVAL_SEED_OFFSET + seed``."""
+    from promp_gym.evaluation import evaluate
+    from promp_gym.pipelines import EVAL_SEED_OFFSET, build_model_free_policy
+    from promp_gym.tasks import TASKS
+
+    env_id, seed = "promp_gym/QuadLinkViaPoint-v1", 2
+    _, before, _, _ = train_task(env_id, episodes=8, eval_episodes=2, seed=seed, progress=False)
+    fitted, _, _, _ = build_model_free_policy(env_id, seed=seed)
+    imitation = ProMPPolicy(fitted.promp, env_id, controller="model_free", seed=seed,
+                            env_kwargs=TASKS[env_id]["train"]["env_kwargs"], **fitted.controller_kwargs)
+    want = evaluate(imitation, n_episodes=2, seed=EVAL_SEED_OFFSET + seed)
+    assert before["mean_return"] == want["mean_return"] and before["success_rate"] == want["success_rate"]

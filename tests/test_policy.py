@@ -147,6 +147,24 @@ def test_save_load_round_trip(policy, tmp_path):
         assert all(data[k].dtype != object for k in data.files)
 
 
+def test_metadata_given_to_save_overrides_the_policys_own_entry(policy, tmp_path):
+    """``save(path, metadata={"note": "new"})`` on a policy whose metadata has ``"note": "old"`` stored "old"."""
+    policy.metadata["note"] = "old"
+    path = str(tmp_path / "p.npz")
+    policy.save(path, metadata={"note": "new"})
+    assert ProMPPolicy.read_metadata(path)["note"] == "new"
+    assert ProMPPolicy.load(path).metadata["note"] == "new"
+
+
+def test_quadratic_context_features_are_the_products_j_le_k_in_row_major_order():
+    """``[s, s_j s_k (j <= k)]`` for 3 contexts: s_1 s_2 before s_2 s_2 (a tril order read old weights as others)."""
+    from promp_gym.policy import context_feature_vector
+
+    np.testing.assert_array_equal(context_feature_vector([1.0, 2.0, 3.0], "quadratic"), [1, 2, 3, 1, 2, 3, 4, 6, 9])
+    np.testing.assert_array_equal(context_feature_vector([[1.0, 2.0, 3.0], [2.0, 0.0, -1.0]], "quadratic"),
+                                  [[1, 2, 3, 1, 2, 3, 4, 6, 9], [2, 0, -1, 4, 0, -2, 0, 0, 1]])
+
+
 def test_truncated_file_is_a_clear_error(policy, tmp_path):
     path = tmp_path / "p.npz"
     policy.save(str(path))
@@ -549,6 +567,20 @@ def test_mixture_history_is_per_environment_and_reset_at_episode_start(box_primi
     assert not np.allclose(policy.controller.scores[0], fresh.controller.scores[0])
 
 
+def test_reset_statistics_restarts_a_mixture_policys_correction_count(box_primitives):
+    """After ``reset_statistics()`` a mixture policy still counted the steps before it (evaluate mixed runs)."""
+    policy = ProMPPolicy(box_primitives, BOX_ID, controller="mixture", seed=0)
+    obs, state = _box_obs(2), None
+    for _ in range(3):
+        _, state = policy.predict(obs, state=state, deterministic=True)
+    assert policy.controller.total_steps == 6
+    policy.reset_statistics()
+    assert policy.controller.total_steps == 0 and policy.correction_fraction == 0.0
+    for _ in range(2):
+        _, state = policy.predict(obs, state=state, deterministic=True)
+    assert policy.controller.total_steps == 4     # only the steps since the reset
+
+
 def _assert_same_deterministic_actions(policy, back, steps):
     """A saved and loaded box-pushing policy acts as the original on two environments' observations."""
     obs = _box_obs(2, seed=5)
@@ -820,6 +852,25 @@ def test_an_evaluation_row_summarises_its_own_seeded_episodes(policy):
     assert not np.allclose(stochastic, returns)     # the noise was on, then off
 
 
+def test_an_env_whose_infos_have_no_is_success_scores_no_success():
+    """CartPole's infos have no ``is_success``: its row must say 0 % success, not 100 %."""
+    from promp_gym.evaluation import evaluate
+
+    class Zero:            # an SB3-style predictor
+        def predict(self, obs, state=None, deterministic=False):
+            return 0, state
+    row = evaluate(Zero(), "CartPole-v1", n_episodes=3)
+    assert row["success_rate"] == 0.0 and row["ci95"][0] == 0.0
+
+
+def test_is_success_is_the_success_rate_not_an_averaged_info(policy):
+    """``info_means`` averages the other final-step infos; ``is_success`` is reported as ``success_rate`` only."""
+    from promp_gym.evaluation import evaluate
+
+    row = evaluate(policy, n_episodes=2, seed=0)
+    assert "max_via_error" in row["info_means"] and "is_success" not in row["info_means"]
+
+
 def test_evaluate_takes_an_sb3_model_and_seeds_its_sampling():
     """``evaluate`` of an SB3 model (its docstring: "anything with SB3's predict"): it called the model's
     ``seed`` attribute, an int, and crashed; the model's sampling is now seeded by ``set_random_seed``,
@@ -897,6 +948,16 @@ def test_a_fit_with_other_settings_than_the_shipped_one_is_not_compared_with_the
     assert _other_fit(ENV_ID, spec, {**shipped, "alpha": 0.1}, {"demonstrations": 1})
     assert _other_fit(ENV_ID, spec, {**shipped, "regularization": "jerk"}, {"demonstrations": 200})
     assert not _other_fit(ENV_ID, spec, {**shipped, "alpha": None}, {"demonstrations": 200})
+
+
+def test_a_shipped_fit_without_a_demonstration_count_keeps_the_thesis_figure():
+    """A policy fitted with the shipped settings whose record has no ``demonstrations`` lost Table 2.2's 1.135."""
+    from promp_gym.evaluation import evaluate
+
+    policy = ProMPPolicy.load(SHIPPED)
+    del policy.metadata["training"]["demonstrations"]
+    comp = evaluate(policy, n_episodes=2, seed=0)["thesis"]
+    assert comp["thesis"] == 1.135 and "not_comparable" not in comp
 
 
 def test_two_rollouts_sharing_a_mixture_policy_keep_their_own_histories():
