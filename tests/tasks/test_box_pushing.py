@@ -285,6 +285,20 @@ def test_pressing_mode_pushes_with_its_profile_and_forces_follow_the_torques():
 
 
 # ------------------------------------------------------------------ robustness and errors
+@pytest.mark.parametrize("kwargs", [{"gain": True}, {"gain": "2.5"}, {"torque_noise_std": [1.0, "2", 1.0, 1.0]},
+                                    {"height_noise_std": np.array(True)}, {"torque_noise_std": [1.0, 2.0]}])
+def test_demonstrator_settings_are_real_numbers(kwargs):
+    """``gain=True`` ran as a gain of 1 and ``gain="2.5"`` as 2.5 (both demonstrators of this folder)."""
+    from promp_gym.tasks.box_pushing.demonstrator import QuadLinkViaPointDemonstrator
+
+    name = next(iter(kwargs))
+    with pytest.raises(ValueError, match=f"{name} must be a number or"):
+        BoxPushingDemonstrator(BoxPushingEnv(), **kwargs)
+    if name != "height_noise_std":
+        with pytest.raises(ValueError, match=f"{name} must be a number or"):
+            QuadLinkViaPointDemonstrator(gym.make("promp_gym/QuadLinkViaPoint-v1").unwrapped, **kwargs)
+
+
 def test_non_finite_action_ends_the_episode_without_raising():
     env = BoxPushingEnv()
     env.reset(seed=0)

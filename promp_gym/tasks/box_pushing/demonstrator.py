@@ -26,6 +26,7 @@ from functools import lru_cache
 import mujoco
 import numpy as np
 
+from ...core.checks import real_array
 from ...robots import planar_arm
 from . import env as box_env
 
@@ -36,10 +37,14 @@ _GRID_DT = 0.005
 
 
 def _check_vector(name, value, n, allow_zero=True):
+    # real numbers only: asarray(dtype=float) took gain=True as 1 and gain="2.5" as 2.5
+    arr = None if isinstance(value, (bool, np.bool_)) else real_array(value)
     try:
-        arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy()
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number or {n} numbers, got {value!r}") from None
+        arr = None if arr is None else np.broadcast_to(arr, (n,)).copy()
+    except ValueError:
+        arr = None
+    if arr is None:
+        raise ValueError(f"{name} must be a number or {n} numbers, got {value!r}")
     bad = ~np.isfinite(arr) | ((arr < 0) if allow_zero else (arr <= 0))
     if np.any(bad):
         kind = "non-negative" if allow_zero else "positive"
