@@ -55,7 +55,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..core.checks import count, positive
+from ..core.checks import count, positive, real_array
 
 __all__ = ["planar_arm_xml", "forward_kinematics", "joint_positions", "jacobian", "inverse_kinematics",
            "TORQUE_LIMITS", "LINK_LENGTH", "LINK_MASS", "JOINT_DAMPING", "ARMATURE", "TIMESTEP",
@@ -200,7 +200,23 @@ def planar_arm_xml(n_links: int = 4, link_length: float = LINK_LENGTH, link_mass
 # ----------------------------------------------------------------------------- kinematics
 def _lengths(q, link_length):
     q = np.asarray(q, dtype=float)
-    return q, np.broadcast_to(np.asarray(link_length, dtype=float), q.shape[-1:])
+    if type(link_length) is float and 0 < link_length < np.inf:   # the default: the hot path of IK and control
+        return q, np.full(q.shape[-1:], link_length)
+    lengths = real_array(link_length)
+    # a negative length silently mirrored a link; a list of the wrong size failed inside numpy
+    if lengths is None or lengths.ndim > 1 or not np.all(np.isfinite(lengths)) or np.any(lengths <= 0) \
+            or lengths.size not in (1, q.shape[-1]):
+        raise ValueError(f"link_length must be one positive length or one per joint ({q.shape[-1]}), "
+                         f"got {link_length!r}")
+    return q, np.broadcast_to(lengths, q.shape[-1:])
+
+
+def _base(base):
+    b = real_array(base)
+    if b is None or b.shape != (2,) or not np.all(np.isfinite(b)):
+        # a 3-entry base added its first two entries and ignored the third
+        raise ValueError(f"base must be the (x, z) position of the arm's base, got {base!r}")
+    return b
 
 
 def forward_kinematics(q, link_length: float | Sequence[float] = LINK_LENGTH, base=(0.0, 0.0)) -> np.ndarray:
@@ -209,6 +225,7 @@ def forward_kinematics(q, link_length: float | Sequence[float] = LINK_LENGTH, ba
     ``theta = sum(q)`` is the direction of the last link (0 = pointing along +x).
     """
     q, lengths = _lengths(q, link_length)
+    base = _base(base)
     phi = np.cumsum(q, axis=-1)
     x = base[0] + np.sum(lengths * np.cos(phi), axis=-1)
     z = base[1] + np.sum(lengths * np.sin(phi), axis=-1)
@@ -221,7 +238,7 @@ def joint_positions(q, link_length: float | Sequence[float] = LINK_LENGTH, base=
     phi = np.cumsum(q, axis=-1)
     steps = np.stack([lengths * np.cos(phi), lengths * np.sin(phi)], axis=-1)
     pts = np.concatenate([np.zeros(steps.shape[:-2] + (1, 2)), np.cumsum(steps, axis=-2)], axis=-2)
-    return pts + np.asarray(base, dtype=float)
+    return pts + _base(base)
 
 
 def jacobian(q, link_length: float | Sequence[float] = LINK_LENGTH) -> np.ndarray:

@@ -137,3 +137,25 @@ def test_fingertip_contact_parameters_are_those_given():
     assert m.geom_friction[tip][0] == pytest.approx(0.3)
     default, _ = _model()
     np.testing.assert_allclose(default.geom_solref[default.geom("tip").id], [0.02, 1.0])
+
+
+@pytest.mark.parametrize("kwargs, match", [({"link_length": -1.0}, "link_length"),
+                                           ({"link_length": [1.0, 1.0]}, "link_length"),
+                                           ({"link_length": "1"}, "link_length"), ({"link_length": 0}, "link_length"),
+                                           ({"base": (0.0, 0.0, 5.0)}, "base"), ({"base": (True, 0.0)}, "base"),
+                                           ({"base": "ab"}, "base")])
+def test_kinematics_refuse_bad_lengths_and_bases(kwargs, match):
+    """A negative link length mirrored its link and a 3-entry base dropped its third entry, silently."""
+    from promp_gym.robots.planar_arm import joint_positions
+
+    q = np.array([0.1, 0.2, 0.3, 0.4])
+    with pytest.raises(ValueError, match=match):
+        forward_kinematics(q, **kwargs)
+    with pytest.raises(ValueError, match=match):
+        joint_positions(q, **kwargs)
+    if "link_length" in kwargs:
+        with pytest.raises(ValueError, match=match):
+            jacobian(q, **kwargs)
+    # per-joint lengths and an array base are fine
+    np.testing.assert_allclose(forward_kinematics(q, link_length=[1.0, 0.5, 0.5, 1.0], base=np.array([1.0, 2.0]))[2],
+                               1.0)
