@@ -422,7 +422,12 @@ class ProMP:
                 linalg.cho_factor(p.weight_cov)
             except linalg.LinAlgError:
                 raise ValueError(f"weight_cov of primitive {i} is not positive definite") from None
-            scaled = p.weight_cov / a                     # N(mu, Sigma)^a is proportional to N(mu, Sigma / a)
+            with np.errstate(over="ignore"):
+                scaled = p.weight_cov / a                 # N(mu, Sigma)^a is proportional to N(mu, Sigma / a)
+            if not np.all(np.isfinite(scaled)):
+                # a tiny activation (1e-310) overflowed Sigma / a, and scipy's Cholesky named no argument
+                raise ValueError(f"activation {float(a):.3g} of primitive {i} is too small: weight_cov / activation "
+                                 "overflows float64; use 0 to drop the primitive")
             if cov is None:
                 mean, cov, first = p.weight_mean.copy(), scaled, i
                 continue

@@ -381,6 +381,8 @@ def test_activations_scale_the_precision():
     ("p12", (0.0, 0.0), ValueError, "activations must lie in"),
     ("p12", (1.0,), ValueError, r"activations must have one value per primitive \(2\)"),
     ("p12", (np.nan, 1.0), ValueError, "activations must lie in"),
+    # a denormal activation overflowed Sigma / a: scipy's "array must not contain infs or NaNs"
+    ("p12", (1.0, 1e-310), ValueError, r"activation 1e-310 of primitive 1 is too small"),
     # functions (DESIGN's "activations=(a1, a2)" read as time-varying): float() of a function
     ("p12", (np.sin, np.cos), ValueError, r"activations must be numbers in \[0, 1\].*time-varying activations are "
                                            r"promp_gym.blend's"),
