@@ -31,6 +31,7 @@ import time
 
 from promp_gym.files import atomic_write_json
 from promp_gym.evaluation import evaluate
+from promp_gym.pipelines import _one_blas_thread
 from promp_gym.policy import ProMPPolicy
 from promp_gym.rl import refine
 from promp_gym.tasks import TASKS
@@ -65,10 +66,23 @@ def main(argv=None) -> dict:
     episodes, eval_episodes, final_episodes = (20, 5, 5) if args.quick else (1000, 50, 100)
     grid = [(n_principal, "cmaes"), (None, "reps")] if args.quick else \
         [(n, a) for n in (n_principal, None) for a in ("cmaes", "reps", "power")]
+    runs = _one_blas_thread(_runs)(policy, grid, episodes, eval_episodes, final_episodes, args.n_envs)
+    imitation = evaluate(policy, n_episodes=final_episodes, seed=123)
+    out = {"env_id": env_id, "task_env_kwargs": task, "demo_seed": 0, "refinement_seed": 1, "episodes": episodes,
+           "final_eval": {"episodes": final_episodes, "seed": 123}, "imitation_success": imitation["success_rate"],
+           "runs": runs, "quick": bool(args.quick), "blas_threads": 1}
+    atomic_write_json(args.json, out, indent=1, default=list)
+    print(f"imitation {100 * imitation['success_rate']:.0f} %")
+    return out
+
+
+def _runs(policy, grid, episodes, eval_episodes, final_episodes, n_envs):
+    """The refinements of ``grid``, BLAS on one thread as in ``promp-gym train`` (with the BLAS default of
+    two threads the quad-link PoWER run in all 160 directions ended at 44 % instead of 42 %)."""
     runs = []
     for n_components, algorithm in grid:
         t0 = time.perf_counter()
-        res = refine(policy, algorithm=algorithm, episodes=episodes, n_envs=args.n_envs, seed=1, progress=False,
+        res = refine(policy, algorithm=algorithm, episodes=episodes, n_envs=n_envs, seed=1, progress=False,
                      eval_every=10, eval_episodes=eval_episodes, n_components=n_components)
         final = evaluate(res.policy, n_episodes=final_episodes, seed=123)
         runs.append({"algorithm": algorithm, "n_components": n_components,
@@ -81,13 +95,7 @@ def main(argv=None) -> dict:
         print(f"{algorithm:6s} {'all' if n_components is None else n_components:>4} directions: "
               f"{100 * r['final_success']:.0f} % after {r['episodes_used']} episodes, mean moved "
               f"{r['mean_offset_whitened']:.1f} whitened units")
-    imitation = evaluate(policy, n_episodes=final_episodes, seed=123)
-    out = {"env_id": env_id, "task_env_kwargs": task, "demo_seed": 0, "refinement_seed": 1, "episodes": episodes,
-           "final_eval": {"episodes": final_episodes, "seed": 123}, "imitation_success": imitation["success_rate"],
-           "runs": runs, "quick": bool(args.quick)}
-    atomic_write_json(args.json, out, indent=1, default=list)
-    print(f"imitation {100 * imitation['success_rate']:.0f} %")
-    return out
+    return runs
 
 
 if __name__ == "__main__":

@@ -138,8 +138,10 @@ TASKS = {
         # (scripts/pilot_train.py QuadLinkViaPoint-v1: demonstration seed 0, the shipped policy; refinement seed
         # 1, 1000 episodes, each optimiser with its defaults, success on 100 episodes, imitation 20%):
         # in the 29 directions CMA-ES 100% (its mean moved 24.6 whitened units), REPS 95% (11.8),
-        # PoWER 42% (4.5); in all 160 whitened weights REPS 100% (32.8), CMA-ES 79% (32.6), PoWER 44%
-        # (13.4); a draw from the demonstrations lies about 5.4 units away in 29 directions.  CMA-ES
+        # PoWER 42% (4.5); in all 160 whitened weights REPS 100% (32.9), CMA-ES 79% (32.6), PoWER 42%
+        # (12.4) (BLAS on one thread, as the script runs now; the first record, on the two-thread default,
+        # had REPS 32.8 and PoWER 44% (13.4), the other runs identical); a draw from the demonstrations
+        # lies about 5.4 units away in 29 directions.  CMA-ES
         # in the 29 directions is the default: the best success, searching only where the
         # demonstrations varied (though far along those directions).
         "train": {"env_kwargs": {"via_points": ((0.3, (2.0, -2.2)), (0.8, (2.6, -0.74))), "via_weight": 1e5},
