@@ -67,3 +67,34 @@ def test_a_file_of_another_format_is_refused_by_name(tmp_path):
     with pytest.raises(ValueError, match=r"tree_list\.npz is not a promp-gym checkpoint: it holds a list, not a "
                                          r"state dict"):
         load_state(str(tree))
+
+
+def test_numpy_booleans_are_stored_as_booleans(tmp_path):
+    """A numpy bool in the state (a flag made with ``np.all``) could not be saved: "cannot store bool"."""
+    path = str(tmp_path / "c.npz")
+    save_state(path, {"converged": np.bool_(True), "flags": [np.bool_(False)]})
+    back = load_state(path)
+    assert back == {"converged": True, "flags": [False]} and type(back["converged"]) is bool
+
+
+def test_a_save_that_fails_midway_leaves_the_previous_checkpoint(tmp_path, monkeypatch):
+    """A checkpoint write that failed after its first array (a full disk) left a truncated, unreadable file."""
+    import numpy.lib.format as npy_format
+
+    path = str(tmp_path / "c.npz")
+    save_state(path, {"iteration": 1, "w": np.arange(3.0)})
+    real, written = npy_format.write_array, []
+
+    def failing(*args, **kwargs):
+        written.append(1)
+        if len(written) > 1:
+            raise OSError("disk full")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(npy_format, "write_array", failing)
+    with pytest.raises(OSError, match="disk full"):
+        save_state(path, {"iteration": 2, "w": np.arange(3.0), "v": np.ones(2)})
+    monkeypatch.undo()
+    state = load_state(path)
+    assert state["iteration"] == 1 and sorted(state) == ["iteration", "w"]
+    np.testing.assert_array_equal(state["w"], np.arange(3.0))

@@ -410,6 +410,27 @@ def test_contextual_rollouts_and_evaluations_use_their_own_contexts(contextual, 
     np.testing.assert_allclose(res.curve[-1]["eval_returns"], returns, rtol=1e-6)
 
 
+def test_the_refined_contextual_policy_is_what_the_loop_evaluated_at_any_action_scale(contextual):
+    """With ``action_scale=2`` the curve's evaluations ran twice the refined offset, not the returned policy."""
+    policy, _ = contextual
+    res = refine(policy, algorithm="contextual_reps", episodes=4, batch_size=2, eval_every=2, eval_episodes=2,
+                 seed=5, n_components=8, progress=False, action_scale=2.0)
+    refined = EpisodicWeightSpace(gym.make(ENV_ID, **res.policy.env_kwargs), res.policy, n_components=8)
+    returns = []
+    for sd in res.provenance["eval_seeds"]:
+        refined.reset(seed=int(sd))
+        returns.append(refined.step(np.zeros(8))[1])
+    np.testing.assert_allclose(res.curve[-1]["eval_returns"], returns, rtol=1e-6)
+
+
+def test_a_contextual_run_evaluates_its_last_iteration(contextual):
+    """With 3 updates and eval_every=2 the returned context map was never evaluated: the last row had none."""
+    policy, _ = contextual
+    res = refine(policy, algorithm="contextual_reps", episodes=6, batch_size=2, eval_every=2, eval_episodes=1,
+                 seed=5, n_components=8, progress=False)
+    assert [c["iteration"] for c in res.curve if c["eval_success"] is not None] == [0, 2, 3]
+
+
 def _interleaved_and_solo(policy, make_env, seeds, steps):
     """Actions of two rollouts run step by step side by side through one policy (each with its own
     ``state``), and of each rollout run alone through a fresh copy of the policy."""

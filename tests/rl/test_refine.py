@@ -212,6 +212,78 @@ def test_resume_refuses_another_policy_or_task_and_tampered_progress(imitation, 
     assert refine(imitation, resume=True, **kw).provenance["iterations"] == 4
 
 
+@pytest.fixture(scope="module")
+def checkpointed_run(imitation, tmp_path_factory):
+    """Three iterations of 10 episodes, each evaluated, checkpointed every 2nd iteration (and at the end)."""
+    out = tmp_path_factory.mktemp("checkpointed")
+    result = refine(imitation, algorithm="power", episodes=30, batch_size=10, seed=1, eval_every=1, eval_episodes=2,
+                    checkpoint_every=2, progress=False, out_dir=str(out))
+    return result, out
+
+
+def test_a_finished_run_checkpoints_its_last_iteration(checkpointed_run):
+    """With 3 iterations and checkpoint_every=2 the checkpoint stayed at iteration 2, without the last batch."""
+    result, out = checkpointed_run
+    state = load_state(str(out / "checkpoint.npz"))
+    assert state["iteration"] == 3 and state["episodes_used"] == 30
+    assert state["curve"] == result.curve
+
+
+def test_curve_rows_are_labelled_with_their_iteration_and_the_episodes_run_so_far(checkpointed_run):
+    """Row i (from 1) is iteration i after i batches of 10 episodes, its own included; an off-by-one shifted it."""
+    result, out = checkpointed_run
+    assert [(c["iteration"], c["episodes"]) for c in result.curve] == [(1, 10), (2, 20), (3, 30)]
+    assert json.loads((out / "curve.json").read_text()) == result.curve
+
+
+def test_the_run_stops_at_the_first_evaluation_that_reaches_the_target(monkeypatch):
+    """``target_success=1.0`` never stopped a run: an evaluation at 100 % success did not count as reaching it."""
+    demos = promp_gym.collect_demonstrations(ENV_ID, n=60, seed=11)   # unbiased: 2 of 2 evaluations succeed
+    policy = ProMPPolicy(promp_gym.ProMP.fit(demos, n_basis=20, width_factor=1.5), ENV_ID, seed=0)
+    result = refine(policy, algorithm="power", episodes=50, batch_size=10, seed=1, eval_every=1, eval_episodes=2,
+                    progress=False, target_success=1.0)
+    assert [c["eval_success"] for c in result.curve] == [1.0]
+    assert result.provenance["iterations"] == 1 and result.provenance["episodes_used"] == 10
+
+
+def test_earlier_refinements_are_listed_oldest_first():
+    """After three refinements in a row, ``earlier_refinements`` listed the second before the first."""
+    demos = promp_gym.collect_demonstrations(ENV_ID, n=30, seed=0, demonstrator_kwargs={"bias": 0.1})
+    policy = ProMPPolicy(promp_gym.ProMP.fit(demos, n_basis=10), ENV_ID, seed=0)
+    for seed in (1, 2, 3):
+        policy = refine(policy, algorithm="power", episodes=10, seed=seed, eval_every=100, eval_episodes=1,
+                        progress=False).policy
+    record = policy.metadata["training"]
+    assert [r["seed"] for r in record["earlier_refinements"]] == [1, 2] and record["refinement"]["seed"] == 3
+
+
+def test_the_provenance_records_the_number_of_worker_processes(imitation):
+    """``provenance["n_envs"]`` (and the refined policy's record of it) was missing for the ask/tell optimisers."""
+    result = refine(imitation, algorithm="power", episodes=10, seed=1, eval_every=100, eval_episodes=2,
+                    progress=False, n_envs=2)
+    assert result.provenance["n_envs"] == 2
+    assert result.policy.metadata["training"]["refinement"]["n_envs"] == 2
+
+
+def test_a_curve_write_that_fails_leaves_the_previous_curve_json(imitation, tmp_path, monkeypatch):
+    """A resumed run whose curve.json could not be written (here: its text) left an empty, unreadable file."""
+    kw = dict(algorithm="power", episodes=20, batch_size=10, seed=1, eval_every=1, eval_episodes=2,
+              checkpoint_every=1, progress=False, out_dir=str(tmp_path))
+    first = refine(imitation, stop_iteration=1, **kw)
+    real = json.dumps
+
+    def failing(obj, *args, **kwargs):
+        if isinstance(obj, list):     # the curve; the checkpoint's header is a dict
+            raise OSError("disk full")
+        return real(obj, *args, **kwargs)
+
+    monkeypatch.setattr(json, "dumps", failing)
+    with pytest.raises(OSError, match="disk full"):
+        refine(imitation, resume=True, **kw)
+    monkeypatch.undo()
+    assert json.loads((tmp_path / "curve.json").read_text()) == first.curve
+
+
 def test_two_workers_give_the_same_numbers_as_one(imitation):
     one = refine(imitation, algorithm="reps", episodes=40, seed=3, eval_every=2, eval_episodes=4, progress=False)
     two = refine(imitation, algorithm="reps", episodes=40, seed=3, eval_every=2, eval_episodes=4, progress=False,
@@ -238,6 +310,25 @@ def test_blown_up_rollouts_are_penalised_recorded_and_training_goes_on(imitation
     assert result.provenance["unstable_rollouts"] > 0
     assert len(result.curve) == 5
     assert all(np.isfinite(c["batch_return"]) for c in result.curve)
+
+
+def test_unstable_rollouts_counts_the_blow_ups_of_every_iteration(imitation, monkeypatch):
+    """``unstable_rollouts`` was the last iteration's count of blown-up rollouts, not the run's."""
+    real = policy_module.ModelBasedController
+    chol, _ = wrapper_module.whitening_factor(imitation.promp.weight_cov)
+
+    def fragile(distribution, *args, **kwargs):    # about half of the draws from N(0, I) blow up
+        a = np.linalg.solve(chol, distribution.weight_mean - imitation.promp.weight_mean)
+        if np.linalg.norm(a) > np.sqrt(len(a)):
+            raise np.linalg.LinAlgError("simulated blow-up")
+        return real(distribution, *args, **kwargs)
+
+    monkeypatch.setattr(policy_module, "ModelBasedController", fragile)
+    result = refine(imitation, algorithm="power", episodes=30, seed=4, eval_every=100, eval_episodes=1,
+                    progress=False)
+    per_row = [c["unstable"] for c in result.curve]
+    assert len(per_row) == 3 and sum(per_row[:-1]) > 0
+    assert result.provenance["unstable_rollouts"] == sum(per_row)
 
 
 def test_ppo_on_weights_records_blown_up_rollouts_and_the_unnormalised_returns(imitation, monkeypatch):
@@ -289,6 +380,44 @@ def test_ppo_resume_continues_the_budget_and_keeps_the_curve(imitation, tmp_path
     np.testing.assert_array_equal(again.policy.promp.weight_mean, resumed.policy.promp.weight_mean)
     with pytest.raises(ValueError, match=r"other settings \(optimizer_kwargs: checkpoint \{\}, now \{'learning_rate'"):
         refine(imitation, out_dir=str(run), resume=True, optimizer_kwargs={"learning_rate": 0.1}, **kw)
+
+
+@pytest.fixture(scope="module")
+def resumed_ppo(imitation, tmp_path_factory):
+    """A PPO run of two 32-episode rollouts, interrupted after the first and resumed to its end."""
+    kw = dict(algorithm="ppo", episodes=64, batch_size=32, seed=3, eval_every=100, eval_episodes=1,
+              checkpoint_every=1, progress=False, out_dir=str(tmp_path_factory.mktemp("ppo")))
+    refine(imitation, stop_iteration=1, **kw)
+    return refine(imitation, resume=True, **kw), kw
+
+
+def test_a_resumed_ppo_run_numbers_its_rollouts_on_from_the_checkpoint(resumed_ppo):
+    """A resumed PPO run counted its rollouts from 0 again: its curve repeated iteration 1 and its provenance
+    had only the rollouts after the checkpoint."""
+    resumed, _ = resumed_ppo
+    assert [c["iteration"] for c in resumed.curve] == [1, 2, 3]   # the last row: the final evaluation
+    assert resumed.provenance["iterations"] == 2
+
+
+def test_resuming_a_finished_ppo_run_keeps_its_reward_statistics(imitation, resumed_ppo):
+    """Resume dropped VecNormalize's running reward statistics: a finished run's checkpoint got fresh ones."""
+    _, kw = resumed_ppo
+    ckpt = os.path.join(kw["out_dir"], "checkpoint.npz")
+    before = load_state(ckpt)["reward_stats"]
+    assert before["count"] > 60
+    refine(imitation, resume=True, **kw)
+    after = load_state(ckpt)["reward_stats"]
+    assert after.keys() == before.keys()
+    for key in before:
+        np.testing.assert_array_equal(after[key], before[key])
+
+
+def test_ppo_with_two_workers_collects_batch_size_episodes_per_rollout(imitation):
+    """With ``n_envs=2`` a PPO rollout was 2 x batch_size episodes: the budget was run in batches twice as large."""
+    result = refine(imitation, algorithm="ppo", episodes=32, batch_size=32, seed=3, eval_every=100, eval_episodes=1,
+                    progress=False, n_envs=2)
+    assert result.provenance["popsize"] == 32
+    assert [c["episodes"] for c in result.curve] == [32, 32]   # the rollout, then the final evaluation
 
 
 @pytest.mark.parametrize("bad, message", [

@@ -76,6 +76,30 @@ def test_an_episode_is_the_controller_on_the_task(policy):
         env.step(np.zeros(env.promp.dim))
 
 
+def _returns_without_plant_noise(policy, deterministic, seeds=(1, 2, 1)):
+    """The returns at a = 0 of episodes reset with ``seeds`` on the task with its plant noise off: only the
+    controller's injected noise can make them differ."""
+    env = EpisodicWeightSpace(gym.make(ENV_ID, noise_std=0.0), policy, deterministic=deterministic)
+    returns = []
+    for seed in seeds:
+        env.reset(seed=seed)
+        returns.append(env.step(np.zeros(env.action_space.shape, dtype=np.float32))[1])
+    return returns
+
+
+def test_the_controller_noise_is_drawn_per_episode_from_the_reset_seed(policy):
+    """Episodes reset with other seeds got the same controller noise (one fixed generator): the same return."""
+    first, other, again = _returns_without_plant_noise(policy, deterministic=False)
+    assert first != other and again == first
+
+
+def test_deterministic_switches_the_controller_noise_off(policy):
+    """``deterministic=True`` was ignored: with the plant's noise off the returns still differed between seeds."""
+    returns = _returns_without_plant_noise(policy, deterministic=True)
+    assert returns[0] == returns[1] == returns[2]
+    assert returns[0] != _returns_without_plant_noise(policy, deterministic=False, seeds=(1,))[0]
+
+
 def test_blow_ups_get_the_stated_penalty_and_never_raise(policy, monkeypatch):
     env = _env(policy, unstable_return=-123.0)
     env.reset(seed=0)
