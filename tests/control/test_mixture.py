@@ -6,6 +6,7 @@ from scipy.stats import multivariate_normal, norm
 from _double_integrator import DT, HORIZON, demonstrations, plant_noise, simulate
 from promp_gym.control.mixture import PrimitiveMixture, estimate_offsets, offset_samples
 from promp_gym.control.model_free import ModelFreeController, ModelFreeProMP
+from promp_gym.core.basis import GaussianBasis
 
 GRID = np.round(np.arange(-0.2, 0.2001, 0.02), 10)     # offsets in seconds; contains +-0.1
 
@@ -210,3 +211,35 @@ def test_the_mixture_steps_every_primitive_with_one_dt_and_ragged_offset_input_i
     ragged = [states[0], states[1][:-20]]
     with pytest.raises(ValueError, match="states must be one .* trajectories of equal length"):
         estimate_offsets(primitives[0], ragged, GRID)
+
+
+def test_the_action_is_that_of_the_selected_offsets_controller(primitives):
+    """The mixture acted with the primitive's first offset whatever offset it had selected."""
+    p = primitives[0]
+    mix = PrimitiveMixture([p], offsets=[[0.0, 0.1]])
+    ctls = [ModelFreeController(p, time_offset=b) for b in (0.0, 0.1)]
+    observed = _shifted(demonstrations(6, seed=21)[0], -10)       # 0.1 s early
+    for t in range(30):
+        u = mix.act(observed[:, t], t, deterministic=True)
+    i = mix.selected_offset_index
+    assert np.any(i == 1), i
+    expected = np.where(i[:, None] == 1, ctls[1].act(observed[:, 29], 29, deterministic=True),
+                        ctls[0].act(observed[:, 29], 29, deterministic=True))
+    np.testing.assert_allclose(u, expected, rtol=1e-12)
+
+
+def test_estimate_offsets_maximises_the_gaussian_log_density_including_its_normaliser():
+    """Scoring without log det Sigma picked the offset where the primitive is widest for a trajectory at its mean."""
+    k = 8
+    cov = np.diag(np.r_[np.linspace(1e-3, 1.0, k), np.full(k, 0.1)])   # the spread grows along the movement
+    p = ModelFreeProMP(1, 1, np.zeros(2 * k), cov, GaussianBasis(k), GaussianBasis(k))
+    observed = np.zeros((1, HORIZON + 1, 2))
+    cands = np.array([0.3, 0.0])
+    scores = []
+    for b in cands:
+        z = np.clip((np.arange(HORIZON + 1) * DT + b) / p.duration, 0.0, 1.0)
+        mean, c = p.state_distribution(z)
+        c = c[:, :2, :2] + np.diag([1e-6, 1e-4])
+        scores.append(sum(multivariate_normal(mean[t, :2], c[t]).logpdf(observed[0, t]) for t in range(len(z))))
+    assert cands[np.argmax(scores)] == 0.0
+    np.testing.assert_array_equal(estimate_offsets(p, observed, cands, dt=DT), [cands[np.argmax(scores)]])

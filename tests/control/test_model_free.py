@@ -570,3 +570,67 @@ def test_from_dict_takes_only_what_to_dict_wrote(promp):
         ModelFreeProMP.from_dict({**d, "n_dof": 1.5})
     with pytest.raises(ValueError, match=r"weight_mean must have shape \(\d+,\)"):
         ModelFreeProMP.from_dict({**d, "weight_mean": d["weight_mean"].reshape(-1, 1)})
+
+
+def _random_promp(n_control=2, k=5, seed=0, **kwargs):
+    """A 1-DoF ModelFreeProMP with random, strongly correlated weights (no fitting)."""
+    rng = np.random.default_rng(seed)
+    dim = k + n_control * k
+    a = rng.standard_normal((dim, dim))
+    return ModelFreeProMP(1, n_control, rng.standard_normal(dim), a @ a.T + 0.1 * np.eye(dim), GaussianBasis(k),
+                          GaussianBasis(k), **kwargs)
+
+
+@pytest.mark.parametrize("mode", ["analytic", "backward"])
+def test_velocity_rows_of_a_two_second_primitive_are_time_derivatives(mode):
+    """Analytic rows without the 1 / T phase speed, or backward rows of the wrong sign, gave wrong velocities."""
+    p = _random_promp(duration=2.0, dt=0.01, velocity=mode)
+    b, z = p.position_basis, np.linspace(0.1, 0.9, 9)
+    rows = p.basis_matrix(z)[:, 1, :5]
+    if mode == "analytic":
+        h = 1e-6
+        expected = (b(z + h / 2.0, 0, check=False) - b(z - h / 2.0, 0, check=False)) / (2 * h)
+    else:
+        expected = (b(z, 0) - b(z - 0.01 / 2.0, 0)) / 0.01
+    np.testing.assert_allclose(rows, expected, rtol=1e-4, atol=1e-6)
+
+
+def test_control_noise_has_the_covariance_sigma_u_with_two_controls():
+    """A transposed noise root drew the actions with R^T R instead of Sigma_u (20000 draws, seed 0, 5% tolerance)."""
+    ctl = ModelFreeController(_random_promp(), correction=False)
+    y, t = np.tile([0.3, -0.2], (20000, 1)), 50
+    eps = ctl.act(y, t, rng=np.random.default_rng(0)) - ctl.act(y, t, deterministic=True)
+    target = ctl.tables["noise"][t]
+    assert abs(target[0, 1]) > 0.2 * np.sqrt(target[0, 0] * target[1, 1])   # the controls are correlated
+    assert np.linalg.norm(np.cov(eps.T) - target) <= 0.05 * np.linalg.norm(target)
+
+
+def test_act_draws_its_noise_from_the_rng_it_is_given():
+    """act(..., rng=...) ignored the generator and used the controller's own: a seeded rollout did not repeat."""
+    ctl = ModelFreeController(_random_promp(), correction=False)
+    y = np.array([[0.3, -0.2], [0.1, 0.0]])
+    first = ctl.act(y, 10, rng=np.random.default_rng(7))
+    np.testing.assert_array_equal(ctl.act(y, 10, rng=np.random.default_rng(7)), first)
+    assert not np.allclose(ctl.act(y, 10, rng=np.random.default_rng(8)), first)
+
+
+def test_sample_is_reproducible_with_a_seed():
+    """ModelFreeProMP.sample(rng=seed) ignored the seed: the same seed gave different trajectories."""
+    p = _random_promp()
+    np.testing.assert_array_equal(p.sample(3, rng=4), p.sample(3, rng=4))
+    assert not np.allclose(p.sample(3, rng=4), p.sample(3, rng=5))
+
+
+def test_fit_residual_noise_is_zero_for_exact_demonstrations_of_different_lengths():
+    """Sigma_y of demonstrations of unequal duration was computed with the velocity rows of the mean duration."""
+    rng, basis = np.random.default_rng(3), GaussianBasis(6)
+    w = rng.standard_normal((2, 6))
+    states, actions = [], []
+    for n_steps in (80, 120):            # 0.8 s and 1.2 s at dt 0.01
+        z = np.arange(n_steps + 2) / n_steps
+        q = basis(z, 0, check=False) @ w[0]
+        states.append(np.c_[q[:-1], np.diff(q) / 0.01])      # forward-difference velocities (explicit Euler)
+        actions.append(basis(z[:-2], 0) @ w[1])
+    p = ModelFreeProMP.fit(states, actions, dt=0.01, n_basis=basis, ridge=1e-14)
+    scale = np.mean([np.var(s, axis=0) for s in states], axis=0)
+    assert np.all(p.observation_noise[:2] <= 1e-6 * scale), (p.observation_noise, scale)
