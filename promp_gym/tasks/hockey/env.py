@@ -317,7 +317,7 @@ class HockeyEnv(CopyableMujocoEnv, MujocoEnv, GoalEnv):
 
     @staticmethod
     def _vector(obs) -> np.ndarray:
-        """The ``observation`` entry of a dict, of a flattened observation, or the entry itself."""
+        """The ``observation`` entry of a dict, or the entry itself; a flattened observation is refused."""
         if isinstance(obs, dict):
             return np.asarray(obs["observation"], dtype=float)
         v = np.asarray(obs, dtype=float)
