@@ -812,3 +812,172 @@ def test_python_dash_m_promp_gym_is_the_command_line():
 
     out = subprocess.run([sys.executable, "-m", "promp_gym", "--help"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.startswith("usage: promp-gym") and "evaluate" in out.stdout
+
+
+def _spy_plot(monkeypatch):
+    """Record what ``plot`` asks of the recorder, the rollouts and the drawing; run 2 episodes of each."""
+    import promp_gym.demonstrations
+    import promp_gym.plotting
+
+    seen = {}
+    record, roll = promp_gym.demonstrations.collect_demonstrations, promp_gym.plotting.rollout_observations
+    draw = promp_gym.plotting.plot_distributions
+
+    def recording(env_id, n, seed, **kwargs):
+        seen["demos"] = dict(n=n, seed=seed, **kwargs)
+        return record(env_id, n=2, seed=seed, **kwargs)
+
+    def rolling(policy, env_id, n, seed=0, **kwargs):
+        seen["repro"] = dict(n=n, seed=seed, **kwargs)
+        return roll(policy, env_id, 2, seed=seed, **kwargs)
+
+    def drawing(*args, **kwargs):
+        seen["draw"] = args
+        return draw(*args, **kwargs)
+
+    monkeypatch.setattr(promp_gym.demonstrations, "collect_demonstrations", recording)
+    monkeypatch.setattr(promp_gym.plotting, "rollout_observations", rolling)
+    monkeypatch.setattr(promp_gym.plotting, "plot_distributions", drawing)
+    return seen
+
+
+def test_demos_records_200_episodes_by_default(tmp_path, monkeypatch):
+    """``promp-gym demos TASK`` without --n recorded another number of episodes than the documented 200."""
+    import promp_gym.demonstrations
+
+    seen, record = {}, promp_gym.demonstrations.collect_demonstrations
+    monkeypatch.setattr(promp_gym.demonstrations, "collect_demonstrations",
+                        lambda env_id, n, seed: seen.update(n=n) or record(env_id, n=1, seed=seed))
+    assert main(["demos", "ViaPoint-v0", "--out", str(tmp_path / "d.npz")]) == 0
+    assert seen["n"] == 200
+
+
+def test_fit_seed_reaches_the_recorded_demonstrations(tmp_path):
+    """``fit --seed 3`` recorded its demonstrations with the task's default seed, not 3."""
+    out = tmp_path / "p.npz"
+    assert main(["fit", "ViaPoint-v0", "--seed", "3", "--n-demos", "5", "--eval-episodes", "2", "--out", str(out)]) == 0
+    assert ProMPPolicy.read_metadata(str(out))["training"]["demo_seed"] == 3
+
+
+def _no_training(monkeypatch, seen=None):
+    """Replace the train pipeline: record its arguments and stop like Ctrl-C (exit 130)."""
+    import promp_gym.cli
+
+    def stop(*args, **kwargs):
+        if seen is None:
+            raise AssertionError("training ran")
+        seen.update(kwargs)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(promp_gym.cli, "train_task", stop)
+
+
+def test_train_default_run_folder_is_named_by_task_algorithm_and_seed(tmp_path, monkeypatch):
+    """Two ``train`` runs with other --seed values shared (and replaced) one runs/ folder."""
+    monkeypatch.chdir(tmp_path)
+    seen = {}
+    _no_training(monkeypatch, seen)
+    assert main(["train", "ViaPoint-v0", "--algo", "power", "--seed", "3"]) == 130
+    assert seen["out_dir"] == os.path.join("runs", "ViaPoint-v0-power-3")
+
+
+def test_train_refuses_an_unwritable_out_dir_before_training(tmp_path, monkeypatch):
+    """An --out-dir under a regular file was found only when the first checkpoint was written, after training."""
+    (tmp_path / "afile").write_text("x")
+    _no_training(monkeypatch)
+    assert main(["train", "ViaPoint-v0", "--out", str(tmp_path / "p.npz"), "--out-dir",
+                 str(tmp_path / "afile" / "run")]) == 2
+
+
+def test_train_refuses_json_over_a_policy_file_before_training(tmp_path, monkeypatch, capsys):
+    """``train --json`` aimed at a policy file trained first and then wrote its rows over the policy."""
+    import shutil
+
+    pol = tmp_path / "pol.npz"
+    shutil.copy(SHIPPED, pol)
+    _no_training(monkeypatch)
+    assert main(["train", "ViaPoint-v0", "--out", str(tmp_path / "p.npz"), "--out-dir", str(tmp_path / "run"),
+                 "--json", str(pol)]) == 2
+    assert "--json" in capsys.readouterr().err and ProMPPolicy.load(str(pol)).env_id == "promp_gym/ViaPoint-v0"
+
+
+def test_writability_is_probed_before_any_work(tmp_path, monkeypatch):
+    """``demos --out`` in a folder that takes no new file (/proc) recorded every episode before failing."""
+    import promp_gym.demonstrations
+
+    import tempfile
+
+    try:
+        tempfile.NamedTemporaryFile(dir="/proc").close()
+        refuses = False
+    except OSError:
+        refuses = os.path.isdir("/proc")
+    if not refuses:
+        pytest.skip("needs /proc, a folder that refuses new files")
+
+    def fail(*args, **kwargs):
+        raise AssertionError("demonstrations recorded")
+
+    monkeypatch.setattr(promp_gym.demonstrations, "collect_demonstrations", fail)
+    assert main(["demos", "ViaPoint-v0", "--n", "1", "--out", "/proc/promp-gym-probe.npz"]) == 2
+
+
+def test_plot_draws_200_episodes_of_each_distribution_by_default(tmp_path, monkeypatch):
+    """``plot`` without --n drew fewer episodes than the documented 200 of each distribution."""
+    seen = _spy_plot(monkeypatch)
+    assert main(["plot", "ViaPoint-v0", "--out", str(tmp_path / "p.png")]) == 0
+    assert seen["demos"]["n"] == seen["repro"]["n"] == 200
+
+
+def test_plot_uses_seeds_apart_from_the_training_demonstrations(tmp_path, monkeypatch):
+    """``plot`` redrew the very demonstrations the policy was fitted to, or reused the demos' seeds for its rollouts."""
+    seen = _spy_plot(monkeypatch)
+    assert main(["plot", "ViaPoint-v0", "--n", "3", "--out", str(tmp_path / "p.png")]) == 0
+    training = ProMPPolicy.read_metadata(SHIPPED)["training"]
+    trained = set(range(training["demo_seed"], training["demo_seed"] + training["demonstrations"]))
+    demo, repro = (set(range(seen[k]["seed"], seen[k]["seed"] + 3)) for k in ("demos", "repro"))
+    assert not demo & trained and not repro & trained and not demo & repro
+
+
+def test_plot_runs_the_reproductions_on_the_policys_task_variant(tmp_path, monkeypatch):
+    """The reproductions of a policy of a task variant ran on the default task (only the demos on the variant)."""
+    shipped = ProMPPolicy.load(SHIPPED)
+    variant = ProMPPolicy(shipped.promp, "promp_gym/ViaPoint-v0", env_kwargs={"tolerance": 0.2},
+                          metadata=shipped.metadata, **shipped.controller_kwargs)
+    variant.save(str(tmp_path / "variant.npz"))
+    seen = _spy_plot(monkeypatch)
+    assert main(["plot", "ViaPoint-v0", "--policy", str(tmp_path / "variant.npz"), "--n", "2",
+                 "--out", str(tmp_path / "v.png")]) == 0
+    assert seen["repro"]["env_kwargs"] == {"tolerance": 0.2} == seen["demos"]["env_kwargs"]
+
+
+def test_plot_marks_the_tasks_via_points(tmp_path, monkeypatch):
+    """``plot ViaPoint-v0`` left the task's via-points off the figure."""
+    import gymnasium as gym
+
+    seen = _spy_plot(monkeypatch)
+    assert main(["plot", "ViaPoint-v0", "--n", "2", "--out", str(tmp_path / "p.png")]) == 0
+    base = gym.make("promp_gym/ViaPoint-v0").unwrapped
+    np.testing.assert_array_equal(seen["draw"][4], base.via_times)
+    np.testing.assert_array_equal(seen["draw"][5], base.via_targets)
+
+
+def test_render_seed_reaches_the_env_and_the_policy(tmp_path):
+    """``render --seed 3`` showed an episode of another seed than 3 (the env's reset or the policy's sampling)."""
+    import gymnasium as gym
+    from matplotlib.image import imread
+
+    assert main(["render", "QuadLinkViaPoint-v1", "--seed", "3", "--out", str(tmp_path / "r.png")]) == 0
+    task = "promp_gym/QuadLinkViaPoint-v1"   # (its controller samples: the frame depends on the policy's seed)
+    policy = ProMPPolicy.load(os.path.join(os.path.dirname(SHIPPED), "QuadLinkViaPoint-v1.npz"), env=task, seed=3)
+    env = gym.make(task, render_mode="rgb_array", **policy.env_kwargs)
+    obs, _ = env.reset(seed=3)
+    state, done = None, False
+    while not done:
+        act, state = policy.predict(obs, state=state)
+        obs, _, term, trunc, _ = env.step(act)
+        done = term or trunc
+    frame = env.render()
+    env.close()
+    got = (imread(str(tmp_path / "r.png"))[..., :3] * 255).round().astype(np.uint8)
+    np.testing.assert_array_equal(got, frame[..., :3])

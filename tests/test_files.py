@@ -113,3 +113,28 @@ def test_a_write_through_a_symbolic_link_replaces_its_target(tmp_path):
     with pytest.raises(IsADirectoryError, match=r"folder\.json.*it is a folder"):
         atomic_write_json(tmp_path / "folder.json", {"v": 4})
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bytes.json", "folder.json", "link.json", "target.json"]
+
+
+def test_a_replaced_file_keeps_its_permissions(tmp_path):
+    """Rewriting a file the user had made private (0600) made it readable by everyone (0666 less the umask)."""
+    path = tmp_path / "r.json"
+    atomic_write_json(path, {"a": 1})
+    os.chmod(path, 0o600)
+    atomic_write_json(path, {"a": 2})
+    assert os.stat(path).st_mode & 0o777 == 0o600 and json.loads(path.read_text()) == {"a": 2}
+
+
+def test_an_image_gets_the_format_of_its_extension_in_any_case(tmp_path):
+    """``render --out frame.JPG`` failed inside matplotlib, and ``frame.jpg`` held a PNG."""
+    atomic_imsave(tmp_path / "a.JPG", np.zeros((4, 4, 3)))
+    atomic_imsave(tmp_path / "b.jpg", np.zeros((4, 4, 3)))
+    assert (tmp_path / "a.JPG").read_bytes()[:3] == (tmp_path / "b.jpg").read_bytes()[:3] == b"\xff\xd8\xff"
+
+
+def test_a_header_number_of_zero_is_refused(tmp_path):
+    """A policy file storing duration = 0 or n_dof = 0 loaded as if it were sound."""
+    from promp_gym.files import header_number
+
+    for key, integer, value in (("duration", False, 0.0), ("n_dof", True, 0)):
+        with pytest.raises(ValueError, match=rf"stores {key} = 0"):
+            header_number("p.npz", "policy file", {key: value}, key, integer)

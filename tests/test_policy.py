@@ -996,3 +996,37 @@ def test_two_rollouts_sharing_a_mixture_policy_keep_their_own_histories():
         policy.predict(obs[0], (states[0][0],), deterministic=True)
     with pytest.raises(ValueError, match=r"state\[1\] must be the mixture's history scores of shape"):
         policy.predict(obs[0], (states[0][0], states[0][1][:, :-1]), deterministic=True)
+
+
+def test_plotting_rollouts_are_reproducible_and_pass_their_options(policy, tmp_path):
+    """Plot rollouts of one seed differed run to run, ignored ``deterministic`` and dropped ``infos``."""
+    from promp_gym.plotting import rollout_observations
+
+    a, b = (rollout_observations(policy, ENV_ID, 2, seed=4) for _ in range(2))
+    np.testing.assert_array_equal(a, b)
+    asked, infos = [], []
+
+    class Spy:
+        def seed(self, seed):
+            policy.seed(seed)
+
+        def predict(self, obs, state=None, deterministic=False):
+            asked.append(deterministic)
+            return policy.predict(obs, state=state, deterministic=deterministic)
+
+    rollout_observations(Spy(), ENV_ID, 2, seed=0, deterministic=True, infos=infos)
+    assert asked and all(asked) and len(infos) == 2
+
+
+def test_plot_bands_are_two_standard_deviations_and_via_points_are_marked(tmp_path):
+    """The shaded band was not mean +-2 std (Fig. 2.2), or the joint-space via-points were missing."""
+    from promp_gym.plotting import plot_distributions
+
+    states = np.random.default_rng(0).normal(size=(4, 11, 2))
+    fig = plot_distributions(states, states, 0.1, str(tmp_path / "x.png"), [0.4], [[1.0]])
+    ax = fig.axes[0]
+    mean, std = states[..., 0].mean(0), states[..., 0].std(0)
+    ys = ax.collections[0].get_paths()[0].vertices[:, 1]
+    assert ys.max() == pytest.approx((mean + 2 * std).max()) and ys.min() == pytest.approx((mean - 2 * std).min())
+    marks = [line for line in ax.lines if line.get_marker() == "s"]
+    assert len(marks) == 1 and list(marks[0].get_xdata()) == [0.4] and list(marks[0].get_ydata()) == [1.0]
