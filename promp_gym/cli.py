@@ -70,8 +70,9 @@ def _seed(text: str) -> int:
 
 
 def _writable(path: str, flag: str = "--out") -> None:
-    """Fail now, before any work, if ``path`` cannot be written: its folder is created if missing
-    (as the writers do) and must take a new file."""
+    """Fail now, before any work, if ``path`` cannot be written: its folder, or the nearest folder above
+    it that exists (the writers create the rest), must take a new file.  Nothing is created here: a
+    command refused by a later check left an empty folder behind."""
     import tempfile
 
     if os.path.isdir(path) or path.endswith(("/", os.sep)):
@@ -83,11 +84,11 @@ def _writable(path: str, flag: str = "--out") -> None:
     if not os.path.isdir(existing):
         raise ValueError(f"{flag} {path!r} cannot be written: {existing!r} is a file, not a folder")
     try:
-        os.makedirs(folder, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=".probe-"):
+        with tempfile.NamedTemporaryFile(dir=existing, prefix=".probe-"):
             pass
     except OSError as exc:
-        raise ValueError(f"{flag} {path!r} cannot be written: its folder {folder!r} cannot hold a new file "
+        where = f"its folder {folder!r}" if existing == folder else f"{existing!r}, where its folder {folder!r} goes,"
+        raise ValueError(f"{flag} {path!r} cannot be written: {where} cannot hold a new file "
                          f"({exc.strerror or exc})") from None
 
 

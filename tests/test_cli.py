@@ -981,3 +981,9 @@ def test_render_seed_reaches_the_env_and_the_policy(tmp_path):
     env.close()
     got = (imread(str(tmp_path / "r.png"))[..., :3] * 255).round().astype(np.uint8)
     np.testing.assert_array_equal(got, frame[..., :3])
+
+
+def test_a_refused_command_leaves_no_folder_behind(tmp_path, capsys):
+    """``demos --n 0 --out new/d.npz`` exited 2 but had already made ``new/`` (the writability probe made it)."""
+    assert main(["demos", "ViaPoint-v0", "--n", "0", "--out", str(tmp_path / "new" / "deeper" / "d.npz")]) == 2
+    assert "--n" in capsys.readouterr().err and not (tmp_path / "new").exists()
