@@ -402,6 +402,11 @@ def test_contextual_rollouts_and_evaluations_use_their_own_contexts(contextual, 
     for phi, seeds in zip(told, rollouts):
         np.testing.assert_array_equal(phi, context_feature_vector(contexts(seeds), "quadratic"))
     np.testing.assert_array_equal(res.provenance["eval_contexts"], contexts(eval_seeds))
+    _assert_last_row_is_the_refined_policy(res, eval_seeds)
+
+
+def _assert_last_row_is_the_refined_policy(res, eval_seeds):
+    """The curve's last evaluation returns are those of the returned policy's mean on the same seeds."""
     refined = EpisodicWeightSpace(gym.make(ENV_ID, **res.policy.env_kwargs), res.policy, n_components=8)
     returns = []
     for sd in eval_seeds:
@@ -415,12 +420,7 @@ def test_the_refined_contextual_policy_is_what_the_loop_evaluated_at_any_action_
     policy, _ = contextual
     res = refine(policy, algorithm="contextual_reps", episodes=4, batch_size=2, eval_every=2, eval_episodes=2,
                  seed=5, n_components=8, progress=False, action_scale=2.0)
-    refined = EpisodicWeightSpace(gym.make(ENV_ID, **res.policy.env_kwargs), res.policy, n_components=8)
-    returns = []
-    for sd in res.provenance["eval_seeds"]:
-        refined.reset(seed=int(sd))
-        returns.append(refined.step(np.zeros(8))[1])
-    np.testing.assert_allclose(res.curve[-1]["eval_returns"], returns, rtol=1e-6)
+    _assert_last_row_is_the_refined_policy(res, res.provenance["eval_seeds"])
 
 
 def test_a_contextual_run_evaluates_its_last_iteration(contextual):
