@@ -387,9 +387,8 @@ class ProMPPolicy:
         else:
             raw = np.atleast_1d(np.asarray(context_dims))
             # integer indices only: [True] was index 1 (a mask read as an index), "1" was taken
-            dims = tuple(int(d) for d in raw) if raw.dtype.kind in "iu" else ()
-            if (not dims or len(set(dims)) != len(dims) or min(dims) < 0 or max(dims) >= goal_dim
-                    or any(float(d) != float(e) for d, e in zip(dims, np.atleast_1d(context_dims)))):
+            dims = tuple(int(d) for d in raw) if raw.dtype.kind in "iu" and raw.ndim == 1 else ()
+            if not dims or len(set(dims)) != len(dims) or min(dims) < 0 or max(dims) >= goal_dim:
                 raise ValueError(f"context_dims must be distinct indices into desired_goal (length {goal_dim}), "
                                  f"got {context_dims!r}")
         params = context_feature_params(context_features, len(dims), params)

@@ -184,15 +184,14 @@ def principal_factor(cov: np.ndarray, n_components: int) -> np.ndarray:
     if (isinstance(n_components, bool) or not isinstance(n_components, (int, np.integer))
             or not 1 <= n_components <= dim):
         raise ValueError(f"n_components must be None or an integer in [1, {dim}], got {n_components!r}")
-    vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
-    order = np.argsort(vals)[::-1][:n_components]
-    vals, vecs = vals[order], vecs[:, order]
+    all_vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
+    order = np.argsort(all_vals)[::-1][:n_components]
+    vals, vecs = all_vals[order], vecs[:, order]
     # relative: round-off (1e-17) and nearest_spd's floor (1e-12 of the largest) are not directions of the
     # demonstrations; an exact-zero test let them in as searched components (the shipped refinements' last
     # components are 3e-4, 1e-4 and 3e-2 of their largest eigenvalue)
     floor = _PRINCIPAL_TOLERANCE * max(float(vals[0]), 0.0)
     if vals[-1] <= floor:
-        all_vals = np.linalg.eigvalsh(0.5 * (cov + cov.T))
         raise ValueError(f"the weight covariance has only {int(np.sum(all_vals > floor))} eigenvalues above "
                          f"{_PRINCIPAL_TOLERANCE:g} of its largest, n_components={n_components} asks for more")
     sign = np.sign(vecs[np.argmax(np.abs(vecs), axis=0), np.arange(vecs.shape[1])])

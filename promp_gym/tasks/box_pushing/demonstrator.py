@@ -38,7 +38,7 @@ _GRID_DT = 0.005
 
 def _check_vector(name, value, n, allow_zero=True):
     # real numbers only: asarray(dtype=float) took gain=True as 1 and gain="2.5" as 2.5
-    arr = None if isinstance(value, (bool, np.bool_)) else real_array(value)
+    arr = real_array(value)
     try:
         arr = None if arr is None else np.broadcast_to(arr, (n,)).copy()
     except ValueError:
